@@ -1,0 +1,1 @@
+"""Kernel C-SVMs in torch: kernels, the batched dual solver, classifiers."""
