@@ -1,0 +1,216 @@
+"""Acrobot (SPEC §6; Sutton 1996, Sutton & Barto), integrated with RK4.
+
+State ``(θ, θ̇, ψ, ψ̇)``: shoulder angle (θ = 0 hangs down), its velocity, elbow angle
+relative to link 1, its velocity. Torques -1, 0, +1 on the elbow plus Gaussian noise.
+After each step θ, ψ are wrapped to [-π, π] and θ̇, ψ̇ clipped. The goal is the tip
+one link length above the pivot; reward -1 per step, 0 on reaching the goal (which
+ends the episode).
+
+With the noise off this matches gymnasium's ``AcrobotEnv`` (``dt = 0.05``,
+``book_or_nips = "nips"`` for ``variant="paper"``, ``"book"`` for ``variant="book"``);
+gymnasium orders the state ``(θ1, θ2, θ̇1, θ̇2)``.
+
+Kinematics come from pytorch-kinematics on the shipped ``acrobot.urdf``
+(:meth:`Acrobot.kinematics`). The step's goal test uses the closed form of the same tip
+height, :meth:`Acrobot.tip_height`, which is ~100× cheaper per state; the tests check
+that the two agree.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+
+import torch
+from torch import Tensor
+
+from torchdrcpi.domains.base import ContinuousDomain, check_common_params, check_positive
+
+__all__ = ["Acrobot", "AcrobotParams", "VARIANTS"]
+
+#: ``"paper"``: the ψ̈ the paper (and Sutton 1996) prints; ``"book"``: Sutton & Barto's,
+#: with the extra term ``−m2 l1 lc2 θ̇² sin ψ`` in its numerator.
+VARIANTS = ("paper", "book")
+
+
+@dataclass(frozen=True)
+class AcrobotParams:
+    """Parameters of the acrobot; defaults are the paper's.
+
+    Attributes
+    ----------
+    m1, m2, l1, l2, lc1, lc2, I1, I2 : float
+        Link masses, lengths, centre-of-mass distances and moments of inertia.
+    g : float
+        Gravity.
+    torque : float
+        Magnitude of the non-zero torques; actions are ``-torque, 0, +torque``.
+    dt : float
+        Control step (s).
+    substeps : int
+        RK4 sub-steps per control step.
+    max_vel1, max_vel2 : float
+        Clip of θ̇ and ψ̇ (4π, 9π); also the probe box in the velocities.
+    noise_std : float
+        Standard deviation of the Gaussian noise on the torque (paper: √0.2).
+    gamma : float
+        Discount factor.
+    variant : str
+        ``"paper"`` or ``"book"``, see :data:`VARIANTS`.
+    initial_range : float
+        D: all four ~ U[-initial_range, initial_range] (as gymnasium's reset).
+    """
+
+    m1: float = 1.0
+    m2: float = 1.0
+    l1: float = 1.0
+    l2: float = 1.0
+    lc1: float = 0.5
+    lc2: float = 0.5
+    I1: float = 1.0
+    I2: float = 1.0
+    g: float = 9.8
+    torque: float = 1.0
+    dt: float = 0.05
+    substeps: int = 1
+    max_vel1: float = 4 * math.pi
+    max_vel2: float = 9 * math.pi
+    noise_std: float = math.sqrt(0.2)
+    gamma: float = 0.98
+    variant: str = "paper"
+    initial_range: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_common_params(self)
+        check_positive(
+            self, "m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "max_vel1", "max_vel2"
+        )
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if not self.initial_range >= 0.0:
+            raise ValueError(f"initial_range must be >= 0, got {self.initial_range!r}")
+
+
+def _urdf_text(p: AcrobotParams) -> str:
+    """The shipped URDF with its joint origins set to the lengths of ``p``."""
+    text = resources.files("torchdrcpi.domains").joinpath("acrobot.urdf").read_text()
+    if (p.l1, p.l2, p.lc1, p.lc2) == (1.0, 1.0, 0.5, 0.5):
+        return text
+    root = ET.fromstring(text)
+    offsets = {
+        "link1_com_joint": p.lc1,
+        "elbow": p.l1,
+        "link2_com_joint": p.lc2,
+        "tip_joint": p.l2,
+    }
+    for joint in root.iter("joint"):
+        if joint.get("name") in offsets:
+            joint.find("origin").set("xyz", f"0 {-offsets[joint.get('name')]!r} 0")
+    return ET.tostring(root, encoding="unicode")
+
+
+class Acrobot(ContinuousDomain):
+    """Batched acrobot; see :class:`AcrobotParams` and the module docstring."""
+
+    name = "acrobot"
+    state_names = ("theta", "theta_dot", "psi", "psi_dot")
+    termination_is_success = True  # terminating = reaching the goal
+    params_class = AcrobotParams
+
+    def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
+        super().__init__(params, device=device, dtype=dtype, **overrides)
+        p = self.params
+        self.actions = self.tensor([-p.torque, 0.0, p.torque])
+        self.action_names = (f"-{p.torque:g} N·m", "0 N·m", f"+{p.torque:g} N·m")
+        self.state_low = self.tensor([-math.pi, -p.max_vel1, -math.pi, -p.max_vel2])
+        self.state_high = self.tensor([math.pi, p.max_vel1, math.pi, p.max_vel2])
+        r = p.initial_range
+        self.initial_low = self.tensor([-r, -r, -r, -r])
+        self.initial_high = self.tensor([r, r, r, r])
+
+    # ------------------------------------------------------------- dynamics
+    def _derivs(self, cols: tuple[Tensor, ...], tau: Tensor) -> tuple[Tensor, ...]:
+        p = self.params
+        # (l2 does not enter the dynamics: only the centre of mass lc2 does)
+        m1, m2, l1, lc1, lc2, I1, I2, g = p.m1, p.m2, p.l1, p.lc1, p.lc2, p.I1, p.I2, p.g
+        theta, theta_dot, psi, psi_dot = cols
+        cos_psi, sin_psi = torch.cos(psi), torch.sin(psi)
+        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos_psi) + I1 + I2
+        d2 = m2 * (lc2**2 + l1 * lc2 * cos_psi) + I2
+        phi2 = m2 * lc2 * g * torch.cos(theta + psi - math.pi / 2)
+        phi1 = (
+            -m2 * l1 * lc2 * psi_dot**2 * sin_psi
+            - 2 * m2 * l1 * lc2 * psi_dot * theta_dot * sin_psi
+            + (m1 * lc1 + m2 * l1) * g * torch.cos(theta - math.pi / 2)
+            + phi2
+        )
+        if p.variant == "paper":
+            psi_ddot = (tau + d2 / d1 * phi1 - phi2) / (m2 * lc2**2 + I2 - d2**2 / d1)
+        else:  # book: extra −m2 l1 lc2 θ̇² sin ψ in the numerator
+            psi_ddot = (tau + d2 / d1 * phi1 - m2 * l1 * lc2 * theta_dot**2 * sin_psi - phi2) / (
+                m2 * lc2**2 + I2 - d2**2 / d1
+            )
+        theta_ddot = -(d2 * psi_ddot + phi1) / d1
+        return theta_dot, theta_ddot, psi_dot, psi_ddot
+
+    def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        p = self.params
+        theta, theta_dot, psi, psi_dot = self.integrate(states, controls)
+        # wrap angles to [-π, π), clip velocities, as gymnasium does after its RK4 step
+        theta = torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
+        psi = torch.remainder(psi + math.pi, 2 * math.pi) - math.pi
+        theta_dot = theta_dot.clamp(-p.max_vel1, p.max_vel1)
+        psi_dot = psi_dot.clamp(-p.max_vel2, p.max_vel2)
+        at_goal = self._tip_height(theta, psi) > p.l1
+        rewards = at_goal.to(self.dtype) - 1.0  # -1 per step, 0 on reaching the goal
+        return torch.stack((theta, theta_dot, psi, psi_dot), dim=1), rewards, at_goal
+
+    # ----------------------------------------------------------- kinematics
+    def _tip_height(self, theta: Tensor, psi: Tensor) -> Tensor:
+        p = self.params
+        return -p.l1 * torch.cos(theta) - p.l2 * torch.cos(theta + psi)
+
+    def tip_height(self, states: Tensor) -> Tensor:
+        """``[N]`` closed-form height of the tip above the pivot,
+        ``−l1 cos θ − l2 cos(θ + ψ)``; the goal is ``tip_height > l1``."""
+        return self._tip_height(states[:, 0], states[:, 2])
+
+    def is_goal(self, states: Tensor) -> Tensor:
+        """``[N]`` bool: the tip is higher than the pivot by one link length."""
+        return self.tip_height(states) > self.params.l1
+
+    @functools.cached_property
+    def chain(self):
+        """The pytorch-kinematics chain of the URDF, in the domain's dtype and device.
+
+        Built on first use (a few ms). pk parses URDF offsets in float32, so lengths
+        that are not exact in float32 carry ~1e-8 relative error.
+        """
+        import pytorch_kinematics as pk
+
+        chain = pk.build_chain_from_urdf(_urdf_text(self.params))
+        return chain.to(dtype=self.dtype, device=self.device)
+
+    def kinematics(self, states: Tensor) -> tuple[Tensor, Tensor]:
+        """Forward kinematics of the arm by pytorch-kinematics.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, 4]`` states ``(θ, θ̇, ψ, ψ̇)``.
+
+        Returns
+        -------
+        elbow_xy, tip_xy : Tensor
+            ``[N, 2]`` positions of the elbow and the tip in the arm's plane, pivot at
+            the origin, ``y`` up (so the goal is ``tip_xy[:, 1] > l1``).
+        """
+        self.check_states(states)
+        joints = states[:, [0, 2]]  # chain joint order: shoulder (θ), elbow (ψ)
+        frames = self.chain.forward_kinematics(joints)
+        elbow = frames["link2"].get_matrix()[:, :2, 3]
+        tip = frames["tip"].get_matrix()[:, :2, 3]
+        return elbow, tip

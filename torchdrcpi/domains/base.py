@@ -1,0 +1,389 @@
+"""The domain protocol: a batched, pure, generative-model simulator.
+
+A *domain* is a small MDP simulator that can be reset to any state (a generative
+model, SPEC §1). Every method is batched over a leading dimension ``N``: states are
+``[N, d]`` tensors, actions ``[N]`` integer indices into :attr:`Domain.actions`.
+All randomness comes from an explicit :class:`torch.Generator`.
+
+Writing your own domain
+-----------------------
+Subclass :class:`Domain` (or :class:`ContinuousDomain` for an ODE integrated with
+RK4), give it a frozen dataclass of parameters with at least ``noise_std`` and
+``gamma``, set the spaces in ``__init__`` and implement :meth:`Domain._transition`
+on *noisy* control values. About thirty lines::
+
+    from dataclasses import dataclass
+    import torch
+    from torchdrcpi.domains import Domain
+
+    @dataclass(frozen=True)
+    class WalkParams:
+        step: float = 0.1
+        noise_std: float = 0.05  # std of the Gaussian noise on the control
+        gamma: float = 0.9
+
+    class Walk(Domain):
+        '''Walk on [-1, 1]; reaching x >= 1 ends the episode with reward 1.'''
+
+        name = "walk"
+        state_names = ("x",)
+        action_names = ("left", "right")
+        termination_is_success = True
+        params_class = WalkParams
+
+        def __init__(self, params=None, *, device=None, dtype=None, **overrides):
+            super().__init__(params, device=device, dtype=dtype, **overrides)
+            self.actions = self.tensor([-1.0, 1.0])
+            self.state_low = self.tensor([-1.0])
+            self.state_high = self.tensor([1.0])
+
+        def _transition(self, states, controls):
+            x = (states[:, 0] + self.params.step * controls).clamp(max=1.0)
+            terminated = x >= 1.0
+            return x[:, None], terminated.to(self.dtype), terminated
+
+The base class then provides the validated :meth:`Domain.step`, the noise,
+:meth:`Domain.sample_uniform`, :meth:`Domain.sample_initial`, :meth:`Domain.scale`
+and :meth:`Domain.unscale`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import torch
+from torch import Tensor
+
+__all__ = ["ContinuousDomain", "Domain", "check_common_params", "rk4"]
+
+
+def check_common_params(params: Any) -> None:
+    """Validate the fields most domains share; raise ``ValueError`` on a bad one.
+
+    Checks, when the field exists: ``noise_std >= 0``, ``0 < gamma <= 1``,
+    ``dt > 0``, ``substeps`` an integer ``>= 1``, and that every float field is finite.
+    Parameter dataclasses call it from ``__post_init__``.
+    """
+    for f in dataclasses.fields(params):
+        v = getattr(params, f.name)
+        if f.type in (float, "float") and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            raise ValueError(f"{type(params).__name__}.{f.name} must be a number, got {v!r}")
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"{type(params).__name__}.{f.name} must be finite, got {v!r}")
+    if hasattr(params, "noise_std") and not params.noise_std >= 0.0:
+        raise ValueError(f"noise_std must be >= 0 (0 = noise-free), got {params.noise_std!r}")
+    if hasattr(params, "gamma") and not 0.0 < params.gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1], got {params.gamma!r}")
+    if hasattr(params, "dt") and not params.dt > 0.0:
+        raise ValueError(f"dt must be > 0, got {params.dt!r}")
+    if hasattr(params, "substeps"):
+        s = params.substeps
+        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {s!r}")
+
+
+def check_positive(params: Any, *names: str) -> None:
+    """Raise ``ValueError`` unless every named field of ``params`` is ``> 0``."""
+    for name in names:
+        v = getattr(params, name)
+        if not v > 0:
+            raise ValueError(f"{type(params).__name__}.{name} must be > 0, got {v!r}")
+
+
+def rk4(derivs, y: tuple[Tensor, ...], u: Tensor, dt: float, substeps: int = 1):
+    """Classic fourth-order Runge-Kutta over ``dt``, control ``u`` held constant.
+
+    Parameters
+    ----------
+    derivs : callable
+        ``derivs(y, u) -> dy`` on tuples of state columns (contiguous ``[N]`` tensors;
+        columns avoid a stack/unbind per stage).
+    y : tuple of Tensor
+        State columns at the start of the step.
+    u : Tensor
+        ``[N]`` control, constant over the step.
+    dt : float
+        Length of the control step.
+    substeps : int
+        Number of equal RK4 sub-steps of ``dt / substeps``.
+    """
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = derivs(y, u)
+        k2 = derivs(tuple(a + (0.5 * h) * b for a, b in zip(y, k1, strict=True)), u)
+        k3 = derivs(tuple(a + (0.5 * h) * b for a, b in zip(y, k2, strict=True)), u)
+        k4 = derivs(tuple(a + h * b for a, b in zip(y, k3, strict=True)), u)
+        y = tuple(
+            a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
+        )
+    return y
+
+
+class Domain:
+    """Base class of the batched simulators.
+
+    Subclasses set the class attributes :attr:`name`, :attr:`state_names`,
+    :attr:`action_names`, :attr:`termination_is_success` and :attr:`params_class`,
+    assign the tensors :attr:`actions`, :attr:`state_low`, :attr:`state_high` (and
+    optionally :attr:`initial_low` / :attr:`initial_high`, or override
+    :meth:`sample_initial`) in ``__init__`` after calling ``super().__init__``, and
+    implement :meth:`_transition`.
+
+    Parameters
+    ----------
+    params : dataclass instance, optional
+        The domain's parameters; default ``params_class()`` (the paper's values).
+    device : torch.device or str, optional
+        Device of every tensor the domain makes; default ``"cpu"``.
+    dtype : torch.dtype, optional
+        Floating dtype of states, controls and rewards; default ``torch.float64``.
+    **overrides
+        Field values that replace those of ``params`` (``dataclasses.replace``).
+
+    Attributes
+    ----------
+    actions : Tensor
+        ``[n_actions]`` control value of each discrete action.
+    state_low, state_high : Tensor
+        ``[state_dim]`` box for uniform probe states and for :meth:`scale`.
+    initial_low, initial_high : Tensor or None
+        Box of the initial distribution D; ``None`` means the state box.
+    """
+
+    name: ClassVar[str] = "domain"
+    state_names: ClassVar[tuple[str, ...]] = ()
+    action_names: tuple[str, ...] = ()
+    #: True if termination means the goal was reached (mountain car, acrobot); False
+    #: if it means failure (pendulum falling).
+    termination_is_success: ClassVar[bool] = True
+    params_class: ClassVar[type]
+
+    actions: Tensor
+    state_low: Tensor
+    state_high: Tensor
+    initial_low: Tensor | None = None
+    initial_high: Tensor | None = None
+
+    def __init__(
+        self,
+        params: Any = None,
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
+        **overrides: Any,
+    ) -> None:
+        if params is None:
+            params = self.params_class()
+        elif not isinstance(params, self.params_class):
+            raise TypeError(
+                f"params must be a {self.params_class.__name__}, got {type(params).__name__}"
+            )
+        if overrides:
+            allowed = [f.name for f in dataclasses.fields(params)]
+            unknown = sorted(set(overrides) - set(allowed))
+            if unknown:
+                raise ValueError(
+                    f"unknown parameter(s) {unknown} for domain {self.name!r}; allowed: {allowed}"
+                )
+            params = dataclasses.replace(params, **overrides)  # re-runs validation
+        dtype = torch.float64 if dtype is None else dtype
+        if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+            raise ValueError(f"dtype must be a floating torch.dtype, got {dtype!r}")
+        self.params = params
+        self.device = torch.device("cpu" if device is None else device)
+        self.dtype = dtype
+
+    # ----------------------------------------------------------------- helpers
+    def tensor(self, values: Sequence[float] | float) -> Tensor:
+        """A tensor of ``values`` on the domain's device, in its dtype."""
+        return torch.tensor(values, dtype=self.dtype, device=self.device)
+
+    @property
+    def gamma(self) -> float:
+        """Discount factor."""
+        return float(self.params.gamma)
+
+    @property
+    def noise_std(self) -> float:
+        """Standard deviation of the Gaussian noise added to the control."""
+        return float(self.params.noise_std)
+
+    @property
+    def n_actions(self) -> int:
+        """Number of discrete actions."""
+        return int(self.actions.shape[0])
+
+    @property
+    def state_dim(self) -> int:
+        """Dimension ``d`` of the state."""
+        return len(self.state_names)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.params!r}, device={self.device}, dtype={self.dtype})"
+
+    # -------------------------------------------------------------- validation
+    def _check_generator(self, generator: torch.Generator | None) -> None:
+        if generator is not None and generator.device.type != self.device.type:
+            raise ValueError(
+                f"generator is on {generator.device}, the domain on {self.device}; "
+                f"use torch.Generator(device={str(self.device)!r})"
+            )
+
+    def check_states(self, states: Tensor) -> None:
+        """Raise ``TypeError``/``ValueError`` unless ``states`` is a finite ``[N, d]``
+        tensor of the domain's dtype on its device."""
+        if not isinstance(states, Tensor):
+            raise TypeError(f"states must be a torch.Tensor, got {type(states).__name__}")
+        if states.dtype != self.dtype:
+            raise TypeError(f"states have dtype {states.dtype}, the domain uses {self.dtype}")
+        if states.device != self.device:
+            raise ValueError(f"states are on {states.device}, the domain on {self.device}")
+        if states.ndim != 2 or states.shape[1] != self.state_dim:
+            raise ValueError(
+                f"states must have shape [N, {self.state_dim}] "
+                f"({', '.join(self.state_names)}), got {list(states.shape)}"
+            )
+        if not bool(torch.isfinite(states).all()):
+            raise ValueError("states contain NaN or infinite values")
+
+    def check_actions(self, actions: Tensor, n: int | None = None) -> None:
+        """Raise unless ``actions`` is an integer ``[n]`` tensor of valid indices."""
+        if not isinstance(actions, Tensor):
+            raise TypeError(f"actions must be a torch.Tensor, got {type(actions).__name__}")
+        if actions.dtype == torch.bool or actions.dtype.is_floating_point or actions.is_complex():
+            raise TypeError(
+                f"actions must be integer indices in [0, {self.n_actions}), "
+                f"got dtype {actions.dtype}"
+            )
+        if actions.device != self.device:
+            raise ValueError(f"actions are on {actions.device}, the domain on {self.device}")
+        if actions.ndim != 1 or (n is not None and actions.shape[0] != n):
+            want = "[N]" if n is None else f"[{n}]"
+            raise ValueError(f"actions must have shape {want}, got {list(actions.shape)}")
+        if actions.numel() and bool((actions.min() < 0) | (actions.max() >= self.n_actions)):
+            raise ValueError(
+                f"action indices must be in [0, {self.n_actions}) {self.action_names}, "
+                f"got values in [{int(actions.min())}, {int(actions.max())}]"
+            )
+
+    # ------------------------------------------------------------ the dynamics
+    def controls(self, actions: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Applied (noisy) controls: ``actions_values[a] + noise_std * N(0, 1)``.
+
+        With ``noise_std == 0`` nothing is drawn from the generator.
+        """
+        u = self.actions[actions]
+        if self.params.noise_std > 0.0:
+            self._check_generator(generator)
+            noise = torch.randn(u.shape, generator=generator, dtype=self.dtype, device=self.device)
+            u = u + self.params.noise_std * noise
+        return u
+
+    def step(
+        self,
+        states: Tensor,
+        actions: Tensor,
+        generator: torch.Generator | None = None,
+        *,
+        validate: bool = True,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Advance every state by one control step.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype and device.
+        actions : Tensor
+            ``[N]`` integer action indices.
+        generator : torch.Generator, optional
+            Source of the control noise (global RNG if ``None``).
+        validate : bool
+            Check the inputs (a few reductions and a host sync); turn off in hot loops
+            whose inputs are known good.
+
+        Returns
+        -------
+        next_states : Tensor
+            ``[N, d]``.
+        rewards : Tensor
+            ``[N]`` in the domain's dtype.
+        terminated : Tensor
+            ``[N]`` bool, True where the step ended the episode.
+        """
+        if validate:
+            self.check_states(states)
+            self.check_actions(actions, states.shape[0])
+        return self._transition(states, self.controls(actions, generator))
+
+    def transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Deterministic step on given (continuous) control values ``[N]``."""
+        self.check_states(states)
+        if not isinstance(controls, Tensor) or controls.shape != states.shape[:1]:
+            raise ValueError(f"controls must be a tensor of shape [{states.shape[0]}]")
+        if controls.dtype != self.dtype or controls.device != self.device:
+            raise TypeError(f"controls must be {self.dtype} on {self.device}")
+        return self._transition(states, controls)
+
+    def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Return ``(next_states, rewards, terminated)`` for noisy ``controls`` ``[N]``.
+
+        Must be pure and batched; subclasses implement it.
+        """
+        raise NotImplementedError
+
+    # --------------------------------------------------------- state sampling
+    def _uniform(
+        self, low: Tensor, high: Tensor, n: int, generator: torch.Generator | None
+    ) -> Tensor:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"n must be a non-negative integer, got {n!r}")
+        self._check_generator(generator)
+        u = torch.rand(
+            (n, self.state_dim), generator=generator, dtype=self.dtype, device=self.device
+        )
+        return low + (high - low) * u
+
+    def sample_uniform(self, n: int, generator: torch.Generator | None = None) -> Tensor:
+        """``[n, d]`` states uniform over the box ``[state_low, state_high]``."""
+        return self._uniform(self.state_low, self.state_high, n, generator)
+
+    def sample_initial(self, n: int, generator: torch.Generator | None = None) -> Tensor:
+        """``[n, d]`` states from the initial distribution D (uniform on its box)."""
+        low = self.state_low if self.initial_low is None else self.initial_low
+        high = self.state_high if self.initial_high is None else self.initial_high
+        return self._uniform(low, high, n, generator)
+
+    # ---------------------------------------------------------------- scaling
+    def scale(self, states: Tensor) -> Tensor:
+        """Map the state box affinely onto ``[-1, 1]^d`` (states outside map outside)."""
+        return 2.0 * (states - self.state_low) / (self.state_high - self.state_low) - 1.0
+
+    def unscale(self, z: Tensor) -> Tensor:
+        """Inverse of :meth:`scale`."""
+        return self.state_low + 0.5 * (z + 1.0) * (self.state_high - self.state_low)
+
+
+class ContinuousDomain(Domain):
+    """A domain given by an ODE ``ds/dt = f(s, u)``, integrated with RK4.
+
+    Subclasses implement :meth:`_derivs` on tuples of state columns and, in
+    :meth:`_transition`, call :meth:`integrate` and then apply bounds, rewards and
+    termination. The parameters need ``dt`` and ``substeps``.
+    """
+
+    def _derivs(self, cols: tuple[Tensor, ...], u: Tensor) -> tuple[Tensor, ...]:
+        raise NotImplementedError
+
+    def derivatives(self, states: Tensor, controls: Tensor) -> Tensor:
+        """Continuous-time right-hand side ``ds/dt`` ``[N, d]`` at ``states`` ``[N, d]``
+        under ``controls`` ``[N]``."""
+        return torch.stack(self._derivs(states.unbind(1), controls), dim=1)
+
+    def integrate(self, states: Tensor, controls: Tensor) -> tuple[Tensor, ...]:
+        """State columns after one control step ``dt`` (``substeps`` RK4 steps)."""
+        p = self.params
+        return rk4(self._derivs, states.unbind(1), controls, p.dt, p.substeps)

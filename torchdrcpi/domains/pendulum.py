@@ -1,0 +1,101 @@
+"""Inverted pendulum on a cart (SPEC §6; Wang, Tanaka & Griffin 1996, as in LSPI).
+
+State ``(θ, θ̇)``: angle from the upright and its velocity. The cart is not part of
+the state. Controls -50, 0, +50 N plus Gaussian noise. Reward 1 while
+``|θ| <= π/2``; falling past ``π/2`` gives 0 and ends the episode (a failure).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torchdrcpi.domains.base import ContinuousDomain, check_common_params, check_positive
+
+__all__ = ["Pendulum", "PendulumParams"]
+
+
+@dataclass(frozen=True)
+class PendulumParams:
+    """Parameters of the inverted pendulum; defaults are the paper's.
+
+    Attributes
+    ----------
+    g, m, M, l : float
+        Gravity (m/s²), pendulum mass, cart mass (kg), pendulum half-length (m).
+    force : float
+        Magnitude of the non-zero controls (N); actions are ``-force, 0, +force``.
+    dt : float
+        Control step (s).
+    substeps : int
+        RK4 sub-steps per control step.
+    noise_std : float
+        Standard deviation of the Gaussian noise on the control (paper: √10 N).
+    gamma : float
+        Discount factor.
+    theta_max : float
+        Falling past ``|θ| > theta_max`` ends the episode; also the probe box in θ.
+    theta_dot_max : float
+        Probe box in θ̇ is ``[-theta_dot_max, theta_dot_max]`` **[choice]**: wide enough
+        to hold every recoverable state.
+    initial_range : float
+        D: θ, θ̇ ~ U[-initial_range, initial_range] **[choice]**.
+    """
+
+    g: float = 9.8
+    m: float = 2.0
+    M: float = 8.0
+    l: float = 0.5
+    force: float = 50.0
+    dt: float = 0.1
+    substeps: int = 1
+    noise_std: float = math.sqrt(10.0)
+    gamma: float = 0.95
+    theta_max: float = math.pi / 2
+    theta_dot_max: float = 6.0
+    initial_range: float = 0.2
+
+    def __post_init__(self) -> None:
+        check_common_params(self)
+        check_positive(self, "m", "M", "l", "force", "theta_max", "theta_dot_max")
+        if not self.initial_range >= 0.0:
+            raise ValueError(f"initial_range must be >= 0, got {self.initial_range!r}")
+
+
+class Pendulum(ContinuousDomain):
+    """Batched inverted pendulum; see :class:`PendulumParams` and the module docstring."""
+
+    name = "pendulum"
+    state_names = ("theta", "theta_dot")
+    termination_is_success = False  # terminating = falling over
+    params_class = PendulumParams
+
+    def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
+        super().__init__(params, device=device, dtype=dtype, **overrides)
+        p = self.params
+        self.actions = self.tensor([-p.force, 0.0, p.force])
+        self.action_names = (f"-{p.force:g} N", "0 N", f"+{p.force:g} N")
+        self.state_low = self.tensor([-p.theta_max, -p.theta_dot_max])
+        self.state_high = self.tensor([p.theta_max, p.theta_dot_max])
+        self.initial_low = self.tensor([-p.initial_range, -p.initial_range])
+        self.initial_high = self.tensor([p.initial_range, p.initial_range])
+
+    def _derivs(self, cols: tuple[Tensor, ...], u: Tensor) -> tuple[Tensor, Tensor]:
+        p = self.params
+        theta, theta_dot = cols
+        alpha = 1.0 / (p.m + p.M)
+        sin, cos = torch.sin(theta), torch.cos(theta)
+        # θ̈ = (g sin θ − α m l θ̇² sin(2θ)/2 − α cos θ · u) / (4l/3 − α m l cos² θ),
+        # with sin(2θ)/2 = sin θ cos θ
+        num = p.g * sin - (alpha * p.m * p.l) * theta_dot**2 * sin * cos - alpha * cos * u
+        den = (4.0 * p.l / 3.0) - (alpha * p.m * p.l) * cos**2
+        return theta_dot, num / den
+
+    def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        theta, theta_dot = self.integrate(states, controls)
+        fell = theta.abs() > self.params.theta_max
+        rewards = (~fell).to(self.dtype)  # 1 while upright, 0 on the falling step
+        return torch.stack((theta, theta_dot), dim=1), rewards, fell
