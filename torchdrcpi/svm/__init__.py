@@ -1,1 +1,18 @@
-"""Kernel C-SVMs in torch: kernels, the batched dual solver, classifiers."""
+"""Kernel C-SVMs in torch: kernels, a batched dual solver, binary and one-vs-rest classifiers."""
+
+from torchdrcpi.svm import kernels
+from torchdrcpi.svm.classifier import KernelSVC, OneVsRestSVC
+from torchdrcpi.svm.kernels import kernel, polynomial_kernel, rbf_kernel
+from torchdrcpi.svm.solver import ConvergenceWarning, DualSolution, solve_dual
+
+__all__ = [
+    "ConvergenceWarning",
+    "DualSolution",
+    "KernelSVC",
+    "OneVsRestSVC",
+    "kernel",
+    "kernels",
+    "polynomial_kernel",
+    "rbf_kernel",
+    "solve_dual",
+]

@@ -1,0 +1,592 @@
+"""Batched solver of the C-SVM dual (SPEC §3).
+
+For each problem ``b`` of a batch,
+
+    min_α  ½ αᵀ Q α − Σ α      s.t.  0 ≤ α ≤ C,  yᵀ α = 0,      Q_ij = y_i y_j k(x_i, x_j).
+
+Problems of different sizes are padded to a common length; padding has ``y = 0`` and
+never enters a working set.
+
+Two methods, both ending on libsvm's optimality test (maximal violating pair gap
+``≤ tol``) and libsvm's bias, so they return libsvm's optimum:
+
+``"smo"``
+    SMO with libsvm's second-order working-set selection (WSS2, Fan, Chen & Lin 2005),
+    shrinking and gradient reconstruction, the kernel matrix precomputed when it fits
+    ``memory_budget`` (otherwise rows on demand with a row cache). All problems share
+    one Python loop: each iteration selects one pair per problem with a handful of
+    vectorised NumPy calls. The loop runs in NumPy on the CPU whatever the device:
+    at these sizes (n ≈ 10²–10³) an iteration is dominated by per-call dispatch,
+    which is ~1 µs in NumPy against ~10 µs in eager torch.
+``"ipm"``
+    For polynomial kernels, whose Gram matrix has the exact low-rank factor
+    ``Q = V Vᵀ`` through the explicit feature map (rank ``C(d + degree, degree)``):
+    a Mehrotra predictor-corrector interior-point method whose Newton systems cost
+    ``O(n r²)`` via Sherman–Morrison–Woodbury. SMO needs 10⁵–10⁶ iterations on these
+    ill-conditioned problems; the IPM needs a few tens of Newton steps. Its interior
+    solution is snapped to the bounds by complementarity and then polished by SMO
+    (usually zero or a handful of iterations) so the result meets the same test.
+
+``"auto"`` picks ``"ipm"`` for polynomial kernels with a feature map of rank at most
+``min(n, 400)``, ``"smo"`` otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from itertools import combinations_with_replacement
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from torchdrcpi.svm.kernels import kernel as _kernel
+
+__all__ = ["ConvergenceWarning", "DualSolution", "poly_feature_map", "solve_dual"]
+
+_TAU = 1e-12  # libsvm's floor for the curvature of a pair
+_MAX_IPM_RANK = 400
+DEFAULT_MEMORY_BUDGET = 1 << 30  # bytes for a precomputed float64 kernel matrix
+
+
+class ConvergenceWarning(UserWarning):
+    """The solver stopped at ``max_iter`` before meeting its optimality test."""
+
+
+@dataclass
+class DualSolution:
+    """Result of :func:`solve_dual` (NumPy, float64, padded like the input).
+
+    Attributes
+    ----------
+    alpha : ndarray of shape (B, n)
+        Dual variables, exactly 0 or ``C`` at the bounds; 0 on padding.
+    rho : ndarray of shape (B,)
+        libsvm's ρ: the decision function is ``Σ_i y_i α_i k(x_i, x) − ρ``.
+    objective : ndarray of shape (B,)
+        Dual objective ``½ αᵀQα − Σ α``.
+    gap : ndarray of shape (B,)
+        Final maximal violating pair gap (``≤ tol`` when converged).
+    n_iter : ndarray of shape (B,)
+        SMO iterations (plus Newton steps for ``"ipm"``).
+    converged : ndarray of shape (B,)
+    method : str
+        The method used, ``"smo"`` or ``"ipm"``.
+    """
+
+    alpha: np.ndarray
+    rho: np.ndarray
+    objective: np.ndarray
+    gap: np.ndarray
+    n_iter: np.ndarray
+    converged: np.ndarray
+    method: str
+
+
+# ----------------------------------------------------------------------------- kernel access
+
+
+class _PrecomputedRows:
+    """Kernel rows from a precomputed ``[B, n, n]`` matrix."""
+
+    def __init__(self, K: np.ndarray):
+        self.K = K
+
+    def rows(self, prob: np.ndarray, idx: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return self.K[prob[:, None], idx[:, None], cols]
+
+    def matvec(self, b: int, v: np.ndarray) -> np.ndarray:
+        return self.K[b] @ v
+
+
+class _OnDemandRows:
+    """Kernel rows computed on demand (in torch, on the data's device), LRU-cached."""
+
+    def __init__(self, X: Tensor, kw: dict, n: np.ndarray, cache_rows: int):
+        self.X, self.kw, self.n = X, kw, n
+        self.cache: dict[tuple[int, int], np.ndarray] = {}
+        self.cache_rows = max(cache_rows, 16)
+
+    def _row(self, b: int, i: int) -> np.ndarray:
+        key = (b, i)
+        row = self.cache.pop(key, None)
+        if row is None:
+            Xb = self.X[b]
+            row = _kernel(X=Xb[i : i + 1], Y=Xb, **self.kw)[0].cpu().numpy()
+            if len(self.cache) >= self.cache_rows:
+                self.cache.pop(next(iter(self.cache)))
+        self.cache[key] = row  # re-insert: most recently used last
+        return row
+
+    def rows(self, prob: np.ndarray, idx: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return np.stack([self._row(int(b), int(i))[c] for b, i, c in zip(prob, idx, cols)])
+
+    def matvec(self, b: int, v: np.ndarray) -> np.ndarray:
+        Xb = self.X[b]
+        vt = torch.as_tensor(v, dtype=Xb.dtype, device=Xb.device)
+        out = torch.empty(Xb.shape[0], dtype=Xb.dtype, device=Xb.device)
+        nz = torch.nonzero(vt).flatten()
+        step = 1024
+        for s in range(0, Xb.shape[0], step):
+            out[s : s + step] = _kernel(X=Xb[s : s + step], Y=Xb[nz], **self.kw) @ vt[nz]
+        return out.cpu().numpy()
+
+
+# ----------------------------------------------------------------------------- SMO
+
+
+def _in_up(y: np.ndarray, a: np.ndarray, C: float) -> np.ndarray:
+    return ((y > 0) & (a < C)) | ((y < 0) & (a > 0))
+
+
+def _in_low(y: np.ndarray, a: np.ndarray, C: float) -> np.ndarray:
+    return ((y > 0) & (a > 0)) | ((y < 0) & (a < C))
+
+
+def _pair_update(yi, yj, ai, aj, Gi, Gj, quad, C):
+    """libsvm's analytic update of one pair (Solver::Solve), on Python floats."""
+    if quad <= 0.0:
+        quad = _TAU
+    if yi != yj:
+        delta = (-Gi - Gj) / quad
+        diff = ai - aj
+        ai += delta
+        aj += delta
+        if diff > 0:
+            if aj < 0:
+                aj, ai = 0.0, diff
+        elif ai < 0:
+            ai, aj = 0.0, -diff
+        if diff > 0:  # C_i - C_j == 0
+            if ai > C:
+                ai, aj = C, C - diff
+        elif aj > C:
+            aj, ai = C, C + diff
+    else:
+        delta = (Gi - Gj) / quad
+        s = ai + aj
+        ai -= delta
+        aj += delta
+        if s > C:
+            if ai > C:
+                ai, aj = C, s - C
+        elif aj < 0:
+            aj, ai = 0.0, s
+        if s > C:
+            if aj > C:
+                aj, ai = C, s - C
+        elif ai < 0:
+            ai, aj = 0.0, s
+    return ai, aj
+
+
+def _smo(
+    rows,
+    Kd: np.ndarray,
+    y: np.ndarray,
+    C: float,
+    tol: float,
+    max_iter: int,
+    alpha: np.ndarray | None = None,
+    shrinking: bool = True,
+):
+    """Batched SMO (WSS2 + shrinking). Returns ``alpha, vy, n_iter, converged, gap``.
+
+    ``vy = −y ⊙ ∇`` is kept instead of the gradient ∇ = Qα − 1: the selection works on
+    it directly and its update ``vy −= y_i Δα_i K_i + y_j Δα_j K_j`` needs no signs.
+    """
+    B, n = y.shape
+    valid = y != 0
+    nvalid = valid.sum(1)
+    if alpha is None:
+        alpha = np.zeros((B, n))
+        vy = y.copy()  # ∇ = −1 at α = 0
+    else:
+        alpha = np.where(valid, alpha, 0.0)
+        vy = np.zeros((B, n))
+        for b in range(B):
+            vy[b] = np.where(valid[b], y[b] - rows.matvec(b, y[b] * alpha[b]), 0.0)
+    active = valid.copy()
+    n_iter = np.zeros(B, dtype=np.int64)
+    done = nvalid == 0
+    converged = done.copy()
+    unshrunk = np.zeros(B, dtype=bool) | (not shrinking)
+    gap = np.full(B, -np.inf)
+    shrink_every = max(1, int(min(int(nvalid.max(initial=1)), 1000)))
+
+    def reconstruct(b):
+        vy[b] = np.where(valid[b], y[b] - rows.matvec(b, y[b] * alpha[b]), 0.0)
+        active[b] = valid[b]
+
+    while not done.all():
+        prob = np.flatnonzero(~done)
+        nb = len(prob)
+        r = np.arange(nb)
+        counts = active[prob].sum(1)
+        m = int(counts.max())
+        act = np.zeros((nb, m), dtype=np.int64)
+        pad = np.arange(m)[None, :] >= counts[:, None]
+        for k, b in enumerate(prob):
+            act[k, : counts[k]] = np.flatnonzero(active[b])
+        pidx = prob[:, None]
+        ay = np.where(pad, 0.0, y[pidx, act])
+        aa = np.where(pad, 0.0, alpha[pidx, act])
+        avy = vy[pidx, act]
+        aKd = Kd[pidx, act]
+        up_pen = np.where(_in_up(ay, aa, C), 0.0, -np.inf)
+        low_pen = np.where(_in_low(ay, aa, C), 0.0, np.inf)
+        unshr = unshrunk[prob]
+        budget = max_iter - n_iter[prob]
+        steps = 0
+        limit = min(shrink_every, int(budget.min()))
+        while True:
+            su = avy + up_pen
+            i = su.argmax(1)
+            Gmax = su[r, i]
+            sl = avy + low_pen
+            Gmin = sl.min(1)
+            g = Gmax - Gmin
+            if steps >= limit or (g <= tol).any() or ((~unshr) & (g <= 10 * tol)).any():
+                break
+            Ki = rows.rows(prob, act[r, i], act)
+            Kdi = aKd[r, i]
+            bb = np.maximum(Gmax[:, None] - sl, 0.0)
+            quad = (Kdi[:, None] + aKd) - 2.0 * Ki
+            np.maximum(quad, _TAU, out=quad)
+            j = (bb * bb / quad).argmax(1)
+            Kj = rows.rows(prob, act[r, j], act)
+            yi, yj = ay[r, i], ay[r, j]
+            ai, aj = aa[r, i], aa[r, j]
+            Gi, Gj = -yi * avy[r, i], -yj * avy[r, j]
+            qij = quad[r, j]
+            new_i = np.empty(nb)
+            new_j = np.empty(nb)
+            for k, args in enumerate(
+                zip(yi.tolist(), yj.tolist(), ai.tolist(), aj.tolist(), Gi.tolist(), Gj.tolist())
+            ):
+                new_i[k], new_j[k] = _pair_update(*args, float(qij[k]), C)
+            ci = yi * (new_i - ai)
+            cj = yj * (new_j - aj)
+            avy -= Ki * ci[:, None] + Kj * cj[:, None]
+            aa[r, i] = new_i
+            aa[r, j] = new_j
+            for idx, yv, av in ((i, yi, new_i), (j, yj, new_j)):
+                up_pen[r, idx] = np.where(_in_up(yv, av, C), 0.0, -np.inf)
+                low_pen[r, idx] = np.where(_in_low(yv, av, C), 0.0, np.inf)
+            steps += 1
+
+        # Write the working state back, then handle each problem's event.
+        n_iter[prob] += steps
+        for k, b in enumerate(prob):
+            c = act[k, : counts[k]]
+            alpha[b, c] = aa[k, : counts[k]]
+            vy[b, c] = avy[k, : counts[k]]
+        for k, b in enumerate(prob):
+            gap[b] = g[k]
+            full = counts[k] == nvalid[b]
+            if g[k] <= tol:
+                if full:
+                    done[b] = converged[b] = True
+                else:  # optimal on the active set: check all variables
+                    reconstruct(b)
+            elif not unshrunk[b] and g[k] <= 10 * tol:
+                unshrunk[b] = True  # libsvm: unshrink once when close
+                reconstruct(b)
+            elif n_iter[b] >= max_iter:
+                if not full:
+                    reconstruct(b)
+                done[b] = True
+            elif shrinking and steps >= shrink_every:
+                sel = active[b]
+                yb, ab, vb = y[b, sel], alpha[b, sel], vy[b, sel]
+                up, low = _in_up(yb, ab, C), _in_low(yb, ab, C)
+                gm, gn = Gmax[k], Gmin[k]
+                shrink = (up & ~low & (vb < gn)) | (low & ~up & (vb > gm))
+                if shrink.any():
+                    idx = np.flatnonzero(sel)
+                    active[b, idx[shrink]] = False
+    for b in range(B):  # final gap on the full set (after reconstruction)
+        if nvalid[b]:
+            up = _in_up(y[b], alpha[b], C) & valid[b]
+            low = _in_low(y[b], alpha[b], C) & valid[b]
+            hi = vy[b][up].max(initial=-np.inf)
+            lo = vy[b][low].min(initial=np.inf)
+            gap[b] = hi - lo
+    return alpha, vy, n_iter, converged, gap
+
+
+def _rho(y: np.ndarray, alpha: np.ndarray, vy: np.ndarray, C: float) -> np.ndarray:
+    """libsvm's Solver::calculate_rho, with ``y ⊙ ∇ = −vy``."""
+    B = y.shape[0]
+    out = np.zeros(B)
+    for b in range(B):
+        v = y[b] != 0
+        yb, ab, yG = y[b][v], alpha[b][v], -vy[b][v]
+        if len(yb) == 0:
+            continue
+        upper, lower = ab >= C, ab <= 0
+        free = ~upper & ~lower
+        if free.any():
+            out[b] = yG[free].mean()
+            continue
+        ub_set = (upper & (yb < 0)) | (lower & (yb > 0))
+        lb_set = (upper & (yb > 0)) | (lower & (yb < 0))
+        ub = yG[ub_set].min(initial=np.inf)
+        lb = yG[lb_set].max(initial=-np.inf)
+        if np.isfinite(ub) and np.isfinite(lb):
+            out[b] = 0.5 * (ub + lb)
+        else:
+            out[b] = ub if np.isfinite(ub) else (lb if np.isfinite(lb) else 0.0)
+    return out
+
+
+# ----------------------------------------------------------------------------- IPM
+
+
+def poly_feature_map(X: Tensor, gamma: float, coef0: float, degree: int) -> Tensor:
+    """Explicit features ``φ`` with ``φ(x)·φ(x') = (γ x·x' + coef0)^degree``.
+
+    One column per monomial of total degree ≤ ``degree`` (multinomial expansion,
+    ``C(d + degree, degree)`` columns); requires ``gamma > 0``, ``coef0 ≥ 0``.
+    """
+    d = X.shape[-1]
+    Z = torch.cat([torch.full_like(X[..., :1], math.sqrt(coef0)), math.sqrt(gamma) * X], -1)
+    cols = []
+    for combo in combinations_with_replacement(range(d + 1), degree):
+        counts = np.bincount(combo, minlength=d + 1)
+        coef = math.factorial(degree) / math.prod(math.factorial(int(c)) for c in counts)
+        cols.append(math.sqrt(coef) * torch.prod(Z[..., list(combo)], dim=-1))
+    return torch.stack(cols, -1)
+
+
+def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
+    """Mehrotra predictor-corrector IPM on the dual with ``Q = V Vᵀ`` (batched).
+
+    Returns ``alpha, z, w, steps``: the interior solution and the multipliers of
+    ``α ≥ 0`` and ``α ≤ C`` (used to snap α to the bounds).
+    """
+    B, n, rank = V.shape
+    valid = y != 0
+    e = valid.astype(float)
+    nv = np.maximum(valid.sum(1), 1)
+    a = np.full((B, n), 0.5 * C)
+    z = np.ones((B, n))
+    w = np.ones((B, n))
+    bias = np.zeros(B)
+    eye = np.eye(rank)
+    steps = np.zeros(B, dtype=np.int64)
+    active = np.ones(B, dtype=bool)
+    scale = 1.0 + np.abs(V).sum(2).max(1) ** 2  # bound on |Q_ij|
+
+    def frac_to_boundary(x, dx):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(dx < 0, -x / dx, np.inf)
+        return t.min(1)
+
+    for _ in range(max_steps):
+        s = C - a
+        Qa = np.einsum("bnr,br->bn", V, np.einsum("bnr,bn->br", V, a))
+        rd = (Qa - e + y * bias[:, None] - z + w) * valid
+        rp = (y * a).sum(1)
+        mu = ((a * z + s * w) * valid).sum(1) / (2 * nv)
+        ok = (
+            (mu <= 1e-13 * scale)
+            & (np.abs(rd).max(1) <= 1e-10 * scale)
+            & (np.abs(rp) <= 1e-12 * C * nv)
+        )
+        active &= ~ok
+        if not active.any():
+            break
+        Dinv = 1.0 / (z / a + w / s)
+        VD = V * Dinv[:, :, None]
+        S = eye + np.einsum("bnr,bnq->brq", V, VD)
+
+        def minv(x, VD=VD, S=S, Dinv=Dinv):
+            t = np.linalg.solve(S, np.einsum("bnr,bn->br", VD, x)[..., None])[..., 0]
+            return Dinv * x - np.einsum("bnr,br->bn", VD, t)
+
+        v = minv(y)
+        yv = np.where(valid.any(1), (y * v).sum(1), 1.0)
+
+        def direction(comp_a, comp_s):
+            # comp_a, comp_s: targets minus current products for α·z and s·w
+            rhs = -rd + comp_a / a - comp_s / s
+            u = minv(rhs)
+            db = ((y * u).sum(1) + rp) / yv
+            da = u - v * db[:, None]
+            dz = (comp_a - z * da) / a
+            dw = (comp_s + w * da) / s
+            return da, db, dz, dw
+
+        da, db, dz, dw = direction(-a * z, -s * w)
+        t = np.minimum(
+            1.0,
+            np.minimum.reduce(
+                [
+                    frac_to_boundary(a, da),
+                    frac_to_boundary(s, -da),
+                    frac_to_boundary(z, dz),
+                    frac_to_boundary(w, dw),
+                ]
+            ),
+        )[:, None]
+        mu_aff = (((a + t * da) * (z + t * dz) + (s - t * da) * (w + t * dw)) * valid).sum(1) / (
+            2 * nv
+        )
+        sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
+        smu = (sigma * mu)[:, None]
+        da, db, dz, dw = direction(smu - a * z - da * dz, smu - s * w + da * dw)
+        t = np.minimum(
+            1.0,
+            0.995
+            * np.minimum.reduce(
+                [
+                    frac_to_boundary(a, da),
+                    frac_to_boundary(s, -da),
+                    frac_to_boundary(z, dz),
+                    frac_to_boundary(w, dw),
+                ]
+            ),
+        )
+        t = np.where(active, t, 0.0)
+        a = a + t[:, None] * da
+        z = z + t[:, None] * dz
+        w = w + t[:, None] * dw
+        bias = bias + t * db
+        steps += active
+        # Keep strictly interior despite rounding.
+        a = np.clip(a, 1e-300, C * (1 - 1e-16))
+    return a, z, w, steps
+
+
+def _snap(alpha, z, w, y, C):
+    """Snap an interior solution to the bounds by complementarity, keep ``yᵀα = 0``."""
+    valid = y != 0
+    s = C - alpha
+    lower = alpha < z
+    upper = (s < w) & ~lower
+    a = np.where(lower, 0.0, np.where(upper, C, alpha))
+    a = np.where(valid, a, 0.0)
+    free = valid & ~lower & ~upper
+    for b in range(a.shape[0]):
+        res = float((y[b] * a[b]).sum())
+        fb = np.flatnonzero(free[b])
+        if len(fb) and res != 0.0:
+            a[b, fb] = np.clip(a[b, fb] - res * y[b, fb] / len(fb), 0.0, C)
+    return a
+
+
+# ----------------------------------------------------------------------------- entry point
+
+
+def _poly_rank(d: int, degree: int) -> int:
+    return math.comb(d + degree, degree)
+
+
+def solve_dual(
+    X: Tensor,
+    y: Tensor,
+    *,
+    C: float,
+    kernel: str = "rbf",
+    gamma: float = 1.0,
+    degree: int = 3,
+    coef0: float = 1.0,
+    tol: float = 1e-3,
+    max_iter: int | None = None,
+    method: str = "auto",
+    memory_budget: int = DEFAULT_MEMORY_BUDGET,
+    shrinking: bool = True,
+) -> DualSolution:
+    """Solve a batch of C-SVM duals.
+
+    Parameters
+    ----------
+    X : Tensor of shape (B, n, d)
+        Training points, padded to a common ``n``.
+    y : Tensor of shape (B, n)
+        Labels in ``{−1, +1}``; 0 marks padding.
+    C : float
+        Box constraint, ``> 0``.
+    kernel, gamma, degree, coef0
+        Kernel (see :mod:`torchdrcpi.svm.kernels`).
+    tol : float
+        Stop when the maximal violating pair gap is ``≤ tol`` (libsvm's ``eps``).
+    max_iter : int, optional
+        SMO iteration limit per problem (default ``max(10⁷, 100 n)`` as libsvm);
+        reaching it warns with :class:`ConvergenceWarning`.
+    method : {"auto", "smo", "ipm"}
+    memory_budget : int
+        Bytes allowed for the precomputed float64 kernel matrix; beyond it, rows are
+        computed on demand.
+    shrinking : bool
+        libsvm's shrinking heuristic for SMO.
+
+    Returns
+    -------
+    DualSolution
+    """
+    if X.ndim != 3 or y.shape != X.shape[:2]:
+        raise ValueError(
+            f"expected X [B, n, d] and y [B, n], got {tuple(X.shape)}, {tuple(y.shape)}"
+        )
+    X = X.to(torch.float64)
+    B, n, d = X.shape
+    yn = y.detach().to(torch.float64).cpu().numpy()
+    if max_iter is None:
+        max_iter = max(10_000_000, 100 * n)
+    kw = dict(name=kernel, gamma=gamma, degree=degree, coef0=coef0)
+    if method == "auto":
+        usable = kernel == "poly" and int(degree) == degree and degree >= 1
+        usable = usable and gamma > 0 and coef0 >= 0
+        usable = usable and _poly_rank(d, int(degree)) <= min(n, _MAX_IPM_RANK)
+        method = "ipm" if usable else "smo"
+    if method not in ("smo", "ipm"):
+        raise ValueError(f"unknown method {method!r}")
+    if method == "ipm" and (kernel != "poly" or gamma <= 0 or coef0 < 0 or degree < 1):
+        raise ValueError("method='ipm' needs a polynomial kernel with gamma > 0, coef0 >= 0")
+
+    with torch.no_grad():
+        if B * n * n * 8 <= memory_budget:
+            K = _kernel(X=X, Y=X, **kw).cpu().numpy()
+            rows = _PrecomputedRows(K)
+            Kd = np.diagonal(K, axis1=1, axis2=2).copy()
+        else:
+            cache_rows = memory_budget // max(8 * n, 1)
+            rows = _OnDemandRows(X, kw, np.full(B, n), cache_rows)
+            Kd = (
+                np.ones((B, n))
+                if kernel == "rbf"
+                else ((gamma * (X * X).sum(-1) + coef0) ** degree).cpu().numpy()
+            )
+        alpha0 = None
+        steps = np.zeros(B, dtype=np.int64)
+        if method == "ipm":
+            V = poly_feature_map(X, gamma, coef0, int(degree)).cpu().numpy() * yn[:, :, None]
+            a, z, w, steps = _ipm(V, yn, C)
+            alpha0 = _snap(a, z, w, yn, C)
+
+    alpha, vy, n_iter, converged, gap = _smo(
+        rows, Kd, yn, C, tol, max_iter, alpha=alpha0, shrinking=shrinking
+    )
+    if not converged.all():
+        warnings.warn(
+            f"SMO reached max_iter={max_iter} before the gap fell to tol={tol} "
+            f"(problems {np.flatnonzero(~converged).tolist()}, gaps {gap[~converged]})",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    valid = yn != 0
+    G = -yn * vy
+    objective = 0.5 * (alpha * (G - 1.0) * valid).sum(1)
+    return DualSolution(
+        alpha=alpha,
+        rho=_rho(yn, alpha, vy, C),
+        objective=objective,
+        gap=gap,
+        n_iter=n_iter + steps,
+        converged=converged,
+        method=method,
+    )
