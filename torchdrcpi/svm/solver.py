@@ -48,6 +48,7 @@ __all__ = ["ConvergenceWarning", "DualSolution", "poly_feature_map", "solve_dual
 
 _TAU = 1e-12  # libsvm's floor for the curvature of a pair
 _MAX_IPM_RANK = 400
+_FINISH_GAP = 0.1  # SMO gap at which the active-set finish takes over
 DEFAULT_MEMORY_BUDGET = 1 << 30  # bytes for a precomputed float64 kernel matrix
 
 
@@ -86,26 +87,99 @@ class DualSolution:
 
 
 # ----------------------------------------------------------------------------- kernel access
+# Dense linear algebra goes through torch (zero-copy views): it obeys
+# torch.set_num_threads, whereas NumPy's OpenBLAS spins its own threads, which made
+# an 800×800 matvec 50× slower on a loaded 2-core machine.
 
 
-class _PrecomputedRows:
-    """Kernel rows from a precomputed ``[B, n, n]`` matrix."""
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return torch.matmul(
+        torch.from_numpy(np.ascontiguousarray(a)), torch.from_numpy(np.ascontiguousarray(b))
+    ).numpy()
 
-    def __init__(self, K: np.ndarray):
-        self.K = K
 
-    def rows(self, prob: np.ndarray, idx: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        return self.K[prob[:, None], idx[:, None], cols]
+def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched matrix-vector product ``[B, n, r] × [B, r] → [B, n]``."""
+    return _mm(A, x[..., None])[..., 0]
+
+
+def _solve(S: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched SPD solve ``S t = x`` (``S ⪰ I`` here, so Cholesky needs no jitter)."""
+    L = torch.linalg.cholesky(torch.from_numpy(S))
+    return torch.cholesky_solve(torch.from_numpy(x)[..., None], L)[..., 0].numpy()
+
+
+def _gram(X: np.ndarray, kw: dict) -> np.ndarray:
+    """Batched Gram matrices ``[B, n, n]`` in NumPy, in place.
+
+    NumPy here, not torch: on one CPU thread ``np.exp`` is ~8× faster than
+    ``torch.exp``, and in-place passes avoid allocating ``B n²`` temporaries.
+    """
+    K = _mm(X, X.transpose(0, 2, 1))
+    if kw["name"] == "rbf":
+        xx = (X * X).sum(-1)
+        K *= -2.0
+        K += xx[:, :, None]
+        K += xx[:, None, :]
+        np.maximum(K, 0.0, out=K)
+        K *= -kw["gamma"]
+        np.exp(K, out=K)
+    else:
+        K *= kw["gamma"]
+        K += kw["coef0"]
+        p = int(kw["degree"])
+        if p != kw["degree"]:
+            np.power(K, kw["degree"], out=K)
+        elif p > 1:  # square-and-multiply: far cheaper than np.power
+            base, K = K, None
+            while p:
+                if p & 1:
+                    K = base.copy() if K is None else np.multiply(K, base, out=K)
+                p >>= 1
+                if p:
+                    np.multiply(base, base, out=base)
+    return K
+
+
+class _DenseRows:
+    """Kernel rows from a ``[B, n, n]`` Gram matrix, computed on first use.
+
+    ``lowrank`` (``[B, n, r]`` features with ``K = Φ Φᵀ``) serves matrix-vector
+    products without forming ``K``: after the IPM, SMO often needs no row at all.
+    """
+
+    def __init__(self, X: Tensor, kw: dict, lowrank: np.ndarray | None = None):
+        self.X, self.kw, self.lowrank = X, kw, lowrank
+        self.K: np.ndarray | None = None
+
+    def gram(self) -> np.ndarray:
+        if self.K is None:
+            if self.X.device.type == "cpu":
+                self.K = _gram(self.X.numpy(), self.kw)
+            else:
+                self.K = _kernel(X=self.X, Y=self.X, **self.kw).cpu().numpy()
+        return self.K
+
+    def rows(self, prob: np.ndarray, idx: np.ndarray, cols: np.ndarray | None) -> np.ndarray:
+        K = self.gram()
+        B, n, _ = K.shape
+        flat = (prob * n + idx) * n
+        if cols is None:
+            return K.reshape(B * n, n)[prob * n + idx]
+        return np.take(K, flat[:, None] + cols)
 
     def matvec(self, b: int, v: np.ndarray) -> np.ndarray:
-        return self.K[b] @ v
+        if self.K is None and self.lowrank is not None:
+            F = self.lowrank[b]
+            return _mm(F, _mm(F.T, v))
+        return _mm(self.gram()[b], v)
 
 
 class _OnDemandRows:
     """Kernel rows computed on demand (in torch, on the data's device), LRU-cached."""
 
-    def __init__(self, X: Tensor, kw: dict, n: np.ndarray, cache_rows: int):
-        self.X, self.kw, self.n = X, kw, n
+    def __init__(self, X: Tensor, kw: dict, cache_rows: int):
+        self.X, self.kw = X, kw
         self.cache: dict[tuple[int, int], np.ndarray] = {}
         self.cache_rows = max(cache_rows, 16)
 
@@ -120,8 +194,11 @@ class _OnDemandRows:
         self.cache[key] = row  # re-insert: most recently used last
         return row
 
-    def rows(self, prob: np.ndarray, idx: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        return np.stack([self._row(int(b), int(i))[c] for b, i, c in zip(prob, idx, cols)])
+    def rows(self, prob: np.ndarray, idx: np.ndarray, cols: np.ndarray | None) -> np.ndarray:
+        full = [self._row(int(b), int(i)) for b, i in zip(prob, idx, strict=True)]
+        if cols is None:
+            return np.stack(full)
+        return np.stack([row[c] for row, c in zip(full, cols, strict=True)])
 
     def matvec(self, b: int, v: np.ndarray) -> np.ndarray:
         Xb = self.X[b]
@@ -191,11 +268,17 @@ def _smo(
     max_iter: int,
     alpha: np.ndarray | None = None,
     shrinking: bool = True,
+    shrink_every: int = 200,
 ):
     """Batched SMO (WSS2 + shrinking). Returns ``alpha, vy, n_iter, converged, gap``.
 
     ``vy = −y ⊙ ∇`` is kept instead of the gradient ∇ = Qα − 1: the selection works on
     it directly and its update ``vy −= y_i Δα_i K_i + y_j Δα_j K_j`` needs no signs.
+    Working-set membership is kept as additive penalties (0 / ∓inf) updated at the two
+    changed indices, so selection is ``argmax(vy + pen)`` without boolean masking.
+    Shrinking follows libsvm (``be_shrunk``, unshrink once at ``10 tol``, full check at
+    the end) but runs every ``shrink_every`` iterations rather than ``min(n, 1000)``:
+    dispatch cost per call grows with the active size, so shrinking early pays.
     """
     B, n = y.shape
     valid = y != 0
@@ -214,7 +297,7 @@ def _smo(
     converged = done.copy()
     unshrunk = np.zeros(B, dtype=bool) | (not shrinking)
     gap = np.full(B, -np.inf)
-    shrink_every = max(1, int(min(int(nvalid.max(initial=1)), 1000)))
+    inf = np.inf
 
     def reconstruct(b):
         vy[b] = np.where(valid[b], y[b] - rows.matvec(b, y[b] * alpha[b]), 0.0)
@@ -226,63 +309,95 @@ def _smo(
         r = np.arange(nb)
         counts = active[prob].sum(1)
         m = int(counts.max())
-        act = np.zeros((nb, m), dtype=np.int64)
-        pad = np.arange(m)[None, :] >= counts[:, None]
-        for k, b in enumerate(prob):
-            act[k, : counts[k]] = np.flatnonzero(active[b])
+        if m == n:  # no shrinking yet: whole rows, no column gather
+            act = np.broadcast_to(np.arange(n), (nb, n))
+            pad = ~valid[prob]
+            cols = None
+        else:
+            act = np.zeros((nb, m), dtype=np.int64)
+            for k, b in enumerate(prob):
+                act[k, : counts[k]] = np.flatnonzero(active[b])
+            pad = np.arange(m)[None, :] >= counts[:, None]
+            cols = act
         pidx = prob[:, None]
         ay = np.where(pad, 0.0, y[pidx, act])
         aa = np.where(pad, 0.0, alpha[pidx, act])
         avy = vy[pidx, act]
         aKd = Kd[pidx, act]
-        up_pen = np.where(_in_up(ay, aa, C), 0.0, -np.inf)
-        low_pen = np.where(_in_low(ay, aa, C), 0.0, np.inf)
-        unshr = unshrunk[prob]
-        budget = max_iter - n_iter[prob]
+        up_pen = np.where(_in_up(ay, aa, C), 0.0, -inf)
+        low_pen = np.where(_in_low(ay, aa, C), 0.0, inf)
+        thr = np.where(unshrunk[prob], tol, 10 * tol).tolist()
+        limit = min(shrink_every, int((max_iter - n_iter[prob]).min()))
+        unit_diag = bool((aKd[~pad] == 1.0).all())  # RBF: quad = 2 (1 − K_it)
         steps = 0
-        limit = min(shrink_every, int(budget.min()))
+        ks = range(nb)
         while True:
+            # Scalars travel as Python floats (.item): a NumPy fancy-index gather
+            # costs ~3 µs, an .item ~0.1 µs, and the loop is dispatch-bound.
             su = avy + up_pen
             i = su.argmax(1)
-            Gmax = su[r, i]
             sl = avy + low_pen
-            Gmin = sl.min(1)
-            g = Gmax - Gmin
-            if steps >= limit or (g <= tol).any() or ((~unshr) & (g <= 10 * tol)).any():
+            il, ml = i.tolist(), sl.argmin(1).tolist()
+            Gmax = [su.item(k, il[k]) for k in ks]
+            g = [Gmax[k] - sl.item(k, ml[k]) for k in ks]
+            if steps >= limit or any(g[k] <= thr[k] for k in ks):
                 break
-            Ki = rows.rows(prob, act[r, i], act)
-            Kdi = aKd[r, i]
-            bb = np.maximum(Gmax[:, None] - sl, 0.0)
-            quad = (Kdi[:, None] + aKd) - 2.0 * Ki
-            np.maximum(quad, _TAU, out=quad)
-            j = (bb * bb / quad).argmax(1)
-            Kj = rows.rows(prob, act[r, j], act)
-            yi, yj = ay[r, i], ay[r, j]
-            ai, aj = aa[r, i], aa[r, j]
-            Gi, Gj = -yi * avy[r, i], -yj * avy[r, j]
-            qij = quad[r, j]
-            new_i = np.empty(nb)
-            new_j = np.empty(nb)
-            for k, args in enumerate(
-                zip(yi.tolist(), yj.tolist(), ai.tolist(), aj.tolist(), Gi.tolist(), Gj.tolist())
-            ):
-                new_i[k], new_j[k] = _pair_update(*args, float(qij[k]), C)
-            ci = yi * (new_i - ai)
-            cj = yj * (new_j - aj)
-            avy -= Ki * ci[:, None] + Kj * cj[:, None]
-            aa[r, i] = new_i
-            aa[r, j] = new_j
-            for idx, yv, av in ((i, yi, new_i), (j, yj, new_j)):
-                up_pen[r, idx] = np.where(_in_up(yv, av, C), 0.0, -np.inf)
-                low_pen[r, idx] = np.where(_in_low(yv, av, C), 0.0, np.inf)
+            Ki = rows.rows(prob, act[r, i], cols)
+            bb = np.array(Gmax)[:, None] - sl
+            np.maximum(bb, 0.0, out=bb)
+            bb *= bb
+            if unit_diag:
+                quad = 1.0 - Ki  # half the curvature: same argmax
+                np.maximum(quad, 0.5 * _TAU, out=quad)
+            else:
+                quad = aKd - 2.0 * Ki
+                quad += aKd[r, i][:, None]
+                np.maximum(quad, _TAU, out=quad)
+            bb /= quad
+            jl = bb.argmax(1).tolist()
+            Kj = rows.rows(prob, act[r, jl], cols)
+            ci = [0.0] * nb
+            cj = [0.0] * nb
+            for k in ks:
+                ik, jk = il[k], jl[k]
+                yi, yj = ay.item(k, ik), ay.item(k, jk)
+                ai, aj = aa.item(k, ik), aa.item(k, jk)
+                q = quad.item(k, jk)
+                ni, nj = _pair_update(
+                    yi,
+                    yj,
+                    ai,
+                    aj,
+                    -yi * avy.item(k, ik),
+                    -yj * avy.item(k, jk),
+                    2.0 * q if unit_diag else q,
+                    C,
+                )
+                ci[k] = yi * (ni - ai)
+                cj[k] = yj * (nj - aj)
+                aa[k, ik] = ni
+                aa[k, jk] = nj
+                for t, yt, at in ((ik, yi, ni), (jk, yj, nj)):
+                    up_pen[k, t] = 0.0 if (at < C if yt > 0 else at > 0) else -inf
+                    low_pen[k, t] = 0.0 if (at > 0 if yt > 0 else at < C) else inf
+            if nb == 1:
+                Ki *= ci[0]
+                Kj *= cj[0]
+            else:
+                Ki *= np.array(ci)[:, None]
+                Kj *= np.array(cj)[:, None]
+            avy -= Ki
+            avy -= Kj
             steps += 1
+        Gmax = np.array(Gmax)
+        Gmin = Gmax - np.array(g)
 
         # Write the working state back, then handle each problem's event.
         n_iter[prob] += steps
         for k, b in enumerate(prob):
-            c = act[k, : counts[k]]
-            alpha[b, c] = aa[k, : counts[k]]
-            vy[b, c] = avy[k, : counts[k]]
+            c = act[k, : counts[k]] if cols is not None else slice(None)
+            alpha[b, c] = aa[k, : counts[k]] if cols is not None else np.where(pad[k], 0, aa[k])
+            vy[b, c] = avy[k, : counts[k]] if cols is not None else avy[k]
         for k, b in enumerate(prob):
             gap[b] = g[k]
             full = counts[k] == nvalid[b]
@@ -315,6 +430,97 @@ def _smo(
             lo = vy[b][low].min(initial=np.inf)
             gap[b] = hi - lo
     return alpha, vy, n_iter, converged, gap
+
+
+def _active_set(
+    rows,
+    b: int,
+    y: np.ndarray,
+    alpha: np.ndarray,
+    vy: np.ndarray,
+    C: float,
+    tol: float,
+    max_steps: int = 200,
+) -> int:
+    """Primal active-set finish of one problem, in place on ``alpha`` and ``vy``.
+
+    SMO identifies which variables sit at the bounds long before it converges (on
+    the benchmark problems the support-vector sets at gap 0.1 are final up to a few
+    variables, yet 70 % of the iterations come after). Here the free variables move
+    together: each step solves the equality-constrained Newton system on the free set
+    ``F`` (Schur complement of the ``yᵀα = 0`` row, Cholesky of ``Q_FF``), takes the
+    longest feasible step along it (a blocking variable joins its bound), and after a
+    full step frees the bound variables whose multipliers have the wrong sign.
+    Steps cost ``O(|F|³ + n |F|)`` and |F| is small (the free support vectors).
+    Every step is a descent step; SMO polishes afterwards, so stopping early is safe.
+    Returns the number of steps.
+    """
+    valid = np.flatnonzero(y != 0)
+    yv = y[valid]
+    a = alpha[valid]
+    vyv = vy[valid]
+    F = np.flatnonzero((a > 0) & (a < C))
+    steps = 0
+    if len(F) == 0:
+        return 0
+    eye_scale = 1e-12
+    prob = np.full(len(valid), b)
+    while steps < max_steps:
+        steps += 1
+        Kall = rows.rows(prob[: len(F)], valid[F], None)[:, valid]  # [|F|, nv]
+        yF = yv[F]
+        QFF = Kall[:, F] * yF[:, None] * yF[None, :]
+        GF = -yF * vyv[F]
+        M = torch.from_numpy(QFF)
+        rhs = torch.from_numpy(np.stack([-GF, yF], 1))
+        for ridge in (eye_scale, 1e-9, 1e-6):
+            L, info = torch.linalg.cholesky_ex(M + ridge * torch.eye(len(F), dtype=M.dtype))
+            if int(info) == 0:
+                break
+        else:
+            break
+        uv = torch.cholesky_solve(rhs, L).numpy()
+        u, v = uv[:, 0], uv[:, 1]
+        yv_ = float(yF @ v)
+        lam = float(yF @ u) / yv_ if yv_ != 0 else 0.0
+        pF = u - v * lam
+        aF = a[F]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(pF > 0, (C - aF) / pF, np.where(pF < 0, -aF / pF, np.inf))
+        k = int(ratio.argmin()) if len(ratio) else 0
+        t = min(1.0, float(ratio[k])) if len(ratio) else 1.0
+        # Descent check (rounding on a near-singular Q_FF can spoil the direction).
+        dq = float(pF @ (QFF @ pF))
+        if t * float(GF @ pF) + 0.5 * t * t * dq > 0:
+            break
+        newF = aF + t * pF
+        hit = ratio <= t if t < 1.0 else np.zeros(len(F), dtype=bool)
+        newF[hit] = np.where(pF[hit] > 0, C, 0.0)  # blocking variables land exactly
+        newF = np.clip(newF, 0.0, C)
+        step = newF - aF
+        a[F] = newF
+        vyv -= Kall.T @ (yF * step)
+        if t < 1.0:
+            # Only the blocking variables leave F: a just-freed variable still at its
+            # bound stays, or it would be dropped before it could move.
+            F = F[~hit]
+            if len(F) == 0:
+                break
+            continue
+        # Full Newton step: multipliers of the bound variables, λ = common vy on F.
+        lam_vy = float(np.mean(vyv[F]))
+        mu = yv * (lam_vy - vyv)  # ≥ 0 needed at α = 0, ≤ 0 at α = C
+        fixed = np.ones(len(a), dtype=bool)
+        fixed[F] = False
+        viol = np.where(fixed & (a <= 0), -mu, np.where(fixed & (a >= C), mu, -np.inf))
+        cand = np.flatnonzero(viol > 0.25 * tol)
+        if len(cand) == 0:
+            break
+        top = cand[np.argsort(-viol[cand])[:16]]
+        F = np.union1d(F, top)
+    alpha[valid] = a
+    vy[valid] = vyv
+    return steps
 
 
 def _rho(y: np.ndarray, alpha: np.ndarray, vy: np.ndarray, C: float) -> np.ndarray:
@@ -368,6 +574,7 @@ def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
     ``α ≥ 0`` and ``α ≤ C`` (used to snap α to the bounds).
     """
     B, n, rank = V.shape
+    Vt = V.transpose(0, 2, 1)
     valid = y != 0
     e = valid.astype(float)
     nv = np.maximum(valid.sum(1), 1)
@@ -387,7 +594,7 @@ def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
 
     for _ in range(max_steps):
         s = C - a
-        Qa = np.einsum("bnr,br->bn", V, np.einsum("bnr,bn->br", V, a))
+        Qa = _bmv(V, _bmv(Vt, a))
         rd = (Qa - e + y * bias[:, None] - z + w) * valid
         rp = (y * a).sum(1)
         mu = ((a * z + s * w) * valid).sum(1) / (2 * nv)
@@ -401,11 +608,11 @@ def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
             break
         Dinv = 1.0 / (z / a + w / s)
         VD = V * Dinv[:, :, None]
-        S = eye + np.einsum("bnr,bnq->brq", V, VD)
+        S = eye + _mm(Vt, VD)
 
         def minv(x, VD=VD, S=S, Dinv=Dinv):
-            t = np.linalg.solve(S, np.einsum("bnr,bn->br", VD, x)[..., None])[..., 0]
-            return Dinv * x - np.einsum("bnr,br->bn", VD, t)
+            t = _solve(S, _bmv(VD.transpose(0, 2, 1), x))
+            return Dinv * x - _bmv(VD, t)
 
         v = minv(y)
         yv = np.where(valid.any(1), (y * v).sum(1), 1.0)
@@ -499,6 +706,7 @@ def solve_dual(
     method: str = "auto",
     memory_budget: int = DEFAULT_MEMORY_BUDGET,
     shrinking: bool = True,
+    finish: bool = True,
 ) -> DualSolution:
     """Solve a batch of C-SVM duals.
 
@@ -523,6 +731,9 @@ def solve_dual(
         computed on demand.
     shrinking : bool
         libsvm's shrinking heuristic for SMO.
+    finish : bool
+        For ``"smo"``: stop SMO at gap ``0.1``, run the active-set finish
+        (:func:`_active_set`), then SMO again to ``tol``.
 
     Returns
     -------
@@ -549,28 +760,35 @@ def solve_dual(
         raise ValueError("method='ipm' needs a polynomial kernel with gamma > 0, coef0 >= 0")
 
     with torch.no_grad():
-        if B * n * n * 8 <= memory_budget:
-            K = _kernel(X=X, Y=X, **kw).cpu().numpy()
-            rows = _PrecomputedRows(K)
-            Kd = np.diagonal(K, axis1=1, axis2=2).copy()
-        else:
-            cache_rows = memory_budget // max(8 * n, 1)
-            rows = _OnDemandRows(X, kw, np.full(B, n), cache_rows)
-            Kd = (
-                np.ones((B, n))
-                if kernel == "rbf"
-                else ((gamma * (X * X).sum(-1) + coef0) ** degree).cpu().numpy()
-            )
-        alpha0 = None
         steps = np.zeros(B, dtype=np.int64)
+        alpha0 = lowrank = None
         if method == "ipm":
-            V = poly_feature_map(X, gamma, coef0, int(degree)).cpu().numpy() * yn[:, :, None]
-            a, z, w, steps = _ipm(V, yn, C)
+            F = poly_feature_map(X, gamma, coef0, int(degree)).cpu().numpy()
+            F *= (yn != 0)[:, :, None]
+            a, z, w, steps = _ipm(F * yn[:, :, None], yn, C)
             alpha0 = _snap(a, z, w, yn, C)
+            lowrank = F
+        if B * n * n * 8 <= memory_budget:
+            rows = _DenseRows(X, kw, lowrank)
+        else:
+            rows = _OnDemandRows(X, kw, memory_budget // max(8 * n, 1))
+        if kernel == "rbf":
+            Kd = np.ones((B, n))
+        else:
+            Kd = ((gamma * (X * X).sum(-1) + coef0) ** degree).cpu().numpy()
 
-    alpha, vy, n_iter, converged, gap = _smo(
+    n_iter = np.zeros(B, dtype=np.int64)
+    if method == "smo" and finish and tol < _FINISH_GAP:
+        # SMO until the bound sets settle, then the active-set finish (see _active_set).
+        alpha0, vy0, n_iter, _, _ = _smo(
+            rows, Kd, yn, C, _FINISH_GAP, max_iter, shrinking=shrinking
+        )
+        for b in range(B):
+            steps[b] += _active_set(rows, b, yn[b], alpha0[b], vy0[b], C, tol)
+    alpha, vy, n_iter2, converged, gap = _smo(
         rows, Kd, yn, C, tol, max_iter, alpha=alpha0, shrinking=shrinking
     )
+    n_iter = n_iter + n_iter2
     if not converged.all():
         warnings.warn(
             f"SMO reached max_iter={max_iter} before the gap fell to tol={tol} "
