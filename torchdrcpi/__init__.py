@@ -1,7 +1,25 @@
-"""torchdrcpi: classification-based rollout policy iteration with directed exploration."""
+"""torchdrcpi: classification-based rollout policy iteration with directed exploration.
+
+>>> import torchdrcpi
+>>> result = torchdrcpi.fit(domain="mountain_car")  # doctest: +SKIP
+>>> print(result.summary())  # doctest: +SKIP
+"""
 
 from torchdrcpi import domains
+from torchdrcpi.api import FitResult, fit
+from torchdrcpi.evaluation import Evaluation, evaluate
+from torchdrcpi.policies import RandomGridPolicy, SVMPolicy, load_policy
 
 __version__ = "0.1.0"
 
-__all__ = ["domains", "__version__"]
+__all__ = [
+    "Evaluation",
+    "FitResult",
+    "RandomGridPolicy",
+    "SVMPolicy",
+    "__version__",
+    "domains",
+    "evaluate",
+    "fit",
+    "load_policy",
+]

@@ -1,0 +1,134 @@
+import pytest
+import torch
+
+import torchdrcpi
+from tests.walk import Walk
+from torchdrcpi.algorithms import Config, policy_iteration, score
+from torchdrcpi.api import resolve_config
+from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.policies import SVMPolicy
+
+# Small but real settings: a few seconds per run on 2 cores.
+FAST = {"K": 8, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 20, "max_iterations": 3}
+
+
+def test_paper_defaults_and_overrides():
+    c = resolve_config("acrobot", "drcpi", "poly", {})
+    assert (c.attempts, c.n_rollouts, c.horizon, c.epsilon, c.C) == (4, 50, 100, 0.2, 10.0)
+    assert (c.n_uniform, c.n_directed, c.degree, c.coef0) == (800, 100, 4, 1.0)
+    c = resolve_config("pendulum", "rcpi", "poly", {"K": 7, "horizon": 20})
+    assert (c.n_uniform, c.n_directed, c.degree, c.n_rollouts, c.horizon) == (200, 50, 2, 7, 20)
+    assert c.dominance == "relative" and c.acceptance == "return"
+
+
+@pytest.mark.parametrize(
+    "params, match",
+    [
+        ({"K": 0}, "n_rollouts"),
+        ({"epsilon": -0.1}, "epsilon"),
+        ({"M": 0}, "n_directed"),
+        ({"C": 0.0}, "C must be > 0"),
+        ({"dominance": "vote"}, "unknown dominance"),
+        ({"wibble": 1}, "unknown parameter 'wibble'"),
+        ({"K": 5, "n_rollouts": 5}, "given twice"),
+        ({"attempts": 2.5}, "attempts"),
+    ],
+)
+def test_invalid_parameters_are_rejected(params, match):
+    with pytest.raises(ValueError, match=match):
+        torchdrcpi.fit("pendulum", progress=False, **params)
+
+
+def test_unknown_names_are_rejected():
+    with pytest.raises(ValueError, match="unknown domain"):
+        torchdrcpi.fit("cartpole", progress=False)
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        torchdrcpi.fit("pendulum", algorithm="dqn", progress=False)
+    with pytest.raises(ValueError, match="unknown kernel"):
+        torchdrcpi.fit("pendulum", kernel="linear", progress=False)
+    with pytest.raises(ValueError, match="seed"):
+        torchdrcpi.fit("pendulum", seed=-1, progress=False)
+
+
+def test_success_first_score_orders_by_success_then_steps():
+    def ev(ret, succ, steps):
+        return Evaluation(ret, 0.0, succ, steps, 10, 0)
+
+    goal = [ev(-50.0, 0.5, 900), ev(-50.0, 0.6, 2000), ev(-50.0, 0.6, 700)]
+    ranked = sorted(goal, key=lambda e: score(e, "success", True))
+    assert [e.mean_steps for e in ranked] == [900, 2000, 700]
+    assert score(ev(1.0, 0.1, 5), "return", True) > score(ev(0.5, 1.0, 5), "return", True)
+
+
+def test_user_defined_domain_learns_to_walk_right():
+    walk = Walk(noise_std=0.05)
+    result = torchdrcpi.fit(
+        walk, algorithm="rcpi", seed=0, progress=False, H=20, evaluation_steps=50, **FAST
+    )
+    assert isinstance(result.policy, SVMPolicy)
+    assert result.evaluation.success_rate == 1.0
+    states = torch.linspace(-0.9, 0.9, 19, dtype=torch.float64)[:, None]
+    assert (result.policy(states) == 1).all()
+
+
+def test_records_and_totals_are_consistent():
+    walk = Walk(noise_std=0.05)
+    seen = []
+    result = torchdrcpi.fit(
+        walk, seed=1, progress=seen.append, H=20, evaluation_steps=50, max_iterations=2, K=4
+    )
+    assert seen == result.history
+    assert result.attempts == len(result.history)
+    assert result.rollouts == sum(r.rollouts for r in result.history)
+    for r in result.history:
+        n_probes = r.probe_states.shape[0]
+        assert r.rollouts == n_probes * walk.n_actions * 4
+        assert r.simulation_steps <= r.rollouts * 20
+    accepted = [r for r in result.history if r.accepted]
+    assert len(accepted) == result.iterations
+    assert result.history[0].probe_kind == "uniform"
+    assert "rollouts" in result.summary()
+
+
+@pytest.mark.slow
+def test_pendulum_drcpi_learns_to_balance_and_is_reproducible():
+    kwargs = {"seed": 0, "progress": False, "evaluation_steps": 1000, **FAST}
+    a = torchdrcpi.fit("pendulum", **kwargs)
+    assert a.evaluation.success_rate >= 0.9
+    b = torchdrcpi.fit("pendulum", **kwargs)
+    assert (a.rollouts, a.simulation_steps, a.iterations) == (
+        b.rollouts,
+        b.simulation_steps,
+        b.iterations,
+    )
+    assert a.evaluation == b.evaluation
+    for ra, rb in zip(a.history, b.history, strict=True):
+        assert torch.equal(ra.probe_states, rb.probe_states)
+
+
+@pytest.mark.slow
+def test_mountain_car_drcpi_learns_to_exit_with_directed_probes():
+    result = torchdrcpi.fit("mountain_car", seed=0, progress=False, **{**FAST, "K": 20})
+    assert result.evaluation.success_rate >= 0.9
+    kinds = {r.probe_kind for r in result.history}
+    assert "directed" in kinds
+    directed = [r for r in result.history if r.probe_kind == "directed"]
+    assert all(r.probe_states.shape[0] == 20 for r in directed)
+    assert all(r.boundary is not None and len(r.boundary) > 0 for r in directed)
+
+
+def test_policy_iteration_on_config_directly():
+    walk = Walk(noise_std=0.05)
+    cfg = Config(
+        algorithm="rcpi",
+        n_rollouts=4,
+        horizon=20,
+        n_uniform=30,
+        attempts=1,
+        evaluation_episodes=5,
+        evaluation_steps=40,
+        max_iterations=1,
+    )
+    with pytest.warns(UserWarning, match="max_iterations"):
+        out = policy_iteration(walk, cfg, seed=0)
+    assert out.stopped_by == "max_iterations" and out.iterations == 1

@@ -1,0 +1,224 @@
+"""The user-facing entry point: :func:`fit` and :class:`FitResult`."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from torchdrcpi import domains
+from torchdrcpi.algorithms import AttemptRecord, Config, config_fields, policy_iteration
+from torchdrcpi.domains import Domain
+from torchdrcpi.evaluation import Evaluation, evaluate
+
+# Paper defaults that differ per domain (SPEC §5), plus documented deviations: on the
+# acrobot the paper's relative dominance gives (almost) no data and its return-based
+# acceptance cannot tell policies apart (every return is ≈ −50), so the statistical rule
+# and success-first acceptance are the defaults there (see the docs for measurements).
+DOMAIN_DEFAULTS: dict[str, dict[str, Any]] = {
+    "pendulum": {"degree": 2},
+    "mountain_car": {"degree": 4},
+    "acrobot": {
+        "degree": 4,
+        "n_uniform": 800,
+        "n_directed": 100,
+        "dominance": "statistical",
+        "acceptance": "success",
+    },
+}
+
+# The paper's letters, accepted as aliases of the descriptive names.
+PAPER_ALIASES = {
+    "L": "attempts",
+    "K": "n_rollouts",
+    "H": "horizon",
+    "U": "n_uniform",
+    "M": "n_directed",
+    "beta": "kernel_gamma",
+    "r": "coef0",
+    "d": "degree",
+}
+
+_FINAL_EVALUATION_SEED_OFFSET = 7919  # a stream disjoint from the one used for acceptance
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit` learned and what it cost.
+
+    Attributes
+    ----------
+    policy : callable
+        The final policy (an :class:`~torchdrcpi.policies.SVMPolicy`, or π0 if no attempt
+        ever improved on it).
+    domain : Domain
+    config : Config
+    seed : int
+    history : list of AttemptRecord
+        One record per improvement attempt.
+    iterations : int
+        Accepted policy improvements.
+    attempts, rollouts, simulation_steps : int
+        Totals over the run; ``simulation_steps`` counts rollout transitions only.
+    evaluation_steps : int
+        Transitions spent evaluating candidates (and π0) during the run.
+    wall_time_s : float
+        Wall time of the learning run (the final evaluation excluded).
+    evaluation : Evaluation
+        The final policy on fresh episodes from D (another seed than the acceptance runs).
+    initial_evaluation : Evaluation
+        π0 under the acceptance evaluation.
+    stopped_by : str
+        ``"no improvement"`` (the algorithm's own stop) or ``"max_iterations"``.
+    """
+
+    policy: Callable[[Tensor], Tensor]
+    domain: Domain
+    config: Config
+    seed: int
+    history: list[AttemptRecord]
+    iterations: int
+    attempts: int
+    rollouts: int
+    simulation_steps: int
+    evaluation_steps: int
+    wall_time_s: float
+    evaluation: Evaluation
+    initial_evaluation: Evaluation
+    stopped_by: str
+
+    def summary(self) -> str:
+        """A few readable lines: what ran, what it cost, how good the policy is."""
+        c, e = self.config, self.evaluation
+        return "\n".join(
+            [
+                f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel} kernel, seed "
+                f"{self.seed}): stopped by {self.stopped_by}",
+                f"  iterations {self.iterations}, attempts {self.attempts}, "
+                f"rollouts {self.rollouts:,}, simulation steps {self.simulation_steps:,}",
+                f"  wall time {self.wall_time_s:.1f} s, evaluation steps {self.evaluation_steps:,}",
+                f"  final policy on {e.episodes} episodes: return {e.mean_return:.4f} "
+                f"(± {e.std_return:.4f}), success {100 * e.success_rate:.1f}%, "
+                f"mean steps {e.mean_steps:.1f}",
+            ]
+        )
+
+    def __repr__(self) -> str:
+        return f"FitResult(\n{self.summary()}\n)"
+
+
+def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) -> Config:
+    """Paper defaults for ``domain_name``, overridden by ``params`` (aliases allowed)."""
+    fields = set(config_fields()) - {"algorithm", "kernel"}
+    given: dict[str, Any] = {}
+    for key, value in params.items():
+        name = PAPER_ALIASES.get(key, key)
+        if name not in fields:
+            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES)))
+            raise ValueError(f"unknown parameter {key!r}; allowed: {allowed}")
+        if name in given:
+            raise ValueError(f"parameter {name!r} given twice (as {key!r} and its alias)")
+        given[name] = value
+    merged = {**DOMAIN_DEFAULTS.get(domain_name, {}), **given}
+    return Config(algorithm=algorithm, kernel=kernel, **merged)
+
+
+def fit(
+    domain: str | Domain = "mountain_car",
+    *,
+    algorithm: str = "drcpi",
+    kernel: str = "rbf",
+    seed: int = 0,
+    device: str | torch.device | None = None,
+    dtype: torch.dtype | None = None,
+    progress: bool | Callable[[AttemptRecord], None] = True,
+    **params: Any,
+) -> FitResult:
+    """Learn a policy with DRCPI (default) or RCPI, with the paper's parameters.
+
+    Parameters
+    ----------
+    domain : str or Domain
+        A registered name (see :func:`torchdrcpi.domains.available`) or a domain object.
+    algorithm : {"drcpi", "rcpi"}
+    kernel : {"rbf", "poly"}
+    seed : int
+        Makes the run reproducible: π0, noise, probes and evaluation all derive from it.
+    device, dtype :
+        For a domain given by name (default CPU, float64). A domain object carries its own.
+    progress : bool or callable
+        Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
+        callable.
+    **params :
+        Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
+        ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
+        ``n_directed``, ``dominance``, ``acceptance``, ``max_iterations``, ...) or the paper's
+        letters ``L, K, H, U, M, beta, r, d``.
+
+    Returns
+    -------
+    FitResult
+
+    Examples
+    --------
+    >>> import torchdrcpi
+    >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
+    >>> print(result.summary())  # doctest: +SKIP
+    """
+    if isinstance(domain, str):
+        domain_obj = domains.make(domain, device=device, dtype=dtype)
+    elif isinstance(domain, Domain):
+        if device is not None or dtype is not None:
+            raise ValueError("device/dtype apply to a domain given by name; this one has its own")
+        domain_obj = domain
+    else:
+        raise TypeError(f"domain must be a name or a Domain, got {type(domain).__name__}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    config = resolve_config(domain_obj.name, algorithm, kernel, params)
+
+    t0 = time.perf_counter()
+    outcome = policy_iteration(domain_obj, config, seed=seed, progress=progress)
+    wall = time.perf_counter() - t0
+
+    final_gen = torch.Generator(device=domain_obj.device).manual_seed(
+        seed + _FINAL_EVALUATION_SEED_OFFSET
+    )
+    final = evaluate(
+        domain_obj,
+        outcome.policy,
+        config.evaluation_episodes,
+        config.evaluation_steps,
+        final_gen,
+    )
+    history = outcome.history
+    result = FitResult(
+        policy=outcome.policy,
+        domain=domain_obj,
+        config=config,
+        seed=seed,
+        history=history,
+        iterations=outcome.iterations,
+        attempts=len(history),
+        rollouts=sum(r.rollouts for r in history),
+        simulation_steps=sum(r.simulation_steps for r in history),
+        evaluation_steps=outcome.initial_evaluation.steps
+        + sum(r.evaluation_steps for r in history),
+        wall_time_s=wall,
+        evaluation=final,
+        initial_evaluation=outcome.initial_evaluation,
+        stopped_by=outcome.stopped_by,
+    )
+    if progress is True:
+        print(result.summary(), flush=True)
+    return result
+
+
+def config_dict(config: Config) -> dict[str, Any]:
+    """A JSON-able view of a :class:`Config`."""
+    return dataclasses.asdict(config)
