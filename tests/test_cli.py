@@ -1,0 +1,59 @@
+import shutil
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from torchdrcpi import load_policy
+from torchdrcpi.cli import main
+
+
+def test_console_script_help_lists_the_domains():
+    exe = shutil.which("torchdrcpi")
+    cmd = [exe, "--help"] if exe else [sys.executable, "-m", "torchdrcpi.cli", "--help"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    for name in ("pendulum", "mountain_car", "acrobot"):
+        assert name in out
+    assert "fit" in out
+
+
+def test_domains_command(capsys):
+    assert main(["domains"]) == 0
+    out = capsys.readouterr().out
+    for name in ("pendulum", "mountain_car", "acrobot"):
+        assert f"{name}: state (" in out
+    assert "noise_std" in out
+
+
+def test_fit_prints_summary_and_saves_a_loadable_policy(tmp_path, capsys):
+    path = tmp_path / "pendulum.pt"
+    argv = ["fit", "pendulum", "--algorithm", "rcpi", "--seed", "0", "--save", str(path)]
+    for item in ("K=8", "U=60", "L=2", "evaluation_episodes=10", "evaluation_steps=300"):
+        argv += ["--set", item]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "RCPI on pendulum" in captured.out
+    assert "iter 0 attempt 1" in captured.err  # progress lines
+    policy = load_policy(path)
+    s = policy.domain.sample_uniform(10, torch.Generator().manual_seed(0))
+    assert policy(s).shape == (10,)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["fit", "pendulum", "--set", "K=0"], "n_rollouts must be"),
+        (["fit", "pendulum", "--set", "K"], "NAME=VALUE"),
+        (["fit", "pendulum", "--set", "frobs=2"], "unknown parameter"),
+    ],
+)
+def test_fit_bad_parameters_exit_with_a_message(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unknown_domain_is_an_argparse_error(capsys):
+    with pytest.raises(SystemExit):
+        main(["fit", "cartpole"])
+    assert "invalid choice" in capsys.readouterr().err
