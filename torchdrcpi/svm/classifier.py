@@ -159,7 +159,7 @@ class _Params:
         device = Xs[0].device
         Xp = torch.zeros(B, n, d, dtype=torch.float64, device=device)
         yp = torch.zeros(B, n, dtype=torch.float64, device=device)
-        for b, (x, yy) in enumerate(zip(Xs, ys)):
+        for b, (x, yy) in enumerate(zip(Xs, ys, strict=True)):
             Xp[b, : x.shape[0]] = x
             yp[b, : x.shape[0]] = yy
         return solve_dual(
@@ -343,7 +343,7 @@ class OneVsRestSVC(_Params):
         self.n_features_in_ = d
         est = [KernelSVC(**self.get_params()) for _ in Xs]
         todo = []
-        for a, (x, yy) in enumerate(zip(Xs, ys)):
+        for a, (x, yy) in enumerate(zip(Xs, ys, strict=True)):
             if x.shape[0] == 0:
                 est[a]._set_constant(-1.0, d, device)
             elif (yy == yy[0]).all():
@@ -406,7 +406,8 @@ class OneVsRestSVC(_Params):
         """Plain tensors and JSON-able config; safe with ``torch.load(weights_only=True)``."""
         self._check_fitted()
         config = {k: getattr(self, k) for k in self._PARAM_NAMES}
-        config["dtype"] = str(self.intercept_.dtype).removeprefix("torch.")
+        config["dtype"] = None if self.dtype is None else str(self.dtype).removeprefix("torch.")
+        config["tensor_dtype"] = str(self.intercept_.dtype).removeprefix("torch.")
         config["n_features_in"] = int(self.n_features_in_)
         return {
             "config": config,
@@ -428,9 +429,11 @@ class OneVsRestSVC(_Params):
     def from_dict(cls, data: dict[str, Any], device: str | torch.device | None = None):
         """Restore a classifier saved by :meth:`to_dict` (on ``device``, default CPU)."""
         config = dict(data["config"])
-        dtype = getattr(torch, config.pop("dtype"))
+        param_dtype = config.pop("dtype")
+        dtype = getattr(torch, config.pop("tensor_dtype"))
         d = int(config.pop("n_features_in"))
-        self = cls(**config, device=device, dtype=dtype)
+        self = cls(**config, device=device)
+        self.dtype = None if param_dtype is None else getattr(torch, param_dtype)
         dev = torch.device(device) if device is not None else torch.device("cpu")
         est = []
         for e in data["estimators"]:

@@ -16,7 +16,7 @@ KERNELS = ("rbf", "poly")
 
 
 def squared_distances(X: Tensor, Y: Tensor) -> Tensor:
-    """Pairwise squared Euclidean distances ``‖x − y‖²``, ``[..., n, d] × [..., m, d] → [..., n, m]``.
+    """Pairwise squared Euclidean distances ``‖x − y‖²``, ``[..., n, m]``.
 
     Computed as ``‖x‖² + ‖y‖² − 2 x·y`` (one matmul instead of an ``[n, m, d]``
     intermediate) and clamped at 0, because rounding makes the expansion slightly

@@ -617,7 +617,7 @@ def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
         v = minv(y)
         yv = np.where(valid.any(1), (y * v).sum(1), 1.0)
 
-        def direction(comp_a, comp_s):
+        def direction(comp_a, comp_s, a=a, s=s, z=z, w=w, rd=rd, rp=rp, v=v, yv=yv, minv=minv):
             # comp_a, comp_s: targets minus current products for α·z and s·w
             rhs = -rd + comp_a / a - comp_s / s
             u = minv(rhs)
@@ -780,13 +780,21 @@ def solve_dual(
     n_iter = np.zeros(B, dtype=np.int64)
     if method == "smo" and finish and tol < _FINISH_GAP:
         # SMO until the bound sets settle, then the active-set finish (see _active_set).
-        alpha0, vy0, n_iter, _, _ = _smo(
+        alpha0, vy0, n_iter, conv1, _ = _smo(
             rows, Kd, yn, C, _FINISH_GAP, max_iter, shrinking=shrinking
         )
-        for b in range(B):
+        for b in np.flatnonzero(conv1):
             steps[b] += _active_set(rows, b, yn[b], alpha0[b], vy0[b], C, tol)
+    # max_iter bounds the SMO iterations of both phases together.
     alpha, vy, n_iter2, converged, gap = _smo(
-        rows, Kd, yn, C, tol, max_iter, alpha=alpha0, shrinking=shrinking
+        rows,
+        Kd,
+        yn,
+        C,
+        tol,
+        max(max_iter - int(n_iter.max()), 0),
+        alpha=alpha0,
+        shrinking=shrinking,
     )
     n_iter = n_iter + n_iter2
     if not converged.all():

@@ -1,0 +1,86 @@
+"""KernelSVC / OneVsRestSVC against libsvm (scikit-learn's SVC) on the same data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from torchdrcpi.svm import KernelSVC, OneVsRestSVC, kernel
+
+svm = pytest.importorskip("sklearn.svm")
+
+
+def smooth_problem(n: int, d: int, seed: int, noise: float = 0.3):
+    """Points uniform in [-1, 1]^d, labels = sign of a smooth function plus noise."""
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1, 1, (n, d))
+    w = np.random.default_rng(1000 + seed).normal(size=d)
+    f = np.sin(2 * X @ w + seed) + 0.5 * X[:, 0] ** 2 - 0.2
+    y = np.where(f + noise * rng.normal(size=n) > 0, 1.0, -1.0)
+    return X, y
+
+
+C = 10.0
+CASES = [
+    # kernel, degree, d, n
+    ("rbf", 3, 2, 300),
+    ("rbf", 3, 2, 2000),
+    ("rbf", 3, 4, 500),
+    ("rbf", 3, 4, 1500),
+    ("poly", 2, 2, 400),
+    ("poly", 2, 4, 800),
+    ("poly", 4, 2, 1500),
+    ("poly", 4, 4, 600),
+    ("poly", 4, 4, 2000),
+]
+
+
+def dual_objective(kern, degree, X, sv_idx, coef):
+    """½ cᵀKc − Σ|c| for dual coefficients c = yα (the libsvm objective)."""
+    S = torch.as_tensor(X[sv_idx])
+    c = torch.as_tensor(coef, dtype=torch.float64)
+    K = kernel(kern, S, S, gamma=1.0, degree=degree, coef0=1.0)
+    return float(0.5 * c @ K @ c - c.abs().sum())
+
+
+def reference(kern, degree, X, y):
+    return svm.SVC(C=C, kernel=kern, degree=degree, gamma=1.0, coef0=1.0, tol=1e-3).fit(X, y)
+
+
+@pytest.mark.parametrize(("kern", "degree", "d", "n"), CASES)
+def test_matches_libsvm(kern, degree, d, n):
+    X, y = smooth_problem(n, d, seed=n + d + degree)
+    ref = reference(kern, degree, X, y)
+    ours = KernelSVC(kernel=kern, C=C, gamma=1.0, degree=degree, coef0=1.0).fit(X, y)
+
+    obj_ref = dual_objective(kern, degree, X, ref.support_, ref.dual_coef_[0])
+    obj_ours = dual_objective(kern, degree, X, ours.support_.numpy(), ours.dual_coef_.numpy())
+    assert ours.objective_ == pytest.approx(obj_ours, rel=1e-8)
+    # Both solve to gap tol; ours may be (slightly) better, never worse beyond 1e-3.
+    assert obj_ours <= obj_ref + 1e-3 * abs(obj_ref)
+    assert abs(obj_ours - obj_ref) <= 1e-3 * abs(obj_ref)
+
+    X_new = np.random.default_rng(7).uniform(-1, 1, (4000, d))
+    f_ref = ref.decision_function(X_new)
+    f_ours = ours.decision_function(torch.as_tensor(X_new)).numpy()
+    assert np.mean(np.sign(f_ref) == np.sign(f_ours)) >= 0.99
+    # The bias is only determined to within the stopping gap (tol = 1e-3) on each side.
+    assert float(ours.intercept_) == pytest.approx(ref.intercept_[0], abs=1e-2)
+    np.testing.assert_array_equal(ours.predict(X_new).numpy(), np.where(f_ours > 0, 1, -1))
+
+
+@pytest.mark.parametrize("kern", ["rbf", "poly"])
+def test_one_vs_rest_matches_libsvm_per_action(kern):
+    d, n = 2, 600
+    data = [smooth_problem(n - 150 * a, d, seed=a) for a in range(3)]
+    ovr = OneVsRestSVC(kernel=kern, C=C, gamma=1.0, degree=4, coef0=1.0).fit(data)
+    X_new = torch.as_tensor(np.random.default_rng(3).uniform(-1, 1, (3000, d)))
+    F = ovr.decision_function(X_new)
+    assert F.shape == (3000, 3)
+    for a, (X, y) in enumerate(data):
+        ref = reference(kern, 4, X, y)
+        agree = np.mean(np.sign(ref.decision_function(X_new.numpy())) == np.sign(F[:, a].numpy()))
+        assert agree >= 0.99
+        torch.testing.assert_close(F[:, a], ovr.estimators_[a].decision_function(X_new))
+    torch.testing.assert_close(ovr.predict(X_new), F.argmax(1))

@@ -1,0 +1,281 @@
+"""Kernels, gradients, edge cases, batching, validation and serialisation of torchdrcpi.svm."""
+
+from __future__ import annotations
+
+import io
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from torchdrcpi.svm import (
+    ConvergenceWarning,
+    KernelSVC,
+    OneVsRestSVC,
+    kernel,
+    polynomial_kernel,
+    rbf_kernel,
+    solve_dual,
+)
+from torchdrcpi.svm.solver import poly_feature_map
+
+
+def problem(n, d=2, seed=0, noise=0.3):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1, 1, (n, d))
+    f = np.sin(3 * X[:, 0]) + X[:, 1] ** 2 - 0.3
+    y = np.where(f + noise * rng.normal(size=n) > 0, 1.0, -1.0)
+    return torch.as_tensor(X), torch.as_tensor(y)
+
+
+def kkt_gap(m: KernelSVC, X, y, C):
+    """libsvm's maximal violating pair gap of a fitted model, recomputed from scratch."""
+    alpha = torch.zeros(len(y), dtype=torch.float64)
+    alpha[m.support_] = (m.dual_coef_ * y[m.support_]).double()
+    K = kernel(m.kernel, X, X, gamma=m.gamma, degree=m.degree, coef0=m.coef0)
+    vy = y - K @ (y * alpha)
+    up = ((y > 0) & (alpha < C)) | ((y < 0) & (alpha > 0))
+    low = ((y > 0) & (alpha > 0)) | ((y < 0) & (alpha < C))
+    return float(vy[up].max() - vy[low].min())
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+def test_kernels_match_direct_formulas():
+    X, Y = torch.randn(7, 3, dtype=torch.float64), torch.randn(5, 3, dtype=torch.float64)
+    d2 = ((X[:, None] - Y[None]) ** 2).sum(-1)
+    torch.testing.assert_close(rbf_kernel(X, Y, 0.7), torch.exp(-0.7 * d2))
+    torch.testing.assert_close(polynomial_kernel(X, Y, 0.5, 2.0, 3), (0.5 * X @ Y.T + 2.0) ** 3)
+    torch.testing.assert_close(kernel("rbf", X, Y, gamma=0.7), rbf_kernel(X, Y, 0.7))
+    assert (rbf_kernel(X, X, 1.0).diagonal() == 1.0).all()  # clamped at 0: no exp(+ε)
+    with pytest.raises(ValueError, match="unknown kernel"):
+        kernel("linear", X, Y)
+
+
+@pytest.mark.parametrize(("d", "degree"), [(2, 2), (2, 4), (4, 4)])
+def test_poly_feature_map_is_exact(d, degree):
+    X = torch.rand(30, d, dtype=torch.float64) * 2 - 1
+    F = poly_feature_map(X, 1.0, 1.0, degree)
+    assert F.shape[1] == {(2, 2): 6, (2, 4): 15, (4, 4): 70}[(d, degree)]
+    torch.testing.assert_close(F @ F.T, polynomial_kernel(X, X, 1.0, 1.0, degree))
+
+
+# --------------------------------------------------------------------------- gradients (SPEC §4)
+
+
+def test_rbf_gradient_matches_closed_form():
+    X, y = problem(300, seed=1)
+    m = KernelSVC(kernel="rbf", gamma=1.0).fit(X, y)
+    x = (torch.rand(50, 2, dtype=torch.float64) * 2 - 1).requires_grad_()
+    (g,) = torch.autograd.grad(m.decision_function(x).sum(), x)
+    sv, c = m.support_vectors_, m.dual_coef_
+    k = rbf_kernel(x.detach(), sv, 1.0)  # [50, nSV]
+    closed = 2 * 1.0 * ((c * k)[:, :, None] * (sv[None] - x.detach()[:, None])).sum(1)
+    torch.testing.assert_close(g, closed)
+
+
+def test_poly_gradient_matches_closed_form():
+    X, y = problem(300, seed=2)
+    deg = 4
+    m = KernelSVC(kernel="poly", degree=deg, gamma=1.0, coef0=1.0).fit(X, y)
+    x = (torch.rand(50, 2, dtype=torch.float64) * 2 - 1).requires_grad_()
+    (g,) = torch.autograd.grad(m.decision_function(x).sum(), x)
+    sv, c = m.support_vectors_, m.dual_coef_
+    base = x.detach() @ sv.T + 1.0
+    closed = deg * (c * base ** (deg - 1)) @ sv
+    torch.testing.assert_close(g, closed)
+
+
+def test_one_vs_rest_gradient_per_action():
+    data = [problem(200, seed=s) for s in range(3)]
+    ovr = OneVsRestSVC().fit(data)
+    x = torch.zeros(4, 2, dtype=torch.float64, requires_grad=True)
+    F = ovr.decision_function(x)
+    for a in range(3):
+        (g,) = torch.autograd.grad(F[:, a].sum(), x, retain_graph=True)
+        xa = x.detach().clone().requires_grad_()
+        (ga,) = torch.autograd.grad(ovr.estimators_[a].decision_function(xa).sum(), xa)
+        torch.testing.assert_close(g, ga)
+
+
+# --------------------------------------------------------------------------- edge cases
+
+
+def test_duplicates_with_opposite_labels():
+    X, y = problem(150, seed=3)
+    X = torch.cat([X, X[:40]])
+    y = torch.cat([y, -y[:40]])
+    m = KernelSVC().fit(X, y)
+    assert kkt_gap(m, X, y, 10.0) <= 1e-3
+    assert torch.isfinite(m.decision_function(X)).all()
+
+
+def test_single_class_is_constant():
+    X, _ = problem(20)
+    for sign in (1.0, -1.0):
+        m = KernelSVC().fit(X, torch.full((20,), sign))
+        assert m.is_constant_ and len(m.support_) == 0
+        assert (m.decision_function(X) == sign).all()
+        assert (m.predict(X) == int(sign)).all()
+
+
+def test_two_points():
+    X = torch.tensor([[0.0, 0.0], [1.0, 0.0]], dtype=torch.float64)
+    m = KernelSVC(C=10.0).fit(X, torch.tensor([-1.0, 1.0]))
+    f = m.decision_function(X)
+    assert f[0] < 0 < f[1]
+    torch.testing.assert_close(f, torch.tensor([-1.0, 1.0], dtype=torch.float64))  # margin SVs
+
+
+@pytest.mark.parametrize("C", [1e-4, 1e4])
+def test_extreme_C(C):
+    X, y = problem(200, seed=4)
+    m = KernelSVC(C=C).fit(X, y)
+    assert kkt_gap(m, X, y, C) <= 1e-3
+    if C < 1:
+        assert torch.allclose(m.dual_coef_.abs(), torch.tensor(C, dtype=torch.float64))
+
+
+def test_separable_data_all_margin_correct():
+    X, _ = problem(200, seed=5)
+    y = torch.where(X[:, 0] > 0.1, 1.0, -1.0)
+    X = X[(X[:, 0] - 0.1).abs() > 0.05]
+    y = y[(X.new_ones(1) > 0).expand(0)] if False else torch.where(X[:, 0] > 0.1, 1.0, -1.0)
+    m = KernelSVC(C=1e3).fit(X, y)
+    assert (m.predict(X) == y.long()).all()
+    assert (m.decision_function(X) * y >= 1 - 1e-2).all()
+
+
+def test_one_vs_rest_empty_and_single_class_actions():
+    X, y = problem(100)
+    ovr = OneVsRestSVC().fit(
+        [
+            (X, y),
+            (torch.zeros(0, 2), torch.zeros(0)),
+            (X[:10], torch.ones(10)),
+            (X, -torch.ones(100)),
+        ]
+    )
+    assert ovr.n_classes_ == 4
+    assert [e.is_constant_ for e in ovr.estimators_] == [False, True, True, True]
+    F = ovr.decision_function(X)
+    assert (F[:, 1] == -1).all() and (F[:, 2] == 1).all() and (F[:, 3] == -1).all()
+    all_empty = OneVsRestSVC().fit([(torch.zeros(0, 3), torch.zeros(0))] * 2)
+    assert (all_empty.decision_function(torch.zeros(5, 3)) == -1).all()
+
+
+def test_batched_equals_separate():
+    data = [problem(n, seed=s) for s, n in ((0, 300), (1, 120), (2, 500))]
+    ovr = OneVsRestSVC().fit(data)
+    Xt = torch.rand(500, 2, dtype=torch.float64) * 2 - 1
+    for (X, y), e in zip(data, ovr.estimators_, strict=True):
+        single = KernelSVC().fit(X, y)
+        assert single.objective_ == pytest.approx(e.objective_, rel=1e-6)
+        torch.testing.assert_close(
+            single.decision_function(Xt), e.decision_function(Xt), atol=5e-3, rtol=0
+        )
+
+
+def test_solver_methods_agree_and_on_demand_rows():
+    X, y = problem(400, seed=6)
+    kw = dict(C=10.0, kernel="poly", degree=4, gamma=1.0, coef0=1.0)
+    Xb, yb = X[None], y[None]
+    ipm = solve_dual(Xb, yb, method="ipm", **kw)
+    smo = solve_dual(Xb, yb, method="smo", **kw)
+    lazy = solve_dual(Xb, yb, method="smo", memory_budget=1, **kw)
+    assert ipm.method == "ipm" and smo.method == "smo"
+    assert ipm.converged.all() and smo.converged.all() and lazy.converged.all()
+    np.testing.assert_allclose(ipm.objective, smo.objective, rtol=1e-4)
+    np.testing.assert_allclose(lazy.objective, smo.objective, rtol=1e-6)
+
+
+def test_max_iter_warns():
+    X, y = problem(300, seed=7)
+    with pytest.warns(ConvergenceWarning):
+        m = KernelSVC(max_iter=5).fit(X, y)
+    assert m.n_iter_ <= 40
+
+
+def test_float32_and_numpy_inputs():
+    X, y = problem(200, seed=8)
+    m64 = KernelSVC().fit(X.numpy(), y.numpy())
+    m32 = KernelSVC(dtype=torch.float32).fit(X, y)
+    assert m32.support_vectors_.dtype == torch.float32
+    f32 = m32.decision_function(X)
+    assert f32.dtype == torch.float32
+    torch.testing.assert_close(f32.double(), m64.decision_function(X), atol=1e-3, rtol=1e-3)
+
+
+def test_decision_function_chunks_large_inputs():
+    data = [problem(300, seed=s) for s in range(3)]
+    ovr = OneVsRestSVC().fit(data)
+    X = torch.rand(30_000, 2, dtype=torch.float64) * 2 - 1
+    F = ovr.decision_function(X)
+    torch.testing.assert_close(F[-100:], ovr.decision_function(X[-100:]))
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    ("params", "match"),
+    [
+        (dict(C=0.0), "C must be"),
+        (dict(C=-1.0), "C must be"),
+        (dict(gamma=float("nan")), "gamma must be"),
+        (dict(kernel="sigmoid"), "unknown kernel"),
+        (dict(kernel="poly", degree=0), "degree"),
+        (dict(tol=0.0), "tol must be"),
+        (dict(max_iter=0), "max_iter"),
+    ],
+)
+def test_bad_parameters(params, match):
+    X, y = problem(20)
+    with pytest.raises(ValueError, match=match):
+        KernelSVC(**params).fit(X, y)
+
+
+def test_bad_inputs():
+    X, y = problem(20)
+    Xn = X.clone()
+    Xn[3, 1] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        KernelSVC().fit(Xn, y)
+    with pytest.raises(ValueError, match="-1 or \\+1"):
+        KernelSVC().fit(X, (y > 0).double())
+    with pytest.raises(ValueError, match="labels"):
+        KernelSVC().fit(X, y[:10])
+    with pytest.raises(ValueError, match="2-D"):
+        KernelSVC().fit(X[:, 0], y)
+    with pytest.raises(ValueError, match="empty"):
+        KernelSVC().fit(torch.zeros(0, 2), torch.zeros(0))
+    with pytest.raises(ValueError, match="same number of features"):
+        OneVsRestSVC().fit([(X, y), (torch.zeros(3, 3), torch.ones(3))])
+    with pytest.raises(ValueError, match="pair"):
+        OneVsRestSVC().fit([X])
+    with pytest.raises(RuntimeError, match="not fitted"):
+        KernelSVC().decision_function(X)
+    m = KernelSVC().fit(X, y)
+    with pytest.raises(ValueError, match="X must be"):
+        m.decision_function(torch.zeros(3, 5))
+
+
+# --------------------------------------------------------------------------- serialisation
+
+
+def test_to_dict_round_trip_weights_only():
+    data = [problem(200, seed=s) for s in range(2)] + [(torch.zeros(0, 2), torch.zeros(0))]
+    ovr = OneVsRestSVC(kernel="poly", degree=2).fit(data)
+    buf = io.BytesIO()
+    torch.save(ovr.to_dict(), buf)
+    buf.seek(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        restored = OneVsRestSVC.from_dict(torch.load(buf, weights_only=True))
+    X = torch.rand(300, 2, dtype=torch.float64) * 2 - 1
+    assert torch.equal(restored.decision_function(X), ovr.decision_function(X))
+    assert restored.get_params() == ovr.get_params()
+    for a, b in zip(restored.estimators_, ovr.estimators_, strict=True):
+        assert torch.equal(a.dual_coef_, b.dual_coef_) and a.is_constant_ == b.is_constant_
