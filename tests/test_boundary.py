@@ -162,3 +162,26 @@ def test_closed_form_derivatives_equal_autograd_and_give_the_same_projections(na
     p_slow = project_support_vectors(clf, derivatives="autograd")
     assert len(p_fast) == len(p_slow)
     torch.testing.assert_close(p_fast.projections, p_slow.projections, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("name, degree", [("rbf", 3), ("poly", 2), ("poly", 4)])
+def test_autograd_normals_of_a_fitted_classifier_equal_the_closed_forms(name, degree):
+    from torchdrcpi.boundary import normals
+    from torchdrcpi.svm import OneVsRestSVC
+
+    gen = torch.Generator().manual_seed(0)
+    X = torch.rand(120, 2, generator=gen, dtype=torch.float64) * 2 - 1
+    y = torch.where(X[:, 0] ** 2 + X[:, 1] > 0.3, 1.0, -1.0).to(torch.float64)
+    clf = OneVsRestSVC(kernel=name, C=10.0, gamma=1.0, degree=degree, coef0=1.0)
+    clf.fit([(X, y), (X, -y)])
+    pts = torch.rand(15, 2, generator=gen, dtype=torch.float64) * 2 - 1
+    for a in range(2):
+        est = clf.estimators_[a]
+        sv, c = est.support_vectors_, est.dual_coef_
+        if name == "rbf":  # SPEC §4: 2β Σ_j y_j α_j (x_j − x) k(x_j, x)
+            diff = sv[None, :, :] - pts[:, None, :]
+            k = torch.exp(-1.0 * (diff**2).sum(-1))
+            expected = 2.0 * ((c * k)[..., None] * diff).sum(1)
+        else:  # d Σ_j y_j α_j (x_j·x + r)^(d−1) x_j
+            expected = degree * ((c * (pts @ sv.T + 1.0) ** (degree - 1)) @ sv)
+        torch.testing.assert_close(normals(clf, a, pts), expected, rtol=1e-10, atol=1e-10)
