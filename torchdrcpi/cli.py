@@ -40,6 +40,23 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
     p_fit.set_defaults(handler=_cmd_fit)
+
+    p_table = sub.add_parser(
+        "table", help="reproduce Table I: many seeded RCPI and DRCPI runs, aggregated"
+    )
+    p_table.add_argument("--domain", choices=(*names, "all"), default="all")
+    p_table.add_argument("--kernel", choices=("rbf", "poly", "all"), default="all")
+    p_table.add_argument("--runs", type=int, default=10, help="seeds per algorithm (default 10)")
+    p_table.add_argument("--seed", type=int, default=0, help="first seed")
+    p_table.add_argument("--workers", type=int, default=1, help="worker processes")
+    p_table.add_argument(
+        "--records", metavar="FILE", help="JSON-lines file of finished runs (resumable)"
+    )
+    p_table.add_argument("--json", metavar="FILE", help="write the aggregated table as JSON")
+    p_table.add_argument("--markdown", metavar="FILE", help="write the table as markdown")
+    p_table.add_argument("--set", metavar="NAME=VALUE", action="append", default=[])
+    p_table.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    p_table.set_defaults(handler=_cmd_table)
     return parser
 
 
@@ -60,17 +77,22 @@ def _cmd_domains(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_set(items: list[str]) -> dict:
+    params = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+        params[name] = _parse_value(value)
+    return params
+
+
 def _cmd_fit(args: argparse.Namespace) -> int:
     import torch
 
     from torchdrcpi.api import fit
 
-    params = {}
-    for item in args.set:
-        name, sep, value = item.partition("=")
-        if not sep or not name:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        params[name] = _parse_value(value)
+    params = _parse_set(args.set)
     result = fit(
         args.domain,
         algorithm=args.algorithm,
@@ -90,6 +112,35 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         result.policy.save(args.save)
         print(f"policy written to {args.save}")
     return 0
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    from torchdrcpi import experiments
+
+    names = domains.available() if args.domain == "all" else [args.domain]
+    kernels = ["rbf", "poly"] if args.kernel == "all" else [args.kernel]
+    rows, config, records = experiments.table(
+        names,
+        kernels,
+        args.runs,
+        seed=args.seed,
+        params=_parse_set(args.set),
+        workers=args.workers,
+        records_path=args.records,
+        progress=not args.quiet,
+    )
+    markdown = experiments.to_markdown(rows)
+    print(markdown, end="")
+    failed = [r for r in records if r["status"] != "ok"]
+    for r in failed:
+        print(f"FAILED {r['domain']} {r['kernel']} {r['algorithm']} seed {r['seed']}: {r['error']}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            f.write(experiments.to_json(rows, config))
+    if args.markdown:
+        with open(args.markdown, "w", encoding="utf-8") as f:
+            f.write(markdown)
+    return 1 if failed else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
