@@ -455,19 +455,20 @@ def _active_set(
     Every step is a descent step; SMO polishes afterwards, so stopping early is safe.
     Returns the number of steps.
     """
-    valid = np.flatnonzero(y != 0)
-    yv = y[valid]
-    a = alpha[valid]
-    vyv = vy[valid]
+    nv = int((y != 0).sum())  # padding is always at the end: slices, not gathers
+    valid = slice(0, nv)
+    yv = y[valid].copy()
+    a = alpha[valid].copy()
+    vyv = vy[valid].copy()
     F = np.flatnonzero((a > 0) & (a < C))
     steps = 0
     if len(F) == 0:
         return 0
     eye_scale = 1e-12
-    prob = np.full(len(valid), b)
+    prob = np.full(nv, b)
     while steps < max_steps:
         steps += 1
-        Kall = rows.rows(prob[: len(F)], valid[F], None)[:, valid]  # [|F|, nv]
+        Kall = rows.rows(prob[: len(F)], F, None)[:, valid]  # [|F|, nv]
         yF = yv[F]
         QFF = Kall[:, F] * yF[:, None] * yF[None, :]
         GF = -yF * vyv[F]
@@ -499,7 +500,7 @@ def _active_set(
         newF = np.clip(newF, 0.0, C)
         step = newF - aF
         a[F] = newF
-        vyv -= Kall.T @ (yF * step)
+        vyv -= _mm(yF * step, Kall)
         if t < 1.0:
             # Only the blocking variables leave F: a just-freed variable still at its
             # bound stays, or it would be dropped before it could move.
