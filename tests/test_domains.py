@@ -325,3 +325,11 @@ def test_documented_example_runs():
     s = env.sample_uniform(100, gen())
     s2, r, done = env.step(s, torch.ones(100, dtype=torch.long), gen(1))
     assert s2.shape == (100, 1) and bool((r == done.double()).all())
+
+
+def test_noise_is_the_same_across_dtypes():
+    """Normals are drawn in float32 and cast, so both dtypes see the same noise."""
+    a = torch.randint(0, 3, (1000,), generator=gen(0))
+    u64 = domains.make("acrobot").controls(a, gen(7))
+    u32 = domains.make("acrobot", dtype=torch.float32).controls(a, gen(7))
+    assert torch.allclose(u64, u32.double(), atol=1e-6)

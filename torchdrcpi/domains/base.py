@@ -112,12 +112,14 @@ def rk4(derivs, y: tuple[Tensor, ...], u: Tensor, dt: float, substeps: int = 1):
     """
     h = dt / substeps
     for _ in range(substeps):
+        # torch.add(a, b, alpha=c) = a + c*b in one op: eager torch pays per op
         k1 = derivs(y, u)
-        k2 = derivs(tuple(a + (0.5 * h) * b for a, b in zip(y, k1, strict=True)), u)
-        k3 = derivs(tuple(a + (0.5 * h) * b for a, b in zip(y, k2, strict=True)), u)
-        k4 = derivs(tuple(a + h * b for a, b in zip(y, k3, strict=True)), u)
+        k2 = derivs(tuple(torch.add(a, b, alpha=0.5 * h) for a, b in zip(y, k1, strict=True)), u)
+        k3 = derivs(tuple(torch.add(a, b, alpha=0.5 * h) for a, b in zip(y, k2, strict=True)), u)
+        k4 = derivs(tuple(torch.add(a, b, alpha=h) for a, b in zip(y, k3, strict=True)), u)
+        # y + h/6 (k1 + 2 k2 + 2 k3 + k4)
         y = tuple(
-            a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            torch.add(a, (b1 + b4).add_(b2 + b3, alpha=2.0), alpha=h / 6.0)
             for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
         )
     return y
@@ -274,13 +276,18 @@ class Domain:
     def controls(self, actions: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Applied (noisy) controls: ``actions_values[a] + noise_std * N(0, 1)``.
 
-        With ``noise_std == 0`` nothing is drawn from the generator.
+        The standard normals are drawn in float32 and cast to the domain's dtype:
+        torch's float64 CPU sampler is scalar code, ~5x slower, and the noise is the
+        bulk of a cheap step's cost. A side effect: float32 and float64 domains draw
+        the same noise from the same seed. With ``noise_std == 0`` nothing is drawn.
         """
-        u = self.actions[actions]
+        u = self.actions.index_select(0, actions)  # faster than advanced indexing
         if self.params.noise_std > 0.0:
             self._check_generator(generator)
-            noise = torch.randn(u.shape, generator=generator, dtype=self.dtype, device=self.device)
-            u = u + self.params.noise_std * noise
+            noise = torch.randn(
+                u.shape, generator=generator, dtype=torch.float32, device=self.device
+            )
+            u = torch.add(u, noise.to(self.dtype), alpha=self.params.noise_std)
         return u
 
     def step(

@@ -86,9 +86,10 @@ class MountainCar(Domain):
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         p = self.params
         x, v = states[:, 0], states[:, 1]
-        # same operation order as gymnasium, so noise-free steps agree to the last bits
-        v = (v + (controls * p.force - torch.cos(3.0 * x) * p.gravity)).clamp(-p.v_max, p.v_max)
-        x = (x + v).clamp(p.x_min, p.x_max)
-        v = torch.where((x == p.x_min) & (v < 0.0), 0.0, v)  # inelastic left wall
+        # same operation order as gymnasium, so noise-free steps agree to the last bits;
+        # in-place ops on the fresh temporaries save allocations
+        v = (v + (controls * p.force - torch.cos(3.0 * x) * p.gravity)).clamp_(-p.v_max, p.v_max)
+        x = (x + v).clamp_(p.x_min, p.x_max)
+        v.masked_fill_((x == p.x_min) & (v < 0.0), 0.0)  # inelastic left wall
         at_goal = x >= p.goal
         return torch.stack((x, v), dim=1), at_goal.to(self.dtype), at_goal
