@@ -108,6 +108,12 @@ class FitResult:
             ]
         )
 
+    def plot(self, path=None, **kwargs):
+        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`."""
+        from torchdrcpi.plotting import plot_iterations
+
+        return plot_iterations(self, path, **kwargs)
+
     def __repr__(self) -> str:
         return f"FitResult(\n{self.summary()}\n)"
 

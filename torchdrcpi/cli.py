@@ -32,6 +32,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p_fit.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     p_fit.add_argument("--save", metavar="FILE", help="write the final policy to FILE")
     p_fit.add_argument(
+        "--plot", metavar="FILE.png", help="draw the policy map per iteration (Figures 1-2)"
+    )
+    p_fit.add_argument(
         "--set",
         metavar="NAME=VALUE",
         action="append",
@@ -105,6 +108,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     )
     if args.quiet:
         print(result.summary())
+    if args.plot:
+        result.plot(args.plot)
+        print(f"figure written to {args.plot}")
     if args.save:
         if not hasattr(result.policy, "save"):
             print("no attempt improved on the random initial policy: nothing to save")

@@ -1,0 +1,85 @@
+"""Figures render headless to non-trivial images (no snapshot comparisons)."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+import torchdrcpi  # noqa: E402
+from torchdrcpi import domains, experiments, plotting  # noqa: E402
+from torchdrcpi.cli import main  # noqa: E402
+
+FAST = {"K": 6, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 10, "max_iterations": 2}
+
+
+def _distinct_colors(path) -> int:
+    img = matplotlib.image.imread(path)
+    rgb = (img[..., :3] * 255).astype(np.uint8).reshape(-1, 3)
+    return len(np.unique(rgb, axis=0))
+
+
+@pytest.fixture(scope="module")
+def mc_result():
+    return torchdrcpi.fit("mountain_car", seed=0, progress=False, **FAST)
+
+
+def test_iterations_figure(mc_result, tmp_path):
+    path = tmp_path / "iters.png"
+    fig = mc_result.plot(path)
+    assert path.stat().st_size > 10_000
+    assert _distinct_colors(path) > 20
+    # One panel per accepted iteration, each with the policy image and the scatter layers.
+    used = [ax for ax in fig.axes if ax.images]
+    assert len(used) == mc_result.iterations
+    assert all(len(ax.collections) >= 1 for ax in used)
+
+
+def test_policy_map_shows_every_action_of_a_known_policy(tmp_path):
+    mc = domains.make("mountain_car")
+
+    def by_velocity(s):
+        return torch.bucketize(s[:, 1].contiguous(), torch.tensor([-0.02, 0.02], dtype=s.dtype))
+
+    ax = plotting.policy_map(by_velocity, mc, resolution=60)
+    img = ax.images[0].get_array()
+    assert sorted(np.unique(img).tolist()) == [0, 1, 2]
+    # Velocity is the y axis: the bottom row is "left" (0), the top row "right" (2).
+    assert (img[0] == 0).all() and (img[-1] == 2).all()
+    ax.figure.savefig(tmp_path / "map.png")
+
+
+def test_acrobot_slices(tmp_path):
+    ac = domains.make("acrobot")
+    pi = torchdrcpi.RandomGridPolicy(ac, seed=0, resolution=4)
+    probes = ac.sample_uniform(50, torch.Generator().manual_seed(0))
+    path = tmp_path / "slices.png"
+    fig = plotting.plot_policy_slices(pi, ac, path=path, probes=probes)
+    assert len([a for a in fig.axes if a.images]) == 3
+    assert _distinct_colors(path) > 20
+    with pytest.raises(ValueError, match="4-D"):
+        plotting.plot_policy_slices(pi, domains.make("pendulum"))
+
+
+def test_learning_curves_from_a_sweep(tmp_path):
+    jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=1)
+    tiny = {**FAST, "H": 20, "evaluation_steps": 100, "evaluation_episodes": 5}
+    records = experiments.sweep(jobs, params=tiny, progress=False)
+    path = tmp_path / "curves.png"
+    fig = plotting.plot_learning_curves(records, path, domain="pendulum")
+    labels = {t.get_text() for t in fig.axes[0].get_legend().get_texts()}
+    assert labels == {"RCPI", "DRCPI"}
+    assert _distinct_colors(path) > 10
+    with pytest.raises(ValueError, match="no successful runs"):
+        plotting.plot_learning_curves(records, domain="acrobot")
+
+
+def test_cli_fit_plot(tmp_path):
+    path = tmp_path / "fig.png"
+    argv = ["fit", "pendulum", "--quiet", "--plot", str(path)]
+    for k, v in {**FAST, "evaluation_steps": 200}.items():
+        argv += ["--set", f"{k}={v}"]
+    assert main(argv) == 0
+    assert path.stat().st_size > 10_000
