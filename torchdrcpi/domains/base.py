@@ -44,7 +44,8 @@ on *noisy* control values. About thirty lines::
 
 The base class then provides the validated :meth:`Domain.step`, the noise,
 :meth:`Domain.sample_uniform`, :meth:`Domain.sample_initial`, :meth:`Domain.scale`
-and :meth:`Domain.unscale`.
+and :meth:`Domain.unscale`. To reject bad parameter values, give the dataclass a
+``__post_init__`` that calls :func:`check_common_params` (as the built-in domains do).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor
 
-__all__ = ["ContinuousDomain", "Domain", "check_common_params", "rk4"]
+__all__ = ["ContinuousDomain", "Domain", "check_common_params", "check_positive", "rk4"]
 
 
 def check_common_params(params: Any) -> None:
