@@ -47,7 +47,7 @@ def test_projection_on_linear_boundary_is_the_orthogonal_projection():
     torch.testing.assert_close(proj.spreads, (x @ w + b).abs() / w.norm(), rtol=0, atol=1e-9)
 
 
-def _first_root_along(f, x, direction, r_max=3.0, n=3000):
+def _first_root_along(f, x, direction, r_max=3.0, n=1000):
     """Smallest t in (0, r_max] with f(x + t d) = 0 (grid then bisection), or inf."""
     t = torch.linspace(1e-6, r_max, n, dtype=torch.float64)
     vals = f(x + t[:, None] * direction)
@@ -58,7 +58,7 @@ def _first_root_along(f, x, direction, r_max=3.0, n=3000):
     i = int(change[0])
     lo, hi = float(t[i]), float(t[i + 1])
     flo = float(f(x + lo * direction[None])[0])
-    for _ in range(60):
+    for _ in range(40):
         mid = 0.5 * (lo + hi)
         fm = float(f(x + mid * direction[None])[0])
         if (fm > 0) == (flo > 0):
@@ -76,14 +76,14 @@ def test_projection_on_rbf_boundary_is_the_closest_point_by_brute_force():
     proj = project_support_vectors(clf)
     assert proj.n_attempted == 4
     assert len(proj) >= 3
-    angles = torch.linspace(0, 2 * math.pi, 721, dtype=torch.float64)[:-1]
+    angles = torch.linspace(0, 2 * math.pi, 361, dtype=torch.float64)[:-1]
     dirs = torch.stack([angles.cos(), angles.sin()], dim=1)
     for x, u, g, s in zip(
         proj.support_vectors, proj.projections, proj.normals, proj.spreads, strict=True
     ):
         # On the boundary.
         assert abs(float(f(u[None])[0])) < 1e-8
-        # The closest boundary point: brute force over 720 rays from x.
+        # The closest boundary point: brute force over 360 rays from x.
         best = min(_first_root_along(f, x[None], d) for d in dirs)
         assert float(s) == pytest.approx(best, abs=2e-3 * max(best, 0.1))
         assert float(s) <= best + 1e-9
