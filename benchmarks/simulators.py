@@ -8,9 +8,10 @@ kinematics against the closed-form tip height the acrobot's step uses.
 
 Usage::
 
-    python benchmarks/simulators.py            # ~1 minute
+    python benchmarks/simulators.py            # ~40 s
     python benchmarks/simulators.py --quick    # ~15 s
     python benchmarks/simulators.py --device cuda
+    python benchmarks/simulators.py --threads 0  # torch's default intra-op threads
 """
 
 from __future__ import annotations
@@ -172,7 +173,13 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter timings (~15 s)")
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch intra-op threads (default 1, like numpy; 0 = torch's default). On a "
+        "shared machine several threads oversubscribe the cores and run far slower.",
+    )
     ap.add_argument("--domains", nargs="*", default=domains.available())
     args = ap.parse_args(argv)
     if args.threads:
