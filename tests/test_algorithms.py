@@ -132,3 +132,14 @@ def test_policy_iteration_on_config_directly():
     with pytest.warns(UserWarning, match="max_iterations"):
         out = policy_iteration(walk, cfg, seed=0)
     assert out.stopped_by == "max_iterations" and out.iterations == 1
+
+
+def test_float32_follows_through_the_whole_run():
+    walk = Walk(noise_std=0.05, dtype=torch.float32)
+    result = torchdrcpi.fit(walk, progress=False, H=20, evaluation_steps=50, max_iterations=2, K=4)
+    assert result.history[0].probe_states.dtype == torch.float32
+    assert result.policy.classifier.intercept_.dtype == torch.float32
+    states = torch.zeros(3, 1, dtype=torch.float32)
+    assert result.policy.decision_function(states).dtype == torch.float32
+    with pytest.raises(ValueError, match="device/dtype"):
+        torchdrcpi.fit(walk, dtype=torch.float64, progress=False)

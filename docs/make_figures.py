@@ -1,0 +1,45 @@
+"""Regenerate the figures of docs/results.md (Figures 1–2, acrobot slices, learning curves).
+
+Run: ``python docs/make_figures.py [--records docs/results/runs.jsonl]`` (a few minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import torchdrcpi  # noqa: E402
+from torchdrcpi import experiments, plotting  # noqa: E402
+
+OUT = Path(__file__).with_name("results")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--records", default=str(OUT / "runs.jsonl"))
+    args = parser.parse_args()
+    OUT.mkdir(exist_ok=True)
+    for domain in ("pendulum", "mountain_car"):
+        for algorithm in ("drcpi", "rcpi"):
+            r = torchdrcpi.fit(domain, algorithm=algorithm, seed=0, progress=False)
+            r.plot(OUT / f"{domain}_{algorithm}_iterations.png")
+            print(domain, algorithm, r.iterations, "iterations")
+    r = torchdrcpi.fit("acrobot", seed=0, progress=False)
+    plotting.plot_policy_slices(
+        r.policy, r.domain, path=OUT / "acrobot_drcpi_slices.png", probes=r.history[-1].probe_states
+    )
+    r.plot(OUT / "acrobot_drcpi_iterations.png")
+    records = experiments.read_records(args.records)
+    for domain in ("pendulum", "mountain_car", "acrobot"):
+        if any(x["domain"] == domain and x.get("status") == "ok" for x in records):
+            plotting.plot_learning_curves(
+                records, OUT / f"{domain}_rbf_curves.png", domain=domain, kernel="rbf"
+            )
+
+
+if __name__ == "__main__":
+    main()
