@@ -80,3 +80,13 @@ def test_load_rejects_corrupt_and_foreign_files(tmp_path):
     torch.save(payload, path)
     with pytest.raises(ValueError, match="corrupt"):
         load_policy(path)
+
+
+def test_policies_reject_states_of_the_wrong_shape():
+    mc = domains.make("mountain_car")
+    pi, _, _ = _svm_policy(mc)
+    for policy in (pi, RandomGridPolicy(mc, seed=0)):
+        with pytest.raises(ValueError, match=r"shape \[N, 2\] \(x, x_dot\)"):
+            policy(torch.zeros(4, 3, dtype=torch.float64))
+        with pytest.raises(ValueError, match="shape"):
+            policy(torch.zeros(2, dtype=torch.float64))

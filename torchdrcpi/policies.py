@@ -32,6 +32,16 @@ POLICY_FORMAT_VERSION = 1
 _DECISION_CHUNK_ELEMENTS = 1 << 24
 
 
+def _check_shape(states: Tensor, domain: Domain) -> None:
+    # Shape only: a full finiteness check would cost a host sync per rollout step.
+    if not isinstance(states, Tensor) or states.ndim != 2 or states.shape[1] != domain.state_dim:
+        got = tuple(states.shape) if isinstance(states, Tensor) else type(states).__name__
+        raise ValueError(
+            f"states must be a tensor of shape [N, {domain.state_dim}] "
+            f"({', '.join(domain.state_names)}), got {got}"
+        )
+
+
 class RandomGridPolicy:
     """A random action per cell of a ``resolution``^d grid over the scaled state box.
 
@@ -56,6 +66,7 @@ class RandomGridPolicy:
         self._strides = (self.resolution ** torch.arange(domain.state_dim)).to(domain.device)
 
     def __call__(self, states: Tensor) -> Tensor:
+        _check_shape(states, self.domain)
         z = self.domain.scale(states)
         cells = ((z + 1.0) * (0.5 * self.resolution)).long().clamp_(0, self.resolution - 1)
         return self.table[(cells * self._strides).sum(dim=1)]
@@ -87,6 +98,7 @@ class SVMPolicy:
 
     def decision_function(self, states: Tensor) -> Tensor:
         """``[N, n_actions]`` decision values at raw ``states`` (differentiable)."""
+        _check_shape(states, self.domain)
         return self.classifier.decision_function(self.domain.scale(states))
 
     @torch.no_grad()
