@@ -279,3 +279,26 @@ def test_to_dict_round_trip_weights_only():
     assert restored.get_params() == ovr.get_params()
     for a, b in zip(restored.estimators_, ovr.estimators_, strict=True):
         assert torch.equal(a.dual_coef_, b.dual_coef_) and a.is_constant_ == b.is_constant_
+
+
+def test_poly_ipm_numerical_breakdown_falls_back_to_the_right_optimum():
+    """Regression: three training sets from a pendulum POLY d=2 run on which the interior
+    point path once hit a zero pivot (a multiplier overflowing as α reached a bound) and
+    the Cholesky of the whole batch failed."""
+    from pathlib import Path
+
+    from sklearn.svm import SVC
+
+    from torchdrcpi.svm import OneVsRestSVC
+
+    data = np.load(Path(__file__).parent / "data" / "poly2_ipm_breakdown.npz")
+    sets = [(torch.from_numpy(data[f"X{i}"]), torch.from_numpy(data[f"y{i}"])) for i in range(3)]
+    clf = OneVsRestSVC(kernel="poly", degree=2, C=10.0, gamma=1.0, coef0=1.0).fit(sets)
+    for est, (x, y) in zip(clf.estimators_, sets, strict=True):
+        sk = SVC(kernel="poly", degree=2, gamma=1.0, coef0=1.0, C=10.0).fit(x.numpy(), y.numpy())
+        K = (x @ x.T + 1.0) ** 2
+        c = torch.zeros(len(x), dtype=torch.float64)
+        c[torch.as_tensor(sk.support_)] = torch.as_tensor(sk.dual_coef_[0])
+        libsvm_obj = float(0.5 * c @ K @ c - c.abs().sum())
+        assert est.objective_ == pytest.approx(libsvm_obj, rel=1e-3)
+        assert est.objective_ <= libsvm_obj + 1e-9 * abs(libsvm_obj)

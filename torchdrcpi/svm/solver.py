@@ -104,9 +104,23 @@ def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def _solve(S: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Batched SPD solve ``S t = x`` (``S ⪰ I`` here, so Cholesky needs no jitter)."""
-    L = torch.linalg.cholesky(torch.from_numpy(S))
-    return torch.cholesky_solve(torch.from_numpy(x)[..., None], L)[..., 0].numpy()
+    """Batched SPD solve ``S t = x`` (``S ⪰ I`` here, so Cholesky needs no jitter).
+
+    A problem whose ``S`` is not SPD (non-finite after a numerical breakdown) gets NaN,
+    so the caller can drop that one problem instead of the whole batch failing.
+    """
+    St = torch.from_numpy(S)
+    bad = ~torch.isfinite(St).flatten(1).all(1)
+    if bad.any():
+        St = St.clone()
+        St[bad] = torch.eye(St.shape[-1], dtype=St.dtype)
+    L, info = torch.linalg.cholesky_ex(St)
+    bad |= info != 0
+    if bad.any():
+        L[bad] = torch.eye(L.shape[-1], dtype=L.dtype)
+    t = torch.cholesky_solve(torch.from_numpy(x)[..., None], L)[..., 0]
+    t[bad] = float("nan")
+    return t.numpy()
 
 
 def _gram(X: np.ndarray, kw: dict) -> np.ndarray:
@@ -575,98 +589,107 @@ def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
     ``α ≥ 0`` and ``α ≤ C`` (used to snap α to the bounds).
     """
     B, n, rank = V.shape
-    Vt = V.transpose(0, 2, 1)
     valid = y != 0
-    e = valid.astype(float)
-    nv = np.maximum(valid.sum(1), 1)
-    a = np.full((B, n), 0.5 * C)
-    z = np.ones((B, n))
-    w = np.ones((B, n))
-    bias = np.zeros(B)
-    eye = np.eye(rank)
+    state = {
+        "a": np.full((B, n), 0.5 * C),
+        "z": np.ones((B, n)),
+        "w": np.ones((B, n)),
+        "bias": np.zeros(B),
+    }
     steps = np.zeros(B, dtype=np.int64)
     active = np.ones(B, dtype=bool)
-    scale = 1.0 + np.abs(V).sum(2).max(1) ** 2  # bound on |Q_ij|
-
-    def frac_to_boundary(x, dx):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(dx < 0, -x / dx, np.inf)
-        return t.min(1)
-
+    ctx = {
+        "V": V,
+        "Vt": V.transpose(0, 2, 1),
+        "y": y,
+        "valid": valid,
+        "e": valid.astype(float),
+        "nv": np.maximum(valid.sum(1), 1),
+        "C": C,
+        "eye": np.eye(rank),
+        "scale": 1.0 + np.abs(V).sum(2).max(1) ** 2,  # bound on |Q_ij|
+    }
     for _ in range(max_steps):
-        s = C - a
-        Qa = _bmv(V, _bmv(Vt, a))
-        rd = (Qa - e + y * bias[:, None] - z + w) * valid
-        rp = (y * a).sum(1)
-        mu = ((a * z + s * w) * valid).sum(1) / (2 * nv)
-        ok = (
-            (mu <= 1e-13 * scale)
-            & (np.abs(rd).max(1) <= 1e-10 * scale)
-            & (np.abs(rp) <= 1e-12 * C * nv)
-        )
-        active &= ~ok
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            new, converged = _ipm_step(ctx, **state)
+        active &= ~converged
+        # A problem that broke down numerically (a multiplier over/underflowing as α
+        # nears a bound) keeps its last finite iterate and stops; the snap and the SMO
+        # polish that follow take it to the optimum.
+        finite = np.isfinite(new["bias"])
+        for k in ("a", "z", "w"):
+            finite &= np.isfinite(new[k]).all(1)
+        active &= finite
         if not active.any():
             break
-        Dinv = 1.0 / (z / a + w / s)
-        VD = V * Dinv[:, :, None]
-        S = eye + _mm(Vt, VD)
-
-        def minv(x, VD=VD, S=S, Dinv=Dinv):
-            t = _solve(S, _bmv(VD.transpose(0, 2, 1), x))
-            return Dinv * x - _bmv(VD, t)
-
-        v = minv(y)
-        yv = np.where(valid.any(1), (y * v).sum(1), 1.0)
-
-        def direction(comp_a, comp_s, a=a, s=s, z=z, w=w, rd=rd, rp=rp, v=v, yv=yv, minv=minv):
-            # comp_a, comp_s: targets minus current products for α·z and s·w
-            rhs = -rd + comp_a / a - comp_s / s
-            u = minv(rhs)
-            db = ((y * u).sum(1) + rp) / yv
-            da = u - v * db[:, None]
-            dz = (comp_a - z * da) / a
-            dw = (comp_s + w * da) / s
-            return da, db, dz, dw
-
-        da, db, dz, dw = direction(-a * z, -s * w)
-        t = np.minimum(
-            1.0,
-            np.minimum.reduce(
-                [
-                    frac_to_boundary(a, da),
-                    frac_to_boundary(s, -da),
-                    frac_to_boundary(z, dz),
-                    frac_to_boundary(w, dw),
-                ]
-            ),
-        )[:, None]
-        mu_aff = (((a + t * da) * (z + t * dz) + (s - t * da) * (w + t * dw)) * valid).sum(1) / (
-            2 * nv
-        )
-        sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
-        smu = (sigma * mu)[:, None]
-        da, db, dz, dw = direction(smu - a * z - da * dz, smu - s * w + da * dw)
-        t = np.minimum(
-            1.0,
-            0.995
-            * np.minimum.reduce(
-                [
-                    frac_to_boundary(a, da),
-                    frac_to_boundary(s, -da),
-                    frac_to_boundary(z, dz),
-                    frac_to_boundary(w, dw),
-                ]
-            ),
-        )
-        t = np.where(active, t, 0.0)
-        a = a + t[:, None] * da
-        z = z + t[:, None] * dz
-        w = w + t[:, None] * dw
-        bias = bias + t * db
+        for k, v in new.items():
+            state[k][active] = v[active]
         steps += active
+    return state["a"], state["z"], state["w"], steps
+
+
+def _frac_to_boundary(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    return np.where(dx < 0, -x / dx, np.inf).min(1)
+
+
+def _ipm_step(ctx: dict, a, z, w, bias) -> tuple[dict, np.ndarray]:
+    """One predictor-corrector step; returns the new iterate and the converged mask."""
+    V, Vt, y, valid, e, nv, C = (ctx[k] for k in ("V", "Vt", "y", "valid", "e", "nv", "C"))
+    scale = ctx["scale"]
+    s = C - a
+    Qa = _bmv(V, _bmv(Vt, a))
+    rd = (Qa - e + y * bias[:, None] - z + w) * valid
+    rp = (y * a).sum(1)
+    mu = ((a * z + s * w) * valid).sum(1) / (2 * nv)
+    converged = (
+        (mu <= 1e-13 * scale)
+        & (np.abs(rd).max(1) <= 1e-10 * scale)
+        & (np.abs(rp) <= 1e-12 * C * nv)
+    )
+    Dinv = 1.0 / (z / a + w / s)
+    VD = V * Dinv[:, :, None]
+    S = ctx["eye"] + _mm(Vt, VD)
+
+    def minv(x):
+        t = _solve(S, _bmv(VD.transpose(0, 2, 1), x))
+        return Dinv * x - _bmv(VD, t)
+
+    v = minv(y)
+    yv = np.where(valid.any(1), (y * v).sum(1), 1.0)
+
+    def direction(comp_a, comp_s):
+        # comp_a, comp_s: targets minus current products for α·z and s·w
+        u = minv(-rd + comp_a / a - comp_s / s)
+        db = ((y * u).sum(1) + rp) / yv
+        da = u - v * db[:, None]
+        return da, db, (comp_a - z * da) / a, (comp_s + w * da) / s
+
+    def max_step(da, dz, dw):
+        return np.minimum.reduce(
+            [
+                _frac_to_boundary(a, da),
+                _frac_to_boundary(s, -da),
+                _frac_to_boundary(z, dz),
+                _frac_to_boundary(w, dw),
+            ]
+        )
+
+    da, db, dz, dw = direction(-a * z, -s * w)
+    t = np.minimum(1.0, max_step(da, dz, dw))[:, None]
+    mu_aff = (((a + t * da) * (z + t * dz) + (s - t * da) * (w + t * dw)) * valid).sum(1)
+    mu_aff = mu_aff / (2 * nv)
+    sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
+    smu = (sigma * mu)[:, None]
+    da, db, dz, dw = direction(smu - a * z - da * dz, smu - s * w + da * dw)
+    t = np.minimum(1.0, 0.995 * max_step(da, dz, dw))
+    new = {
         # Keep strictly interior despite rounding.
-        a = np.clip(a, 1e-300, C * (1 - 1e-16))
-    return a, z, w, steps
+        "a": np.clip(a + t[:, None] * da, 1e-300, C * (1 - 1e-16)),
+        "z": z + t[:, None] * dz,
+        "w": w + t[:, None] * dw,
+        "bias": bias + t * db,
+    }
+    return new, converged
 
 
 def _snap(alpha, z, w, y, C):
