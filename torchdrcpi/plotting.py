@@ -267,7 +267,7 @@ def plot_learning_curves(
     for ax, name in ((ax_r, "return of the current policy"), (ax_s, "success rate")):
         ax.set_xlabel("cumulative rollouts")
         ax.set_ylabel(name)
-        ax.set_xscale("symlog", linthresh=1e3)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     title = " / ".join(x for x in (domain, kernel) if x) or "all runs"
