@@ -31,9 +31,13 @@ def test_iterations_figure(mc_result, tmp_path):
     fig = mc_result.plot(path)
     assert path.stat().st_size > 10_000
     assert _distinct_colors(path) > 20
-    # One panel per accepted iteration, each with the policy image and the scatter layers.
+    # One panel per accepted iteration, each with the policy image and the scatter layers,
+    # plus the final policy with the directed probes of the last (rejected) attempts.
     used = [ax for ax in fig.axes if ax.images]
-    assert len(used) == mc_result.iterations
+    last = [r for r in mc_result.history if r.iteration == mc_result.iterations]
+    assert last[0].probe_kind == "directed" and not last[0].accepted
+    assert len(used) == mc_result.iterations + 1
+    assert "directed probes" in used[-1].get_title()
     assert all(len(ax.collections) >= 1 for ax in used)
 
 

@@ -161,8 +161,12 @@ def plot_iterations(
     """
     plt = _plt()
     accepted = [r for r in result.history if r.accepted][:max_panels]
+    # The last iteration improved on nothing; its first directed attempt still shows where
+    # DRCPI looks next: probes around the *final* policy's boundaries.
+    last = [r for r in result.history if r.iteration == result.iterations]
+    tail = [last[0]] if last and last[0].probe_kind == "directed" and not last[0].accepted else []
     domain = result.domain
-    panels = max(1, len(accepted))
+    panels = max(1, len(accepted) + len(tail))
     cols = min(panels, 4)
     rows = math.ceil(panels / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
@@ -177,6 +181,14 @@ def plot_iterations(
         ax.set_title(
             f"iteration {r.iteration + 1}: {r.probe_kind} probes ({len(r.probe_states)}), "
             f"SVs {sum(r.support_vectors)}",
+            fontsize=8,
+        )
+    for r in tail:
+        ax = axes.flat[len(accepted)]
+        policy_map(result.policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
+        _overlay(ax, domain, result.policy, r.probe_states, (0, 1))
+        ax.set_title(
+            f"final policy and the next {len(r.probe_states)} directed probes (not improving)",
             fontsize=8,
         )
     from matplotlib.patches import Patch
