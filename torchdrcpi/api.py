@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -223,8 +222,3 @@ def fit(
     if progress is True:
         print(result.summary(), flush=True)
     return result
-
-
-def config_dict(config: Config) -> dict[str, Any]:
-    """A JSON-able view of a :class:`Config`."""
-    return dataclasses.asdict(config)
