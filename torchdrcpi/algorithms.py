@@ -20,6 +20,7 @@ so an attempt is accepted for being better, not luckier **[choice]**.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 import warnings
@@ -139,14 +140,21 @@ class Config:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("C", "kernel_gamma", "svm_tol"):
-            if not float(getattr(self, name)) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("epsilon", "dominance_z", "coef0"):
-            if not np.isfinite(float(getattr(self, name))) or (
-                name != "coef0" and getattr(self, name) < 0
-            ):
-                raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
+        bounds = {
+            "C": "> 0",
+            "kernel_gamma": "> 0",
+            "svm_tol": "> 0",
+            "epsilon": ">= 0",
+            "dominance_z": ">= 0",
+            "coef0": "finite",
+        }
+        for name, rule in bounds.items():
+            value = getattr(self, name)
+            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
+            ok = ok and math.isfinite(value)
+            ok = ok and (value > 0 if rule == "> 0" else value >= 0 if rule == ">= 0" else True)
+            if not ok:
+                raise ValueError(f"{name} must be a finite number {rule}, got {value!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
