@@ -15,10 +15,11 @@ from torchdrcpi.algorithms import AttemptRecord, Config, config_fields, policy_i
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation, evaluate
 
-# Paper defaults that differ per domain (SPEC §5), plus documented deviations: on the
-# acrobot the paper's relative dominance gives (almost) no data and its return-based
-# acceptance cannot tell policies apart (every return is ≈ −50), so the statistical rule
-# and success-first acceptance are the defaults there (see the docs for measurements).
+# Paper defaults that differ per domain (SPEC §5), plus one documented deviation: on the
+# acrobot the paper's relative dominance keeps only a few dozen of 800 probe states (every
+# Q̂ ≈ −43), and the runs reach 61–64% success over 10 seeds; the statistical rule with
+# success-first acceptance reaches 95–98% (docs/results.md). The paper's recipe stays one
+# keyword away: dominance="relative", acceptance="return".
 DOMAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "pendulum": {"degree": 2},
     "mountain_car": {"degree": 4},
