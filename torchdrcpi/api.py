@@ -16,7 +16,7 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation, evaluate
 
 # Paper defaults that differ per domain (SPEC §5), plus one documented deviation: on the
-# acrobot the paper's relative dominance keeps only a few dozen of 800 probe states (every
+# acrobot the paper's relative dominance gets a few dozen examples from 800 probe states (every
 # Q̂ ≈ −43), and the runs reach 61–64% success over 10 seeds; the statistical rule with
 # success-first acceptance reaches 95–98% (docs/results.md). The paper's recipe stays one
 # keyword away: dominance="relative", acceptance="return".
