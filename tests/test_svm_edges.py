@@ -302,3 +302,32 @@ def test_poly_ipm_numerical_breakdown_falls_back_to_the_right_optimum():
         libsvm_obj = float(0.5 * c @ K @ c - c.abs().sum())
         assert est.objective_ == pytest.approx(libsvm_obj, rel=1e-3)
         assert est.objective_ <= libsvm_obj + 1e-9 * abs(libsvm_obj)
+
+
+@pytest.mark.parametrize("d, degree", [(2, 2), (2, 4), (4, 2)])
+def test_poly_decision_through_the_feature_map_equals_the_kernel_expansion(d, degree):
+    from torchdrcpi.svm import OneVsRestSVC
+    from torchdrcpi.svm.classifier import _decision
+
+    g = torch.Generator().manual_seed(d * 10 + degree)
+    X = torch.rand(400, d, generator=g, dtype=torch.float64) * 2 - 1
+    noisy = X[:, 0] * X[:, -1] + 0.3 * torch.randn(400, generator=g, dtype=torch.float64)
+    y = torch.where(noisy > 0, 1.0, -1.0).to(torch.float64)
+    clf = OneVsRestSVC(kernel="poly", degree=degree, gamma=1.0, coef0=1.0).fit([(X, y), (X, -y)])
+    assert clf.primal_coef_ is not None  # many support vectors: the primal path is used
+    pts = (torch.rand(300, d, generator=g, dtype=torch.float64) * 2 - 1).requires_grad_(True)
+    fast = clf.decision_function(pts)
+    slow = _decision(
+        pts, clf.support_vectors_, clf.coef_matrix_, clf.intercept_, clf._kernel_params()
+    )
+    torch.testing.assert_close(fast, slow, rtol=1e-10, atol=1e-10)
+    (g_fast,) = torch.autograd.grad(fast[:, 0].sum(), pts)
+    (g_slow,) = torch.autograd.grad(slow[:, 0].sum(), pts)
+    torch.testing.assert_close(g_fast, g_slow, rtol=1e-10, atol=1e-10)
+    # The binary estimators agree with their column.
+    torch.testing.assert_close(
+        clf.estimators_[1].decision_function(pts.detach()),
+        fast[:, 1].detach(),
+        rtol=1e-10,
+        atol=1e-10,
+    )

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from torchdrcpi.svm.kernels import KERNELS, kernel
+from torchdrcpi.svm.kernels import KERNELS, kernel, polynomial_features
 from torchdrcpi.svm.solver import DEFAULT_MEMORY_BUDGET, solve_dual
 
 __all__ = ["KernelSVC", "OneVsRestSVC"]
@@ -380,6 +380,28 @@ class OneVsRestSVC(_Params):
         self.coef_matrix_ = W
         self.intercept_ = torch.stack([e.intercept_ for e in est])
         self.n_iter_ = torch.tensor([e.n_iter_ for e in est])
+        # POLY with many support vectors: f(x) = φ(x)ᵀ (Σ_j c_j φ(x_j)) + b through the
+        # explicit feature map costs rank·(degree + 1) per point instead of n_SV·(d + 2).
+        self.primal_coef_ = None
+        if self._primal_usable(uniq.shape[0], uniq.shape[1] if uniq.ndim == 2 else 0):
+            self.primal_coef_ = polynomial_features(uniq, **self._kernel_params()["kw"]).T @ W
+
+    def _primal_decision(self, X: Tensor) -> Tensor:
+        kw = self._kernel_params()["kw"]
+        P = self.primal_coef_
+        step = max(1, _CHUNK_ELEMENTS // (P.shape[0] * (kw["degree"] + 1)))
+        if X.shape[0] <= step:
+            return polynomial_features(X, **kw) @ P + self.intercept_
+        parts = [polynomial_features(X[i : i + step], **kw) @ P for i in range(0, len(X), step)]
+        return torch.cat(parts) + self.intercept_
+
+    def _primal_usable(self, n_sv: int, d: int) -> bool:
+        degree = self.degree
+        if self.kernel != "poly" or int(degree) != degree or degree < 1 or n_sv == 0:
+            return False
+        if not (self.gamma > 0 and self.coef0 >= 0):
+            return False
+        return math.comb(d + int(degree), int(degree)) * (int(degree) + 1) < n_sv
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "estimators_"):
@@ -393,6 +415,8 @@ class OneVsRestSVC(_Params):
         X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
+        if self.primal_coef_ is not None:
+            return self._primal_decision(X)
         return _decision(
             X, self.support_vectors_, self.coef_matrix_, self.intercept_, self._kernel_params()
         )

@@ -7,10 +7,22 @@ autograd (the boundary code differentiates decision functions with respect to ``
 
 from __future__ import annotations
 
+import functools
+import math
+from itertools import combinations_with_replacement
+
+import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["KERNELS", "kernel", "polynomial_kernel", "rbf_kernel", "squared_distances"]
+__all__ = [
+    "KERNELS",
+    "kernel",
+    "polynomial_features",
+    "polynomial_kernel",
+    "rbf_kernel",
+    "squared_distances",
+]
 
 KERNELS = ("rbf", "poly")
 
@@ -81,3 +93,29 @@ def kernel(
     if name == "poly":
         return polynomial_kernel(X, Y, gamma, coef0, degree)
     raise ValueError(f"unknown kernel {name!r}; expected one of {KERNELS}")
+
+
+@functools.lru_cache(maxsize=64)
+def _monomials(d: int, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Column indices ``[rank, degree]`` into ``(1, x_1..x_d)`` and multinomial weights."""
+    combos = list(combinations_with_replacement(range(d + 1), degree))
+    weights = []
+    for combo in combos:
+        counts = np.bincount(combo, minlength=d + 1)
+        weights.append(math.factorial(degree) / math.prod(math.factorial(int(c)) for c in counts))
+    return np.array(combos, dtype=np.int64), np.sqrt(np.array(weights))
+
+
+def polynomial_features(X: Tensor, gamma: float, coef0: float, degree: int) -> Tensor:
+    """Explicit features ``φ`` with ``φ(x)·φ(x') = (γ x·x' + coef0)^degree``.
+
+    One column per monomial of total degree ≤ ``degree`` (multinomial expansion,
+    ``C(d + degree, degree)`` columns) of ``z = (√coef0, √γ x)``; needs ``gamma > 0``,
+    ``coef0 ≥ 0``. A gather and a product: three dispatches whatever the rank.
+    Differentiable in ``X``.
+    """
+    idx, w = _monomials(X.shape[-1], int(degree))
+    Z = torch.cat([torch.full_like(X[..., :1], math.sqrt(coef0)), math.sqrt(gamma) * X], -1)
+    index = torch.as_tensor(idx, device=X.device)
+    weights = torch.as_tensor(w, dtype=X.dtype, device=X.device)
+    return weights * Z[..., index].prod(-1)

@@ -36,13 +36,13 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from itertools import combinations_with_replacement
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from torchdrcpi.svm.kernels import kernel as _kernel
+from torchdrcpi.svm.kernels import polynomial_features
 
 __all__ = ["ConvergenceWarning", "DualSolution", "poly_feature_map", "solve_dual"]
 
@@ -566,20 +566,8 @@ def _rho(y: np.ndarray, alpha: np.ndarray, vy: np.ndarray, C: float) -> np.ndarr
 # ----------------------------------------------------------------------------- IPM
 
 
-def poly_feature_map(X: Tensor, gamma: float, coef0: float, degree: int) -> Tensor:
-    """Explicit features ``φ`` with ``φ(x)·φ(x') = (γ x·x' + coef0)^degree``.
-
-    One column per monomial of total degree ≤ ``degree`` (multinomial expansion,
-    ``C(d + degree, degree)`` columns); requires ``gamma > 0``, ``coef0 ≥ 0``.
-    """
-    d = X.shape[-1]
-    Z = torch.cat([torch.full_like(X[..., :1], math.sqrt(coef0)), math.sqrt(gamma) * X], -1)
-    cols = []
-    for combo in combinations_with_replacement(range(d + 1), degree):
-        counts = np.bincount(combo, minlength=d + 1)
-        coef = math.factorial(degree) / math.prod(math.factorial(int(c)) for c in counts)
-        cols.append(math.sqrt(coef) * torch.prod(Z[..., list(combo)], dim=-1))
-    return torch.stack(cols, -1)
+# One feature map for the solver and the classifiers' decision functions.
+poly_feature_map = polynomial_features
 
 
 def _ipm(V: np.ndarray, y: np.ndarray, C: float, max_steps: int = 100):
