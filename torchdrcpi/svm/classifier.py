@@ -151,6 +151,16 @@ class _Params:
             },
         }
 
+    def _input(self, X: Any) -> Tensor:
+        """``X`` as a ``[n, n_features_in_]`` tensor on the fitted device and dtype."""
+        self._check_fitted()
+        if not isinstance(X, Tensor):
+            X = torch.as_tensor(np.asarray(X))
+        X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
+        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
+            raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
+        return X
+
     def _solve(self, Xs: list[Tensor], ys: list[Tensor]):
         """One batched dual solve of the binary problems ``(Xs[b], ys[b])``."""
         B = len(Xs)
@@ -261,15 +271,6 @@ class KernelSVC(_Params):
     def _check_fitted(self) -> None:
         if not hasattr(self, "intercept_"):
             raise RuntimeError(f"this {type(self).__name__} is not fitted yet; call fit first")
-
-    def _input(self, X: Any) -> Tensor:
-        self._check_fitted()
-        if not isinstance(X, Tensor):
-            X = torch.as_tensor(np.asarray(X))
-        X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
-        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
-        return X
 
     def decision_function(self, X: Any) -> Tensor:
         """``f(X) = Σ_i y_i α_i k(x_i, X) + b``, shape ``[n]``; differentiable in ``X``."""
@@ -409,12 +410,7 @@ class OneVsRestSVC(_Params):
 
     def decision_function(self, X: Any) -> Tensor:
         """Decision values ``[n, n_classes]``: one kernel block against all support vectors."""
-        self._check_fitted()
-        if not isinstance(X, Tensor):
-            X = torch.as_tensor(np.asarray(X))
-        X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
-        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
-            raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
+        X = self._input(X)
         if self.primal_coef_ is not None:
             return self._primal_decision(X)
         return _decision(
