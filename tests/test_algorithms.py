@@ -144,3 +144,47 @@ def test_float32_follows_through_the_whole_run():
     assert result.policy.decision_function(states).dtype == torch.float32
     with pytest.raises(ValueError, match="device/dtype"):
         torchdrcpi.fit(walk, dtype=torch.float64, progress=False)
+
+
+def test_drcpi_falls_back_to_uniform_probes_when_every_classifier_is_constant():
+    # On the walk "right" dominates everywhere: the accepted classifiers are constant (+1 for
+    # right, −1 for left), have no support vectors, hence no boundary to probe around.
+    walk = Walk(noise_std=0.05)
+    result = torchdrcpi.fit(
+        walk, seed=0, progress=False, H=20, U=30, K=4, evaluation_steps=50, max_iterations=3
+    )
+    assert result.history[0].accepted and result.history[0].support_vectors == [0, 0]
+    later = result.history[1:]
+    assert later and all(r.probe_kind == "uniform-fallback" for r in later)
+    assert all(len(r.probe_states) == 30 and r.boundary is None for r in later)
+
+
+def test_directed_attempts_probe_m_states_and_totals_add_up():
+    result = torchdrcpi.fit(
+        "pendulum",
+        seed=1,
+        progress=False,
+        K=6,
+        U=60,
+        M=20,
+        L=1,
+        evaluation_episodes=10,
+        evaluation_steps=200,
+        max_iterations=2,
+    )
+    first, second = result.history
+    assert (first.probe_kind, len(first.probe_states), first.rollouts) == (
+        "uniform",
+        60,
+        60 * 3 * 6,
+    )
+    assert second.probe_kind == "directed"
+    assert len(second.probe_states) == 20 and second.rollouts == 20 * 3 * 6
+    # Directed probes lie in the state box.
+    box = result.domain
+    assert ((second.probe_states >= box.state_low) & (second.probe_states <= box.state_high)).all()
+    assert len(second.boundary) > 0 and second.boundary.n_attempted >= len(second.boundary)
+    assert result.evaluation_steps == result.initial_evaluation.steps + sum(
+        r.evaluation_steps for r in result.history
+    )
+    assert result.simulation_steps == sum(r.simulation_steps for r in result.history)

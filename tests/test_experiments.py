@@ -53,13 +53,32 @@ def test_sweep_resumes_from_records_and_reports_crashes(tmp_path):
         jobs, params=TINY, records_path=path, progress=lambda d, t, r: seen.append((d, t))
     )
     assert seen == [(4, 4)]  # only the missing run ran
+    # The torn line was cut before appending: the file reads back whole.
+    assert sorted(r["seed"] for r in experiments.read_records(path)) == [0, 0, 1, 1]
     assert [_strip(r) for r in all_records[:3]] == [_strip(r) for r in first]
     # Other parameters in the same file are refused rather than mixed.
     with pytest.raises(ValueError, match="other parameters"):
         experiments.sweep(jobs, params={**TINY, "K": 5}, records_path=path, progress=False)
-    # A run that crashes is recorded with its error.
-    bad = experiments.sweep(jobs[:1], params={"K": 0}, progress=False)
-    assert bad[0]["status"] == "error" and "n_rollouts" in bad[0]["error"]
+    # Invalid parameters are refused before anything runs.
+    with pytest.raises(ValueError, match="n_rollouts"):
+        experiments.sweep(jobs[:1], params={"K": 0}, progress=False)
+    with pytest.raises(ValueError, match="dtype"):
+        experiments.sweep(jobs[:1], params={"dtype": "float16"}, progress=False)
+
+
+def test_a_run_that_crashes_is_recorded_with_its_error(monkeypatch, tmp_path):
+    def boom(*args, **kwargs):
+        raise RuntimeError("simulated crash")
+
+    monkeypatch.setattr(experiments, "fit", boom)
+    jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=1)
+    path = tmp_path / "runs.jsonl"
+    records = experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
+    assert [r["status"] for r in records] == ["error", "error"]
+    assert "simulated crash" in records[0]["error"] and "Traceback" in records[0]["traceback"]
+    assert len(experiments.read_records(path)) == 2  # written, and retried on resume
+    (row,) = [r for r in experiments.aggregate(records) if r["algorithm"] == "rcpi"]
+    assert row["runs"] == 0 and row["failed"] == 1
 
 
 def test_make_jobs_validates():
@@ -82,7 +101,7 @@ def test_workers_give_the_same_records_as_one_process():
 def test_table_cli_writes_json_and_markdown(tmp_path, capsys):
     js, md = tmp_path / "t.json", tmp_path / "t.md"
     argv = ["table", "--domain", "pendulum", "--kernel", "poly", "--runs", "1"]
-    argv += ["--json", str(js), "--markdown", str(md)]
+    argv += ["--json", str(js), "--markdown", str(md), "--records", str(tmp_path / "r.jsonl")]
     for k, v in TINY.items():
         argv += ["--set", f"{k}={v}"]
     assert main(argv) == 0

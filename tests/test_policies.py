@@ -90,3 +90,20 @@ def test_policies_reject_states_of_the_wrong_shape():
             policy(torch.zeros(4, 3, dtype=torch.float64))
         with pytest.raises(ValueError, match="shape"):
             policy(torch.zeros(2, dtype=torch.float64))
+
+
+def test_load_onto_the_wrong_domain_is_refused(tmp_path):
+    mc = domains.make("mountain_car")
+    pi, _, _ = _svm_policy(mc)
+    path = tmp_path / "mc.pt"
+    pi.save(path)
+    with pytest.raises(ValueError, match="trained on domain 'mountain_car'"):
+        load_policy(path, domain=domains.make("pendulum"))
+    assert load_policy(path, domain=domains.make("mountain_car", noise_std=0.0)).domain.name
+
+
+def test_policies_reject_non_tensors():
+    mc = domains.make("mountain_car")
+    pi, _, _ = _svm_policy(mc)
+    with pytest.raises(ValueError, match="must be a tensor"):
+        pi([[0.0, 0.0]])

@@ -85,3 +85,11 @@ def test_evaluate_survival_domain_counts_falling_as_failure():
     assert ev.mean_steps < 200
     # Every step before the fall earns 1: the return is the discounted count of steps.
     assert 0 < ev.mean_return < (1 - pend.gamma**200) / (1 - pend.gamma)
+
+
+def test_goal_reached_exactly_at_the_step_limit_is_not_a_success():
+    # Walk reaches the goal at step 4: "in < max_steps steps" fails for max_steps = 4.
+    walk = Walk()
+    assert evaluate(walk, always(1), episodes=2, max_steps=5).success_rate == 1.0
+    ev = evaluate(walk, always(1), episodes=2, max_steps=4)
+    assert ev.success_rate == 0.0 and ev.mean_steps == 4.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,6 +44,8 @@ PAPER_ALIASES = {
     "r": "coef0",
     "d": "degree",
 }
+
+DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 _FINAL_EVALUATION_SEED_OFFSET = 7919  # a stream disjoint from the one used for acceptance
 
@@ -141,7 +144,7 @@ def fit(
     kernel: str = "rbf",
     seed: int = 0,
     device: str | torch.device | None = None,
-    dtype: torch.dtype | None = None,
+    dtype: torch.dtype | str | None = None,
     progress: bool | Callable[[AttemptRecord], None] = True,
     **params: Any,
 ) -> FitResult:
@@ -156,7 +159,8 @@ def fit(
     seed : int
         Makes the run reproducible: π0, noise, probes and evaluation all derive from it.
     device, dtype :
-        For a domain given by name (default CPU, float64). A domain object carries its own.
+        For a domain given by name (default CPU, float64; ``dtype`` also as ``"float32"`` /
+        ``"float64"``). A domain object carries its own.
     progress : bool or callable
         Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
         callable.
@@ -176,6 +180,12 @@ def fit(
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
     >>> print(result.summary())  # doctest: +SKIP
     """
+    if isinstance(dtype, str):
+        if dtype not in DTYPES:
+            raise ValueError(
+                f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}"
+            )
+        dtype = DTYPES[dtype]
     if isinstance(domain, str):
         domain_obj = domains.make(domain, device=device, dtype=dtype)
     elif isinstance(domain, Domain):
@@ -184,8 +194,9 @@ def fit(
         domain_obj = domain
     else:
         raise TypeError(f"domain must be a name or a Domain, got {type(domain).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
     config = resolve_config(domain_obj.name, algorithm, kernel, params)
 
     t0 = time.perf_counter()

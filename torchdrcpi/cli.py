@@ -53,7 +53,11 @@ def _build_parser() -> argparse.ArgumentParser:
     p_table.add_argument("--seed", type=int, default=0, help="first seed")
     p_table.add_argument("--workers", type=int, default=1, help="worker processes")
     p_table.add_argument(
-        "--records", metavar="FILE", help="JSON-lines file of finished runs (resumable)"
+        "--records",
+        metavar="FILE",
+        default="torchdrcpi_runs.jsonl",
+        help="JSON-lines file of finished runs; rerunning resumes from it "
+        "(default: torchdrcpi_runs.jsonl)",
     )
     p_table.add_argument("--json", metavar="FILE", help="write the aggregated table as JSON")
     p_table.add_argument("--markdown", metavar="FILE", help="write the table as markdown")

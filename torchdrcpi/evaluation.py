@@ -2,8 +2,8 @@
 
 Episodes run as one batch until every one has terminated or ``max_steps`` have passed.
 Success follows the domain: for goal domains (``termination_is_success``) an episode
-succeeds when it terminates within ``max_steps``; for the pendulum, when it does *not*
-terminate (falls) in ``max_steps`` steps (3000 steps = 5 minutes of balancing).
+succeeds when it terminates in fewer than ``max_steps`` steps; for the pendulum, when it
+does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
 """
 
 from __future__ import annotations
@@ -86,7 +86,9 @@ def evaluate(
             live, states = live[keep], states[keep]
             if live.numel() == 0:
                 break
-    success = ended if domain.termination_is_success else ~ended
+    # SPEC §6: goal domains succeed in fewer than max_steps steps ("exit in < 3000 steps");
+    # the pendulum succeeds by not falling during all max_steps steps.
+    success = (ended & (lengths < max_steps)) if domain.termination_is_success else ~ended
     return Evaluation(
         mean_return=float(returns.mean()),
         std_return=float(returns.std()) if episodes > 1 else 0.0,

@@ -26,7 +26,7 @@ import torch
 
 from torchdrcpi import domains
 from torchdrcpi.algorithms import ALGORITHMS, KERNELS
-from torchdrcpi.api import fit
+from torchdrcpi.api import DTYPES, fit, resolve_config
 
 METRICS = (
     "simulation_steps",
@@ -67,6 +67,8 @@ def make_jobs(
             raise ValueError(f"unknown kernel {k!r}; allowed: {KERNELS}")
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return [
         Job(d, k, a, s)
         for d in domain_names
@@ -76,11 +78,8 @@ def make_jobs(
     ]
 
 
-def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
-    """Run one job single-threaded and return its JSON-able record (never raises)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    record: dict[str, Any] = {
+def _base_record(job: Job, params: dict[str, Any]) -> dict[str, Any]:
+    return {
         "version": RECORD_FORMAT_VERSION,
         "domain": job.domain,
         "kernel": job.kernel,
@@ -88,6 +87,13 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
         "seed": job.seed,
         "params": params,
     }
+
+
+def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
+    """Run one job single-threaded and return its JSON-able record (never raises)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    record = _base_record(job, params)
     try:
         r = fit(
             job.domain,
@@ -173,14 +179,17 @@ def sweep(
     params = dict(params or {})
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_params(jobs, params)
     previous = read_records(records_path) if records_path else []
-    mismatched = [r for r in previous if r.get("params", {}) != params]
+    done = {_key(r): r for r in previous if r.get("status") == "ok"}
+    mismatched = [r for r in done.values() if r.get("params", {}) != params]
     if mismatched:
         raise ValueError(
             f"{os.fspath(records_path)!r} holds runs made with other parameters "
             f"({mismatched[0].get('params')}); use another records file"
         )
-    done = {_key(r): r for r in previous if r.get("status") == "ok"}
+    if records_path:
+        _drop_torn_tail(records_path)
     todo = [j for j in jobs if j.key not in done]
     wanted = {j.key for j in jobs}
     results = {k: r for k, r in done.items() if k in wanted}
@@ -204,10 +213,34 @@ def sweep(
     else:
         # spawn: workers start clean (no inherited torch thread pools or CUDA state).
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(run_job, job, params) for job in todo]
+            futures = {pool.submit(run_job, job, params): job for job in todo}
             for fut in as_completed(futures):
-                report(fut.result())
+                try:
+                    record = fut.result()
+                except Exception as exc:  # the worker process died (OOM, signal, ...)
+                    record = _base_record(futures[fut], params)
+                    record.update(status="error", error=f"worker died: {type(exc).__name__}: {exc}")
+                report(record)
     return [results[j.key] for j in jobs]
+
+
+def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
+    """Raise ``ValueError`` before anything runs if ``params`` are invalid for any job."""
+    rest = {k: v for k, v in params.items() if k not in ("dtype", "device")}
+    if "dtype" in params and params["dtype"] not in DTYPES:
+        raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {params['dtype']!r}")
+    for domain, kernel in sorted({(j.domain, j.kernel) for j in jobs}):
+        resolve_config(domain, "drcpi", kernel, rest)
+
+
+def _drop_torn_tail(path: str | os.PathLike) -> None:
+    """Cut a last line the process died while writing, so the next record starts clean."""
+    if not os.path.exists(path):
+        return
+    with open(path, "rb+") as f:
+        data = f.read()
+        if data and not data.endswith(b"\n"):
+            f.truncate(data.rfind(b"\n") + 1)
 
 
 def _progress_line(done: int, total: int, r: dict[str, Any]) -> str:

@@ -33,13 +33,15 @@ _DECISION_CHUNK_ELEMENTS = 1 << 24
 
 
 def _check_shape(states: Tensor, domain: Domain) -> None:
-    # Shape only: a full finiteness check would cost a host sync per rollout step.
+    # Shape and device only: a full finiteness check would cost a host sync per step.
     if not isinstance(states, Tensor) or states.ndim != 2 or states.shape[1] != domain.state_dim:
         got = tuple(states.shape) if isinstance(states, Tensor) else type(states).__name__
         raise ValueError(
             f"states must be a tensor of shape [N, {domain.state_dim}] "
             f"({', '.join(domain.state_names)}), got {got}"
         )
+    if states.device != domain.device:
+        raise ValueError(f"states are on {states.device}, the policy's domain on {domain.device}")
 
 
 class RandomGridPolicy:
@@ -103,6 +105,7 @@ class SVMPolicy:
 
     @torch.no_grad()
     def __call__(self, states: Tensor) -> Tensor:
+        _check_shape(states, self.domain)
         n_sv = max(1, sum(self.n_support_vectors))
         chunk = max(1024, _DECISION_CHUNK_ELEMENTS // n_sv)
         if states.shape[0] <= chunk:
@@ -114,11 +117,18 @@ class SVMPolicy:
     def save(self, path: str | os.PathLike) -> None:
         """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`)."""
         params = dataclasses.asdict(self.domain.params)
+        try:
+            params_json = json.dumps(params)
+        except TypeError as exc:
+            raise ValueError(
+                f"the parameters of domain {self.domain.name!r} must be JSON-serialisable "
+                f"(numbers, strings, lists) to be saved: {exc}"
+            ) from exc
         payload = {
             "format": POLICY_FORMAT,
             "version": POLICY_FORMAT_VERSION,
             "domain": self.domain.name,
-            "domain_params": json.dumps(params),
+            "domain_params": params_json,
             "dtype": str(self.domain.dtype).removeprefix("torch."),
             "classifier": self.classifier.to_dict(),
         }
@@ -170,7 +180,17 @@ def load_policy(
             domain = domains_module.make(
                 name, device=device, dtype=getattr(torch, payload["dtype"]), **params
             )
+        elif payload["domain"] != domain.name:
+            raise ValueError(
+                f"the policy was trained on domain {payload['domain']!r}, "
+                f"not on the given {domain.name!r}"
+            )
         classifier = OneVsRestSVC.from_dict(payload["classifier"], device=domain.device)
     except (KeyError, TypeError, AttributeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{os.fspath(path)!r} is a corrupt policy file: {exc!r}") from exc
+    if classifier.n_features_in_ != domain.state_dim:
+        raise ValueError(
+            f"the policy expects {classifier.n_features_in_}-D states, "
+            f"domain {domain.name!r} has {domain.state_dim}"
+        )
     return SVMPolicy(domain, classifier)
