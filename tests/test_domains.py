@@ -9,6 +9,7 @@ import math
 import textwrap
 from dataclasses import FrozenInstanceError, dataclass
 
+import numpy as np
 import pytest
 import torch
 
@@ -59,7 +60,7 @@ def test_paper_defaults():
     assert car.termination_is_success is True and acro.termination_is_success is True
     assert pend.action_names == ("-50 N", "0 N", "+50 N")
     assert car.action_names == ("left", "none", "right")
-    assert pend.state_low.tolist() == [-math.pi / 2, -6.0]
+    assert pend.state_low.tolist() == [-math.pi / 2, -8.0]
     assert car.state_low.tolist() == [-1.2, -0.07] and car.state_high.tolist() == [0.5, 0.07]
     assert acro.state_high.tolist() == pytest.approx([math.pi, 4 * math.pi, math.pi, 9 * math.pi])
 
@@ -333,3 +334,14 @@ def test_noise_is_the_same_across_dtypes():
     u64 = domains.make("acrobot").controls(a, gen(7))
     u32 = domains.make("acrobot", dtype=torch.float32).controls(a, gen(7))
     assert torch.allclose(u64, u32.double(), atol=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [torch.int8, torch.int16, torch.uint8, torch.int32])
+def test_any_integer_action_dtype_steps_like_int64(dtype):
+    env = domains.make("mountain_car", noise_std=0.0)
+    s = env.sample_uniform(np.int64(20), torch.Generator().manual_seed(0))  # numpy ints too
+    a = torch.randint(0, 3, (20,), generator=torch.Generator().manual_seed(1))
+    ref = env.step(s, a)
+    out = env.step(s, a.to(dtype))
+    for x, y in zip(out, ref, strict=True):
+        assert torch.equal(x, y)

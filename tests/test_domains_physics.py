@@ -238,3 +238,26 @@ def test_acrobot_goal_and_rewards():
     ns, r, done = env.step(s, torch.tensor([1, 1]))
     assert done.tolist() == [True, False] and r.tolist() == [0.0, -1.0]
     assert bool((ns[:, 0].abs() <= math.pi).all())
+
+
+def test_pendulum_probe_box_holds_recoverable_fast_states():
+    """SPEC §6: the θ̇ range must hold every recoverable state. A simple bang-bang
+    controller u = ±50 N by the sign of θ + k θ̇ already recovers states faster than 6 rad/s
+    (noise off); all of them must lie inside the probe box."""
+    wide = domains.make("pendulum", noise_std=0.0, theta_dot_max=12.0)
+    th = torch.linspace(-1.5, 1.5, 31, dtype=torch.float64)
+    om = torch.linspace(-9.0, 9.0, 91, dtype=torch.float64)
+    s0 = torch.cartesian_prod(th, om)
+    recovered = torch.zeros(len(s0), dtype=torch.bool)
+    for k in (0.1, 0.2, 0.3, 0.5):
+        s, alive = s0.clone(), torch.ones(len(s0), dtype=torch.bool)
+        for _ in range(100):
+            # θ̈ has −α cos θ · u: a positive force corrects a positive lean
+            u = torch.where(s[:, 0] + k * s[:, 1] > 0, 2, 0)
+            s2, _, term = wide.step(s, u, validate=False)
+            alive &= ~term
+            s = torch.where(alive[:, None], s2, s)
+        recovered |= alive & (s[:, 0].abs() < 0.2) & (s[:, 1].abs() < 1.0)
+    fastest = float(s0[recovered][:, 1].abs().max())
+    assert fastest > 6.0  # the old default box (±6) cut recoverable states off
+    assert fastest <= domains.make("pendulum").params.theta_dot_max

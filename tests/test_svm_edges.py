@@ -134,8 +134,28 @@ def test_extreme_C(C):
     X, y = problem(200, seed=4)
     m = KernelSVC(C=C).fit(X, y)
     assert kkt_gap(m, X, y, C) <= 1e-3
+    assert abs(float(m.dual_coef_.sum())) <= 1e-10 * C * len(y)  # yᵀα = 0
     if C < 1:
         assert torch.allclose(m.dual_coef_.abs(), torch.tensor(C, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("C", [1e-6, 1e-5])
+def test_extreme_C_poly_through_the_interior_point_path_matches_libsvm(C, seed):
+    """Regression: with a tiny C the interior point stopped far from the bounds and the
+    snap left yᵀα ≠ 0, which the SMO polish keeps: a wrong optimum reported converged."""
+    from sklearn.svm import SVC
+
+    X, y = problem(300, d=2, seed=seed)
+    m = KernelSVC(kernel="poly", degree=4, gamma=1.0, coef0=1.0, C=C).fit(X, y)
+    assert abs(float(m.dual_coef_.sum())) <= 1e-10 * C * len(y)  # yᵀα = 0
+    sk = SVC(kernel="poly", degree=4, gamma=1.0, coef0=1.0, C=C).fit(X.numpy(), y.numpy())
+    K = polynomial_kernel(X, X, 1.0, 1.0, 4)
+    c = torch.zeros(len(y), dtype=torch.float64)
+    c[torch.as_tensor(sk.support_)] = torch.as_tensor(sk.dual_coef_[0])
+    libsvm = float(0.5 * c @ K @ c - c.abs().sum())
+    assert m.objective_ <= libsvm + 1e-3 * abs(libsvm)
+    assert m.objective_ == pytest.approx(libsvm, rel=1e-3)
 
 
 def test_separable_data_all_margin_correct():
@@ -331,3 +351,23 @@ def test_poly_decision_through_the_feature_map_equals_the_kernel_expansion(d, de
         rtol=1e-10,
         atol=1e-10,
     )
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"kernel": "linear"}, "unknown kernel"),
+        ({"C": -1.0}, "C must be"),
+        ({"tol": 0.0}, "tol must be"),
+        ({"kernel": "poly", "degree": 2.5}, "degree must be"),
+    ],
+)
+def test_solve_dual_validates_its_arguments(kwargs, match):
+    from torchdrcpi.svm import solve_dual
+
+    X, y = problem(20, seed=0)
+    args = {"C": 1.0, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        solve_dual(X[None], y[None], **args)
+    with pytest.raises(ValueError, match="y must hold"):
+        solve_dual(X[None], 2 * y[None], C=1.0)

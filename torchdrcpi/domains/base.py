@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -282,7 +283,10 @@ class Domain:
         bulk of a cheap step's cost. A side effect: float32 and float64 domains draw
         the same noise from the same seed. With ``noise_std == 0`` nothing is drawn.
         """
-        u = self.actions.index_select(0, actions)  # faster than advanced indexing
+        # index_select is faster than advanced indexing; it takes int32/int64 indices only
+        u = self.actions.index_select(
+            0, actions if actions.dtype == torch.int64 else actions.long()
+        )
         if self.params.noise_std > 0.0:
             self._check_generator(generator)
             noise = torch.randn(
@@ -347,11 +351,11 @@ class Domain:
     def _uniform(
         self, low: Tensor, high: Tensor, n: int, generator: torch.Generator | None
     ) -> Tensor:
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
             raise ValueError(f"n must be a non-negative integer, got {n!r}")
         self._check_generator(generator)
         u = torch.rand(
-            (n, self.state_dim), generator=generator, dtype=self.dtype, device=self.device
+            (int(n), self.state_dim), generator=generator, dtype=self.dtype, device=self.device
         )
         return low + (high - low) * u
 

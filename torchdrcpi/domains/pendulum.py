@@ -40,7 +40,9 @@ class PendulumParams:
         Falling past ``|θ| > theta_max`` ends the episode; also the probe box in θ.
     theta_dot_max : float
         Probe box in θ̇ is ``[-theta_dot_max, theta_dot_max]`` **[choice]**: wide enough
-        to hold every recoverable state.
+        to hold every recoverable state. Measured (noise off, bang-bang controllers from a
+        grid of states): states up to |θ̇| ≈ 6.7–6.9 rad/s can still be brought upright,
+        so the default 8 leaves a margin (6 would cut some of them off).
     initial_range : float
         D: θ, θ̇ ~ U[-initial_range, initial_range] **[choice]**.
     """
@@ -55,7 +57,7 @@ class PendulumParams:
     noise_std: float = math.sqrt(10.0)
     gamma: float = 0.95
     theta_max: float = math.pi / 2
-    theta_dot_max: float = 6.0
+    theta_dot_max: float = 8.0
     initial_range: float = 0.2
 
     def __post_init__(self) -> None:

@@ -41,8 +41,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi.svm.kernels import KERNELS, polynomial_features
 from torchdrcpi.svm.kernels import kernel as _kernel
-from torchdrcpi.svm.kernels import polynomial_features
 
 __all__ = ["ConvergenceWarning", "DualSolution", "poly_feature_map", "solve_dual"]
 
@@ -279,7 +279,7 @@ def _smo(
     y: np.ndarray,
     C: float,
     tol: float,
-    max_iter: int,
+    max_iter: int | np.ndarray,
     alpha: np.ndarray | None = None,
     shrinking: bool = True,
     shrink_every: int = 200,
@@ -295,6 +295,7 @@ def _smo(
     dispatch cost per call grows with the active size, so shrinking early pays.
     """
     B, n = y.shape
+    max_iter = np.broadcast_to(np.asarray(max_iter, dtype=np.int64), (B,))  # per problem
     valid = y != 0
     nvalid = valid.sum(1)
     if alpha is None:
@@ -341,7 +342,7 @@ def _smo(
         up_pen = np.where(_in_up(ay, aa, C), 0.0, -inf)
         low_pen = np.where(_in_low(ay, aa, C), 0.0, inf)
         thr = np.where(unshrunk[prob], tol, 10 * tol).tolist()
-        limit = min(shrink_every, int((max_iter - n_iter[prob]).min()))
+        limit = min(shrink_every, int((max_iter[prob] - n_iter[prob]).min()))
         unit_diag = bool((aKd[~pad] == 1.0).all())  # RBF: quad = 2 (1 − K_it)
         steps = 0
         ks = range(nb)
@@ -423,7 +424,7 @@ def _smo(
             elif not unshrunk[b] and g[k] <= 10 * tol:
                 unshrunk[b] = True  # libsvm: unshrink once when close
                 reconstruct(b)
-            elif n_iter[b] >= max_iter:
+            elif n_iter[b] >= max_iter[b]:
                 if not full:
                     reconstruct(b)
                 done[b] = True
@@ -755,9 +756,19 @@ def solve_dual(
         raise ValueError(
             f"expected X [B, n, d] and y [B, n], got {tuple(X.shape)}, {tuple(y.shape)}"
         )
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r}; expected one of {KERNELS}")
+    if not (isinstance(C, int | float) and math.isfinite(C) and C > 0):
+        raise ValueError(f"C must be a finite number > 0, got {C!r}")
+    if not (isinstance(tol, int | float) and tol > 0):
+        raise ValueError(f"tol must be > 0, got {tol!r}")
+    if kernel == "poly" and (isinstance(degree, bool) or int(degree) != degree or degree < 1):
+        raise ValueError(f"degree must be an integer >= 1, got {degree!r}")
     X = X.to(torch.float64)
     B, n, d = X.shape
     yn = y.detach().to(torch.float64).cpu().numpy()
+    if not np.isin(yn, (-1.0, 0.0, 1.0)).all():
+        raise ValueError("y must hold -1 or +1 (0 for padding)")
     if max_iter is None:
         max_iter = max(10_000_000, 100 * n)
     kw = dict(name=kernel, gamma=gamma, degree=degree, coef0=coef0)
@@ -779,6 +790,12 @@ def solve_dual(
             F *= (yn != 0)[:, :, None]
             a, z, w, steps = _ipm(F * yn[:, :, None], yn, C)
             alpha0 = _snap(a, z, w, yn, C)
+            # The snap must leave a feasible point (0 ≤ α ≤ C, yᵀα = 0) for the SMO polish,
+            # which keeps yᵀα as it is; where it does not (e.g. tiny C, an interior point
+            # stopped far from the bounds), SMO starts from the feasible α = 0 instead.
+            feasible = np.abs((yn * alpha0).sum(1)) <= 1e-10 * C * np.maximum(n, 1)
+            feasible &= np.isfinite(alpha0).all(1)
+            alpha0[~feasible] = 0.0
             lowrank = F
         if B * n * n * 8 <= memory_budget:
             rows = _DenseRows(X, kw, lowrank)
@@ -804,7 +821,7 @@ def solve_dual(
         yn,
         C,
         tol,
-        max(max_iter - int(n_iter.max()), 0),
+        np.maximum(max_iter - n_iter, 0),  # each problem's own remaining budget
         alpha=alpha0,
         shrinking=shrinking,
     )
