@@ -95,8 +95,6 @@ def _parse_set(items: list[str]) -> dict:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    import torch
-
     from torchdrcpi.api import fit
 
     params = _parse_set(args.set)
@@ -106,7 +104,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         kernel=args.kernel,
         seed=args.seed,
         device=args.device,
-        dtype=getattr(torch, args.dtype),
+        dtype=args.dtype,
         progress=not args.quiet,
         **params,
     )

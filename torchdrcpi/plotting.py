@@ -39,6 +39,15 @@ def _action_colors(n: int) -> list:
     return [plt.get_cmap("tab10")(i) for i in range(n)]
 
 
+def _action_handles(domain: Domain) -> list:
+    """Legend patches: one colour per action, labelled with the action names."""
+    from matplotlib.patches import Patch
+
+    colors = _action_colors(domain.n_actions)
+    names = domain.action_names or [f"action {a}" for a in range(domain.n_actions)]
+    return [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
+
+
 def _finish(fig: Figure, path: str | os.PathLike | None) -> Figure:
     if path is not None:
         fig.savefig(path, dpi=110, bbox_inches="tight")
@@ -75,7 +84,6 @@ def policy_map(
     """
     plt = _plt()
     from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Patch
 
     if ax is None:
         _, ax = plt.subplots(figsize=(5, 4))
@@ -105,11 +113,7 @@ def policy_map(
     ax.set_xlabel(names[i] if names else f"s[{i}]")
     ax.set_ylabel(names[j] if names else f"s[{j}]")
     if legend:
-        labels = domain.action_names or [f"action {a}" for a in range(domain.n_actions)]
-        handles = [
-            Patch(color=c, alpha=0.55, label=l) for c, l in zip(colors, labels, strict=False)
-        ]
-        ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.8)
+        ax.legend(handles=_action_handles(domain), loc="upper right", fontsize=7, framealpha=0.8)
     return ax
 
 
@@ -191,11 +195,7 @@ def plot_iterations(
             f"final policy and the next {len(r.probe_states)} directed probes (not improving)",
             fontsize=8,
         )
-    from matplotlib.patches import Patch
-
-    colors = _action_colors(domain.n_actions)
-    names = domain.action_names or [f"action {a}" for a in range(domain.n_actions)]
-    handles = [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
+    handles = _action_handles(domain)
     handles.append(plt.Line2D([], [], marker=".", color="k", linestyle="", label="probe states"))
     handles.append(
         plt.Line2D(
