@@ -1,4 +1,4 @@
-"""RCPI and DRCPI: one policy-iteration loop, two ways of choosing probe states (SPEC §5).
+"""RCPI and DRCPI: one policy-iteration loop, two ways of choosing probe states.
 
 ::
 
@@ -13,8 +13,15 @@
         k = k + 1
 
 perf is measured by :func:`torchdrcpi.evaluation.evaluate` from D. Every candidate is
-evaluated with the *same* seed (common random numbers: the same initial states and noise),
-so an attempt is accepted for being better, not luckier **[choice]**.
+evaluated on the *same* episodes (common random numbers: the same initial states and noise),
+so an attempt is accepted for being better, not luckier.
+
+The attempts of one iteration depend only on π_k, so by default they run as one batch
+(:attr:`Config.batch_attempts`): probes, rollouts and candidates of all L attempts, then
+one evaluation loop for all candidates, then the first improving attempt in attempt order
+is accepted, exactly as the sequential loop would. Each attempt draws from its own random
+streams (derived from the seed, the iteration and the attempt), so the outcome does not
+depend on the batching.
 """
 
 from __future__ import annotations
@@ -39,9 +46,9 @@ from torchdrcpi.boundary import (
 )
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import DOMINANCE_RULES, training_sets, training_summary
-from torchdrcpi.evaluation import Evaluation, evaluate
-from torchdrcpi.policies import RandomGridPolicy, SVMPolicy
-from torchdrcpi.rollouts import estimate_q
+from torchdrcpi.evaluation import Evaluation, evaluate_many
+from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
+from torchdrcpi.rollouts import QEstimate, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
 
 ALGORITHMS = ("rcpi", "drcpi")
@@ -51,7 +58,7 @@ ACCEPTANCE_RULES = ("return", "success")
 
 @dataclass(frozen=True)
 class Config:
-    """Parameters of one RCPI/DRCPI run; defaults are the paper's (SPEC §5).
+    """Parameters of one RCPI/DRCPI run; defaults are the paper's.
 
     Attributes
     ----------
@@ -89,6 +96,12 @@ class Config:
         Grid cells per dimension of the random initial policy π0.
     out_of_box : {"clip", "redraw"}
         What happens to directed samples outside the state box.
+    batch_attempts : bool
+        Run the L attempts of an iteration as one batch (their rollouts, then all their
+        candidates evaluated together) and accept the first improving one in attempt order;
+        ``False`` runs them one by one and stops at the accepted one. Both give the same
+        policies, histories and counts; the batch spends extra work on the attempts after
+        the accepted one (reported as speculative work) to save sequential evaluation loops.
     """
 
     algorithm: str = "drcpi"
@@ -112,6 +125,7 @@ class Config:
     svm_tol: float = 1e-3
     initial_resolution: int = 10
     out_of_box: str = "clip"
+    batch_attempts: bool = True
 
     def __post_init__(self) -> None:
         choices = {
@@ -155,6 +169,8 @@ class Config:
             ok = ok and (value > 0 if rule == "> 0" else value >= 0 if rule == ">= 0" else True)
             if not ok:
                 raise ValueError(f"{name} must be a finite number {rule}, got {value!r}")
+        if not isinstance(self.batch_attempts, bool):
+            raise ValueError(f"batch_attempts must be True or False, got {self.batch_attempts!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
@@ -166,7 +182,9 @@ class AttemptRecord:
     ``probe_kind`` is ``"uniform"``, ``"directed"`` or ``"uniform-fallback"`` (DRCPI found no
     valid projection and probed uniformly). ``training_sizes`` holds (positives, negatives)
     per action; ``support_vectors`` the support-vector count per action of the candidate;
-    ``evaluation`` is None when the probes gave no training data at all.
+    ``evaluation`` is None when the probes gave no training data at all. ``iteration``
+    counts from 1, as ``attempt`` does. ``seconds`` is the attempt's wall time; in a batched
+    iteration, the iteration's time shared equally by the attempts it ran.
     """
 
     iteration: int
@@ -186,18 +204,72 @@ class AttemptRecord:
 
 
 @dataclass
-class RunOutcome:
-    """The loop's result; :class:`torchdrcpi.FitResult` wraps it for users."""
+class SpeculativeWork:
+    """Work a batched iteration did beyond the sequential definition's cost.
 
-    policy: Callable[[Tensor], Tensor]
+    Attributes
+    ----------
+    attempts : int
+        Attempts run after an iteration's accepted one.
+    rollouts, simulation_steps : int
+        Their rollouts and rollout transitions.
+    evaluation_steps : int
+        Their candidates' evaluation transitions, plus the final-policy evaluations run
+        alongside iterations that then did improve.
+    """
+
+    attempts: int = 0
+    rollouts: int = 0
+    simulation_steps: int = 0
+    evaluation_steps: int = 0
+
+
+@dataclass
+class RunOutcome:
+    """The loop's result; :class:`torchdrcpi.FitResult` wraps it for users.
+
+    Attributes
+    ----------
+    policy : Policy
+        The final policy π_k.
+    initial_evaluation : Evaluation
+        π0 on the acceptance episodes.
+    final_evaluation : Evaluation
+        The final policy on fresh episodes (their own random stream).
+    history : list of AttemptRecord
+        The attempts of the sequential definition, in order.
+    iterations : int
+        Accepted improvements.
+    stopped_by : str
+        ``"no improvement"`` or ``"max_iterations"``.
+    speculative : SpeculativeWork
+        Extra work of batched iterations (zero with ``batch_attempts=False``).
+    """
+
+    policy: Policy
     initial_evaluation: Evaluation
+    final_evaluation: Evaluation
     history: list[AttemptRecord]
     iterations: int
     stopped_by: str
+    speculative: SpeculativeWork
 
 
 def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool) -> tuple:
-    """perf(π) as a tuple compared lexicographically (larger is better)."""
+    """perf(π) as a tuple compared lexicographically (larger is better).
+
+    Parameters
+    ----------
+    evaluation : Evaluation
+    acceptance : {"return", "success"}
+        See :class:`Config`.
+    termination_is_success : bool
+        The domain's flag: goal domains rank fewer steps higher among equal success.
+
+    Returns
+    -------
+    tuple of float
+    """
     if acceptance == "return":
         return (evaluation.mean_return,)
     if termination_is_success:
@@ -205,27 +277,44 @@ def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool)
     return (evaluation.success_rate, evaluation.mean_return)
 
 
-def _seeds(seed: int) -> dict[str, int]:
-    # Independent streams per purpose, so e.g. changing K leaves π0 and the evaluation alone.
-    names = ("initial_policy", "simulation", "directed", "evaluation")
-    children = np.random.SeedSequence(int(seed)).spawn(len(names))
-    return {
-        n: int(c.generate_state(1, dtype=np.uint64)[0])
-        for n, c in zip(names, children, strict=True)
-    }
+class _Streams:
+    """Independent random streams derived from the run's seed by ``numpy.SeedSequence``.
 
+    A stream is named by its purpose and, for per-attempt streams, by the iteration and
+    the attempt, so changing one (e.g. K, or batching) leaves every other stream alone.
+    """
 
-def _generator(device: torch.device, seed: int) -> torch.Generator:
-    return torch.Generator(device=device).manual_seed(seed)
+    PURPOSES = ("initial_policy", "simulation", "directed", "evaluation", "final", "probes")
+
+    def __init__(self, seed: int, device: torch.device) -> None:
+        self.seed, self.device = int(seed), device
+
+    def seed_of(self, purpose: str, *key: int) -> int:
+        ss = np.random.SeedSequence(self.seed, spawn_key=(self.PURPOSES.index(purpose), *key))
+        # 63 bits: manual_seed takes any uint64, other consumers want a non-negative int64
+        return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
+
+    def generator(self, purpose: str, *key: int, cpu: bool = False) -> torch.Generator:
+        device = torch.device("cpu") if cpu else self.device
+        return torch.Generator(device=device).manual_seed(self.seed_of(purpose, *key))
 
 
 def format_record(r: AttemptRecord) -> str:
-    """One progress line for an attempt."""
+    """One progress line for an attempt.
+
+    Parameters
+    ----------
+    r : AttemptRecord
+
+    Returns
+    -------
+    str
+    """
     pos = sum(p for p, _ in r.training_sizes)
     neg = sum(n for _, n in r.training_sizes)
     head = (
-        f"iter {r.iteration} attempt {r.attempt}: {len(r.probe_states)} {r.probe_kind} probes, "
-        f"data +{pos}/-{neg}"
+        f"iteration {r.iteration} attempt {r.attempt}: {len(r.probe_states)} {r.probe_kind} "
+        f"probes, data +{pos}/-{neg}"
     )
     if r.evaluation is None:
         return f"{head}, no training data ({r.seconds:.1f} s)"
@@ -235,6 +324,214 @@ def format_record(r: AttemptRecord) -> str:
         f"success {100 * e.success_rate:.0f}%, steps {e.mean_steps:.0f}"
         f"{' ACCEPTED' if r.accepted else ''} ({r.seconds:.1f} s)"
     )
+
+
+def _reporter(progress) -> Callable[[AttemptRecord], None]:
+    if progress is True:
+        return lambda r: print(format_record(r), file=sys.stderr, flush=True)
+    if progress is False or progress is None:
+        return lambda r: None
+    if callable(progress):
+        return progress
+    raise TypeError(f"progress must be True, False or a callable, got {progress!r}")
+
+
+@dataclass
+class _Attempt:
+    """One attempt's probes and, once run, what it produced (before acceptance)."""
+
+    number: int
+    kind: str
+    states: Tensor
+    estimate: QEstimate | None = None
+    sizes: list[tuple[int, int]] = field(default_factory=list)
+    candidate: SVMPolicy | None = None
+
+
+class _Run:
+    """One run's fixed context: the domain, the parameters and the random streams."""
+
+    def __init__(self, domain: Domain, config: Config, seed: int) -> None:
+        self.domain, self.config = domain, config
+        self.streams = _Streams(seed, domain.device)
+
+    # -- perf(π): every candidate on the same episodes; the final policy on fresh ones
+    def acceptance_generator(self) -> torch.Generator:
+        return self.streams.generator("evaluation")
+
+    def final_generator(self) -> torch.Generator:
+        return self.streams.generator("final")
+
+    def evaluate(self, policies, generators) -> list[Evaluation]:
+        c = self.config
+        return evaluate_many(
+            self.domain, policies, c.evaluation_episodes, c.evaluation_steps, generators
+        )
+
+    def score(self, evaluation: Evaluation) -> tuple:
+        return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
+
+    # -- the steps of an attempt
+    def probes(
+        self, policy: Policy, iteration: int, attempt: int, boundary: BoundaryProjections | None
+    ) -> _Attempt:
+        """S: uniform (RCPI; DRCPI's first iteration) or directed around π_k's boundaries."""
+        c, dom = self.config, self.domain
+        if boundary is not None and len(boundary) > 0:
+            gen = self.streams.generator("directed", iteration, attempt, cpu=True)
+            z = sample_directed(boundary, c.n_directed, gen, out_of_box=c.out_of_box)
+            states = dom.unscale(z.to(device=dom.device, dtype=dom.dtype))
+            return _Attempt(attempt, "directed", states)
+        kind = "uniform" if boundary is None else "uniform-fallback"
+        gen = self.streams.generator("probes", iteration, attempt)
+        return _Attempt(attempt, kind, dom.sample_uniform(c.n_uniform, gen))
+
+    def rollouts(self, policy: Policy, attempts: list[_Attempt], iteration: int) -> None:
+        """Q̂ for the probes of ``attempts``, in one batch, each on its own noise stream."""
+        c = self.config
+        gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
+        estimates = estimate_q_many(
+            self.domain, policy, [a.states for a in attempts], c.n_rollouts, c.horizon, gens
+        )
+        for a, est in zip(attempts, estimates, strict=True):
+            a.estimate = est
+
+    def improve(self, attempt: _Attempt) -> None:
+        """Training sets by dominance, then the one-vs-rest SVM candidate π'."""
+        c, dom, est = self.config, self.domain, attempt.estimate
+        sets = training_sets(
+            attempt.states,
+            est.q,
+            rule=c.dominance,
+            epsilon=c.epsilon,
+            q_std=est.std,
+            n_rollouts=c.n_rollouts,
+            z=c.dominance_z,
+        )
+        attempt.sizes = training_summary(sets)
+        if any(len(s) for s in sets):
+            clf = OneVsRestSVC(
+                kernel=c.kernel,
+                C=c.C,
+                gamma=c.kernel_gamma,
+                degree=c.degree,
+                coef0=c.coef0,
+                tol=c.svm_tol,
+                device=dom.device,
+                dtype=dom.dtype,
+            )
+            clf.fit([(dom.scale(s.states), s.labels) for s in sets])
+            attempt.candidate = SVMPolicy(dom, clf)
+
+    def record(
+        self,
+        attempt: _Attempt,
+        iteration: int,
+        evaluation: Evaluation | None,
+        accepted: bool,
+        seconds: float,
+        boundary: BoundaryProjections | None,
+    ) -> AttemptRecord:
+        cand = attempt.candidate
+        return AttemptRecord(
+            iteration=iteration,
+            attempt=attempt.number,
+            probe_kind=attempt.kind,
+            probe_states=attempt.states,
+            training_sizes=attempt.sizes,
+            support_vectors=cand.n_support_vectors if cand else [],
+            evaluation=evaluation,
+            accepted=accepted,
+            rollouts=attempt.estimate.rollouts,
+            simulation_steps=attempt.estimate.simulation_steps,
+            evaluation_steps=evaluation.steps if evaluation else 0,
+            seconds=seconds,
+            boundary=boundary if attempt.kind == "directed" else None,
+            candidate=cand,
+        )
+
+
+def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
+    """DRCPI after π0: projections of π_k's support vectors (once per iteration)."""
+    if run.config.algorithm == "drcpi" and isinstance(policy, SVMPolicy):
+        return project_support_vectors(policy.classifier)
+    return None
+
+
+def _iteration_sequential(run, policy, best, iteration, report):
+    """The L attempts one by one, stopping at the first improving one.
+
+    Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
+    """
+    boundary = _boundary(run, policy)
+    if best is None:  # π0's perf, before the first attempt
+        best = run.evaluate([policy], [run.acceptance_generator()])[0]
+    records: list[AttemptRecord] = []
+    for number in range(1, run.config.attempts + 1):
+        t0 = time.perf_counter()
+        attempt = run.probes(policy, iteration, number, boundary)
+        run.rollouts(policy, [attempt], iteration)
+        run.improve(attempt)
+        evaluation, accepted = None, False
+        if attempt.candidate is not None:
+            evaluation = run.evaluate([attempt.candidate], [run.acceptance_generator()])[0]
+            accepted = run.score(evaluation) > run.score(best)
+        rec = run.record(
+            attempt, iteration, evaluation, accepted, time.perf_counter() - t0, boundary
+        )
+        records.append(rec)
+        report(rec)
+        if accepted:
+            return records, best, evaluation, None, SpeculativeWork()
+    return records, best, best, None, SpeculativeWork()
+
+
+def _iteration_batched(run, policy, best, iteration, report):
+    """The L attempts as one batch; the first improving one in attempt order is accepted.
+
+    π0's perf (first iteration) and π_k's final evaluation (in case no attempt improves)
+    ride in the same evaluation loop as the candidates.
+    """
+    t0 = time.perf_counter()
+    boundary = _boundary(run, policy)
+    attempts = [
+        run.probes(policy, iteration, number, boundary)
+        for number in range(1, run.config.attempts + 1)
+    ]
+    run.rollouts(policy, attempts, iteration)
+    for a in attempts:
+        run.improve(a)
+    shared = run.acceptance_generator()  # one generator object = the same episodes for all
+    members = ([policy] if best is None else []) + [a.candidate for a in attempts if a.candidate]
+    evaluations = run.evaluate(
+        members + [policy], [shared] * len(members) + [run.final_generator()]
+    )
+    final = evaluations.pop()
+    if best is None:
+        best = evaluations.pop(0)
+    by_attempt = iter(evaluations)
+    results = [(a, next(by_attempt) if a.candidate else None) for a in attempts]
+    accepted_at = next(
+        (i for i, (_, e) in enumerate(results) if e is not None and run.score(e) > run.score(best)),
+        None,
+    )
+    ran = len(results) if accepted_at is None else accepted_at + 1
+    seconds = (time.perf_counter() - t0) / len(results)
+    records = []
+    for i, (a, e) in enumerate(results[:ran]):
+        rec = run.record(a, iteration, e, i == accepted_at, seconds, boundary)
+        records.append(rec)
+        report(rec)
+    extra = SpeculativeWork()
+    for a, e in results[ran:]:
+        extra.attempts += 1
+        extra.rollouts += a.estimate.rollouts
+        extra.simulation_steps += a.estimate.simulation_steps
+        extra.evaluation_steps += e.steps if e else 0
+    if accepted_at is not None:
+        extra.evaluation_steps += final.steps
+        return records, best, results[accepted_at][1], None, extra
+    return records, best, best, final, extra
 
 
 def policy_iteration(
@@ -251,51 +548,27 @@ def policy_iteration(
     domain : Domain
     config : Config
     seed : int
-        Seeds π0, the simulator noise, the directed samples and the evaluation.
+        Seeds π0, the simulator noise, the probes and the evaluations (one independent
+        stream each, per iteration and attempt where it applies).
     progress : bool or callable
         True prints one line per attempt to stderr; a callable receives each record.
+
+    Returns
+    -------
+    RunOutcome
     """
-    if progress is True:
-
-        def report(r: AttemptRecord) -> None:
-            print(format_record(r), file=sys.stderr, flush=True)
-    elif callable(progress):
-        report = progress
-    else:
-
-        def report(r: AttemptRecord) -> None:
-            pass
-
-    seeds = _seeds(seed)
-    sim_gen = _generator(domain.device, seeds["simulation"])
-    directed_gen = torch.Generator().manual_seed(seeds["directed"])
-
-    def perf(policy) -> Evaluation:
-        gen = _generator(domain.device, seeds["evaluation"])  # common random numbers
-        return evaluate(domain, policy, config.evaluation_episodes, config.evaluation_steps, gen)
-
-    def fit_classifier(sets) -> OneVsRestSVC:
-        clf = OneVsRestSVC(
-            kernel=config.kernel,
-            C=config.C,
-            gamma=config.kernel_gamma,
-            degree=config.degree,
-            coef0=config.coef0,
-            tol=config.svm_tol,
-            device=domain.device,
-            dtype=domain.dtype,
-        )
-        return clf.fit([(domain.scale(s.states), s.labels) for s in sets])
-
-    policy: Callable[[Tensor], Tensor] = RandomGridPolicy(
-        domain, seeds["initial_policy"], config.initial_resolution
+    report = _reporter(progress)
+    run = _Run(domain, config, seed)
+    iterate = _iteration_batched if config.batch_attempts else _iteration_sequential
+    policy: Policy = RandomGridPolicy(
+        domain, run.streams.seed_of("initial_policy"), config.initial_resolution
     )
-    best = perf(policy)
-    initial = best
-    best_score = score(best, config.acceptance, domain.termination_is_success)
     history: list[AttemptRecord] = []
-    iteration = 0
-    stopped_by = "no improvement"
+    speculative = SpeculativeWork()
+    best: Evaluation | None = None  # perf(π_k)
+    initial: Evaluation | None = None
+    final: Evaluation | None = None
+    iteration, stopped_by = 0, "no improvement"
     while True:
         if iteration >= config.max_iterations:
             stopped_by = "max_iterations"
@@ -304,80 +577,25 @@ def policy_iteration(
                 stacklevel=2,
             )
             break
-        projections: BoundaryProjections | None = None
-        improved = False
-        for attempt in range(1, config.attempts + 1):
-            t0 = time.perf_counter()
-            kind = "uniform"
-            if config.algorithm == "drcpi" and isinstance(policy, SVMPolicy):
-                if projections is None:  # once per iteration: the policy is the same
-                    projections = project_support_vectors(policy.classifier)
-                kind = "directed" if len(projections) > 0 else "uniform-fallback"
-            if kind == "directed":
-                z = sample_directed(
-                    projections, config.n_directed, directed_gen, out_of_box=config.out_of_box
-                )
-                states = domain.unscale(z.to(device=domain.device, dtype=domain.dtype))
-            else:
-                states = domain.sample_uniform(config.n_uniform, sim_gen)
-            est = estimate_q(domain, policy, states, config.n_rollouts, config.horizon, sim_gen)
-            sets = training_sets(
-                states,
-                est.q,
-                rule=config.dominance,
-                epsilon=config.epsilon,
-                q_std=est.std,
-                n_rollouts=config.n_rollouts,
-                z=config.dominance_z,
-            )
-            sizes = training_summary(sets)
-            evaluation, candidate, accepted = None, None, False
-            if any(len(s) for s in sets):
-                candidate = SVMPolicy(domain, fit_classifier(sets))
-                evaluation = perf(candidate)
-                cand_score = score(evaluation, config.acceptance, domain.termination_is_success)
-                accepted = cand_score > best_score
-            record = AttemptRecord(
-                iteration=iteration,
-                attempt=attempt,
-                probe_kind=kind,
-                probe_states=states,
-                training_sizes=sizes,
-                support_vectors=candidate.n_support_vectors if candidate else [],
-                evaluation=evaluation,
-                accepted=accepted,
-                rollouts=est.rollouts,
-                simulation_steps=est.simulation_steps,
-                evaluation_steps=evaluation.steps if evaluation else 0,
-                seconds=time.perf_counter() - t0,
-                boundary=projections if kind == "directed" else None,
-                candidate=candidate,
-            )
-            history.append(record)
-            report(record)
-            if accepted:
-                policy, best, best_score = candidate, evaluation, cand_score
-                improved = True
-                break
-        if not improved:
+        records, before, best, final, extra = iterate(run, policy, best, iteration + 1, report)
+        initial = before if initial is None else initial  # π0's perf, from the first one
+        history += records
+        for name in ("attempts", "rollouts", "simulation_steps", "evaluation_steps"):
+            setattr(speculative, name, getattr(speculative, name) + getattr(extra, name))
+        if not records or not records[-1].accepted:
             break
+        policy = records[-1].candidate
         iteration += 1
-    return RunOutcome(policy, initial, history, iteration, stopped_by)
-
-
-def rcpi(domain: Domain, *, seed: int = 0, progress=False, **params) -> RunOutcome:
-    """RCPI: uniform probe states every iteration. ``params`` are :class:`Config` fields."""
-    return policy_iteration(
-        domain, Config(algorithm="rcpi", **params), seed=seed, progress=progress
-    )
-
-
-def drcpi(domain: Domain, *, seed: int = 0, progress=False, **params) -> RunOutcome:
-    """DRCPI: directed probe states after the first iteration. See :func:`rcpi`."""
-    return policy_iteration(
-        domain, Config(algorithm="drcpi", **params), seed=seed, progress=progress
-    )
+    if final is None:
+        final = run.evaluate([policy], [run.final_generator()])[0]
+    return RunOutcome(policy, initial, final, history, iteration, stopped_by, speculative)
 
 
 def config_fields() -> tuple[str, ...]:
+    """Names of the :class:`Config` fields.
+
+    Returns
+    -------
+    tuple of str
+    """
     return tuple(f.name for f in dataclasses.fields(Config))

@@ -12,9 +12,16 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import domains
-from torchdrcpi.algorithms import AttemptRecord, Config, config_fields, policy_iteration
+from torchdrcpi.algorithms import (
+    AttemptRecord,
+    Config,
+    SpeculativeWork,
+    config_fields,
+    policy_iteration,
+)
 from torchdrcpi.domains import Domain
-from torchdrcpi.evaluation import Evaluation, evaluate
+from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.threads import thread_policy
 
 # Paper defaults that differ per domain (SPEC §5), plus one documented deviation: on the
 # acrobot the paper's relative dominance gets a few dozen examples from 800 probe states (every
@@ -47,8 +54,6 @@ PAPER_ALIASES = {
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
-_FINAL_EVALUATION_SEED_OFFSET = 7919  # a stream disjoint from the one used for acceptance
-
 
 @dataclass
 class FitResult:
@@ -70,10 +75,14 @@ class FitResult:
         Totals over the run; ``simulation_steps`` counts rollout transitions only.
     evaluation_steps : int
         Transitions spent evaluating candidates (and π0) during the run.
+    speculative : SpeculativeWork
+        Work done by batched iterations beyond the sequential definition's cost (the
+        attempts after an accepted one); zero with ``batch_attempts=False``.
     wall_time_s : float
-        Wall time of the learning run (the final evaluation excluded).
+        Wall time of the whole run, final evaluation included.
     evaluation : Evaluation
-        The final policy on fresh episodes from D (another seed than the acceptance runs).
+        The final policy on fresh episodes from D (their own random stream, not the
+        acceptance episodes).
     initial_evaluation : Evaluation
         π0 under the acceptance evaluation.
     stopped_by : str
@@ -90,6 +99,7 @@ class FitResult:
     rollouts: int
     simulation_steps: int
     evaluation_steps: int
+    speculative: SpeculativeWork
     wall_time_s: float
     evaluation: Evaluation
     initial_evaluation: Evaluation
@@ -146,6 +156,7 @@ def fit(
     device: str | torch.device | None = None,
     dtype: torch.dtype | str | None = None,
     progress: bool | Callable[[AttemptRecord], None] = True,
+    threads: int | None = None,
     **params: Any,
 ) -> FitResult:
     """Learn a policy with DRCPI (default) or RCPI, with the paper's parameters.
@@ -164,6 +175,10 @@ def fit(
     progress : bool or callable
         Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
         callable.
+    threads : int, optional
+        torch intra-op threads during the run on a CPU device; default 1 (see
+        :func:`torchdrcpi.threads.thread_policy`: one thread is as fast on a quiet machine
+        and does not collapse on a busy one). The caller's setting is restored afterwards.
     **params :
         Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
         ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
@@ -200,19 +215,9 @@ def fit(
     config = resolve_config(domain_obj.name, algorithm, kernel, params)
 
     t0 = time.perf_counter()
-    outcome = policy_iteration(domain_obj, config, seed=seed, progress=progress)
+    with thread_policy(domain_obj.device, threads):
+        outcome = policy_iteration(domain_obj, config, seed=seed, progress=progress)
     wall = time.perf_counter() - t0
-
-    final_gen = torch.Generator(device=domain_obj.device).manual_seed(
-        seed + _FINAL_EVALUATION_SEED_OFFSET
-    )
-    final = evaluate(
-        domain_obj,
-        outcome.policy,
-        config.evaluation_episodes,
-        config.evaluation_steps,
-        final_gen,
-    )
     history = outcome.history
     result = FitResult(
         policy=outcome.policy,
@@ -226,8 +231,9 @@ def fit(
         simulation_steps=sum(r.simulation_steps for r in history),
         evaluation_steps=outcome.initial_evaluation.steps
         + sum(r.evaluation_steps for r in history),
+        speculative=outcome.speculative,
         wall_time_s=wall,
-        evaluation=final,
+        evaluation=outcome.final_evaluation,
         initial_evaluation=outcome.initial_evaluation,
         stopped_by=outcome.stopped_by,
     )

@@ -1,6 +1,8 @@
-"""Performance of a policy from the initial distribution D (SPEC §5–6).
+"""Performance of a policy from the initial distribution D.
 
-Episodes run as one batch until every one has terminated or ``max_steps`` have passed.
+Episodes run as one batch of the episode engine (:func:`torchdrcpi.episodes.simulate`)
+until every one has terminated or ``max_steps`` have passed; :func:`evaluate_many` runs
+several policies in the same batch.
 Success follows the domain: for goal domains (``termination_is_success``) an episode
 succeeds when it terminates in fewer than ``max_steps`` steps; for the pendulum, when it
 does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
@@ -8,13 +10,14 @@ does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-from torch import Tensor
 
 from torchdrcpi.domains import Domain
+from torchdrcpi.episodes import Episodes, NoiseStreams, simulate
+from torchdrcpi.policies import Policy, PolicySet
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,7 @@ class Evaluation:
 
 def evaluate(
     domain: Domain,
-    policy: Callable[[Tensor], Tensor],
+    policy: Policy,
     episodes: int = 100,
     max_steps: int = 3000,
     generator: torch.Generator | None = None,
@@ -54,46 +57,83 @@ def evaluate(
     Parameters
     ----------
     domain : Domain
-    policy : callable
+    policy : Policy
         Raw states ``[N, d]`` → action indices ``[N]``.
     episodes : int
         Number of episodes (≥ 1).
     max_steps : int
-        Episode length limit (≥ 1), also the success criterion (SPEC §6).
+        Episode length limit (≥ 1), also the success criterion.
     generator : torch.Generator, optional
-        Draws the initial states and the control noise.
+        Draws the initial states, then the control noise.
+
+    Returns
+    -------
+    Evaluation
     """
-    if int(episodes) < 1 or int(max_steps) < 1:
-        raise ValueError(f"episodes and max_steps must be >= 1, got {episodes}, {max_steps}")
-    states = domain.sample_initial(int(episodes), generator)
-    returns = torch.zeros(episodes, dtype=domain.dtype, device=domain.device)
-    lengths = torch.full((episodes,), int(max_steps), device=domain.device)
-    ended = torch.zeros(episodes, dtype=torch.bool, device=domain.device)
-    live = torch.arange(episodes, device=domain.device)
-    discount = 1.0
-    steps = 0
-    for t in range(int(max_steps)):
-        actions = policy(states)
-        states, rewards, terminated = domain.step(states, actions, generator, validate=t == 0)
-        steps += live.numel()
-        returns.index_add_(0, live, rewards * discount)
-        discount *= domain.gamma
-        if bool(terminated.any()):
-            done = live[terminated]
-            lengths[done] = t + 1
-            ended[done] = True
-            keep = ~terminated
-            live, states = live[keep], states[keep]
-            if live.numel() == 0:
-                break
-    # SPEC §6: goal domains succeed in fewer than max_steps steps ("exit in < 3000 steps");
-    # the pendulum succeeds by not falling during all max_steps steps.
+    return evaluate_many(domain, [policy], episodes, max_steps, [generator])[0]
+
+
+def evaluate_many(
+    domain: Domain,
+    policies: Sequence[Policy],
+    episodes: int,
+    max_steps: int,
+    generators: Sequence[torch.Generator | None],
+) -> list[Evaluation]:
+    """Evaluate several policies in one batch.
+
+    Policies given the *same generator object* are evaluated on the same episodes: the
+    same initial states and the same noise sequence per episode (common random numbers).
+    Each policy gets exactly the :class:`Evaluation` that :func:`evaluate` would give it
+    with a fresh generator in the same state.
+
+    Parameters
+    ----------
+    domain : Domain
+    policies : sequence of Policy
+    episodes, max_steps : int
+        As for :func:`evaluate`, the same for every policy.
+    generators : sequence of torch.Generator or None
+        ``generators[j]`` is the source of policy ``j``'s initial states and noise.
+
+    Returns
+    -------
+    list of Evaluation
+        One per policy, in order.
+    """
+    for name, v in (("episodes", episodes), ("max_steps", max_steps)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    if len(policies) == 0 or len(policies) != len(generators):
+        raise ValueError("need one generator per policy, and at least one policy")
+    E, device = int(episodes), domain.device
+    streams: list[torch.Generator | None] = []
+    for g in generators:
+        if not any(g is h for h in streams):
+            streams.append(g)
+    stream_of = [next(i for i, h in enumerate(streams) if h is g) for g in generators]
+    starts = [domain.sample_initial(E, g) for g in streams]
+    states = torch.cat([starts[i] for i in stream_of])
+    local = torch.arange(E, device=device)
+    rows = torch.cat([local + i * E for i in stream_of])
+    noise = NoiseStreams(streams, [E] * len(streams), rows)
+    batch = policies[0] if len(policies) == 1 else PolicySet(policies)
+    ep = simulate(domain, batch, states, max_steps=max_steps, noise=noise)
+    return [_summary(ep, j * E, E, max_steps, domain) for j in range(len(policies))]
+
+
+def _summary(ep: Episodes, start: int, n: int, max_steps: int, domain: Domain) -> Evaluation:
+    returns = ep.returns[start : start + n]
+    lengths = ep.lengths[start : start + n]
+    ended = ep.terminated[start : start + n]
+    # Goal domains succeed in fewer than max_steps steps ("exit in < 3000 steps"); the
+    # pendulum succeeds by not falling during all max_steps steps.
     success = (ended & (lengths < max_steps)) if domain.termination_is_success else ~ended
     return Evaluation(
         mean_return=float(returns.mean()),
-        std_return=float(returns.std()) if episodes > 1 else 0.0,
+        std_return=float(returns.std()) if n > 1 else 0.0,
         success_rate=float(success.double().mean()),
         mean_steps=float(lengths.double().mean()),
-        episodes=int(episodes),
-        steps=steps,
+        episodes=n,
+        steps=int(lengths.sum()),
     )

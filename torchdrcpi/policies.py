@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 from torch import Tensor
@@ -24,12 +26,26 @@ from torch import Tensor
 from torchdrcpi import domains as domains_module
 from torchdrcpi.domains import Domain
 from torchdrcpi.svm import OneVsRestSVC
+from torchdrcpi.svm.kernels import polynomial_features
 
 POLICY_FORMAT = "torchdrcpi.policy"
 POLICY_FORMAT_VERSION = 1
 
 # Rows of states per decision-function call: bounds the [rows, n_SV] kernel block in memory.
 _DECISION_CHUNK_ELEMENTS = 1 << 24
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What the episode engine needs of a policy: raw states ``[N, d]`` → actions ``[N]``.
+
+    Any callable with this signature works (the engine checks its first output: integer
+    indices in ``[0, n_actions)``, one per state). The library's own policies also give the
+    engine a fast path through ``_actor()``, a function of the same signature that skips the
+    per-call input checks.
+    """
+
+    def __call__(self, states: Tensor) -> Tensor: ...
 
 
 def _check_shape(states: Tensor, domain: Domain) -> None:
@@ -69,9 +85,19 @@ class RandomGridPolicy:
 
     def __call__(self, states: Tensor) -> Tensor:
         _check_shape(states, self.domain)
+        return self._act(states)
+
+    def _act(self, states: Tensor) -> Tensor:
         z = self.domain.scale(states)
         cells = ((z + 1.0) * (0.5 * self.resolution)).long().clamp_(0, self.resolution - 1)
         return self.table[(cells * self._strides).sum(dim=1)]
+
+    def _actor(self) -> Callable[[Tensor], Tensor]:
+        def act(states: Tensor) -> Tensor:
+            return self._act(states)
+
+        act.recordable_rows = 1 << 62  # no shape-dependent branch: any batch is recordable
+        return act
 
 
 class SVMPolicy:
@@ -92,6 +118,7 @@ class SVMPolicy:
             )
         self.domain = domain
         self.classifier = classifier
+        self._kernel_actor: _KernelActor | None = None
 
     @property
     def n_support_vectors(self) -> list[int]:
@@ -106,13 +133,13 @@ class SVMPolicy:
     @torch.no_grad()
     def __call__(self, states: Tensor) -> Tensor:
         _check_shape(states, self.domain)
-        n_sv = max(1, sum(self.n_support_vectors))
-        chunk = max(1024, _DECISION_CHUNK_ELEMENTS // n_sv)
-        if states.shape[0] <= chunk:
-            return self.decision_function(states).argmax(dim=1)
-        return torch.cat(
-            [self.decision_function(part).argmax(dim=1) for part in states.split(chunk)]
-        )
+        return self._actor()(states)
+
+    def _actor(self) -> Callable[[Tensor], Tensor]:
+        """The fast path: actions without the per-call checks (see :class:`Policy`)."""
+        if self._kernel_actor is None:
+            self._kernel_actor = _KernelActor([self])
+        return self._kernel_actor
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`)."""
@@ -133,6 +160,178 @@ class SVMPolicy:
             "classifier": self.classifier.to_dict(),
         }
         torch.save(payload, path)
+
+
+def _kernel_key(policy: SVMPolicy) -> tuple:
+    c = policy.classifier
+    return (c.kernel, float(c.gamma), int(c.degree), float(c.coef0), policy.domain.name)
+
+
+class _KernelActor:
+    """argmax_a f_a(scale(s)) for one SVM policy, or for several in one batched expansion.
+
+    The hot path of every rollout and evaluation step: the scaling is folded into one
+    multiply-add and the kernel block is built in place. With ``P`` policies (the
+    candidates of an iteration, evaluated together) the states come in ``P`` equal blocks,
+    block ``j`` following policy ``j``; the policies' support vectors are padded to a common
+    count (with zero coefficients) so that one batched matrix product serves every block
+    with no work spent on another policy's support vectors. Decision values equal
+    :meth:`SVMPolicy.decision_function` up to rounding.
+    """
+
+    def __init__(self, policies: Sequence[SVMPolicy]) -> None:
+        first = policies[0]
+        if len({_kernel_key(p) for p in policies}) != 1:
+            raise ValueError(
+                "policies batched in one kernel expansion must share the kernel, its "
+                "parameters and the domain"
+            )
+        clf0 = first.classifier
+        self.kernel = clf0.kernel
+        self.gamma, self.degree = float(clf0.gamma), int(clf0.degree)
+        self.coef0 = float(clf0.coef0)
+        dom = first.domain
+        span = dom.state_high - dom.state_low
+        self.a = 2.0 / span  # scale(s) = a * s + b
+        self.b = -2.0 * dom.state_low / span - 1.0
+        self.n_actions = A = dom.n_actions
+        self.n_policies = P = len(policies)
+        d = dom.state_dim
+        dtype, device = clf0.intercept_.dtype, clf0.intercept_.device
+        # A Python int: the hot path may be recorded by torch.jit.trace, which must not
+        # see tensor-valued branches.
+        self.n_sv = S = max(int(p.classifier.support_vectors_.shape[0]) for p in policies)
+        sv = torch.zeros(P, S, d, dtype=dtype, device=device)
+        W = torch.zeros(P, S, A, dtype=dtype, device=device)
+        for j, p in enumerate(policies):
+            m = p.classifier.coef_matrix_
+            sv[j, : m.shape[0]] = p.classifier.support_vectors_
+            W[j, : m.shape[0]] = m
+        self.intercept = torch.stack([p.classifier.intercept_ for p in policies])[:, None, :]
+        self.sv_t = sv.transpose(1, 2).contiguous()  # [P, d, S]
+        self.sv_sq = (sv * sv).sum(2)[:, None, :]  # [P, 1, S]
+        self.W = W
+        self.primal = None
+        if self.kernel == "poly" and S:
+            deg = self.degree
+            if self.gamma > 0 and self.coef0 >= 0 and math.comb(d + deg, deg) * (deg + 1) < S:
+                # f = φ(z)ᵀ (Σ_j c_j φ(sv_j)) + b: rank·(degree + 1) per state, not S·(d + 2)
+                feats = polynomial_features(sv, self.gamma, self.coef0, deg)  # [P, S, F]
+                self.primal = feats.transpose(1, 2) @ W  # [P, F, A]
+        # Rows per kernel block: bounds its memory for large rollout batches.
+        self.chunk = max(1024, _DECISION_CHUNK_ELEMENTS // max(1, S * P))
+        self.recordable_rows = self.chunk * P  # beyond it, __call__ branches on the size
+
+    def decision(self, states: Tensor) -> Tensor:
+        """``[P, n, n_actions]`` decision values, block ``j`` of ``states`` under policy j."""
+        P = self.n_policies
+        z = torch.addcmul(self.b, states, self.a).view(P, -1, states.shape[1])
+        if self.n_sv == 0:
+            return self.intercept.expand(P, z.shape[1], self.n_actions)
+        if self.primal is not None:
+            feats = polynomial_features(z, self.gamma, self.coef0, self.degree)
+            return torch.baddbmm(self.intercept, feats, self.primal)
+        if self.kernel == "rbf":
+            # exp(-γ ‖z − sv‖²) with ‖z − sv‖² = ‖sv‖² − 2 z·sv + ‖z‖², clamped at 0
+            G = torch.baddbmm(self.sv_sq, z, self.sv_t, alpha=-2.0)
+            G.add_((z * z).sum(2, keepdim=True)).clamp_min_(0.0).mul_(-self.gamma).exp_()
+        else:
+            G = torch.bmm(z, self.sv_t).mul_(self.gamma).add_(self.coef0).pow_(self.degree)
+        return torch.baddbmm(self.intercept, G, self.W)
+
+    def _act_block(self, states: Tensor) -> Tensor:
+        return self.decision(states).argmax(dim=2).reshape(-1)
+
+    def __call__(self, states: Tensor) -> Tensor:
+        if states.shape[0] <= self.chunk * self.n_policies:
+            return self._act_block(states)
+        if self.n_policies > 1:  # only rollouts are this large, and they use one policy
+            raise ValueError("a batch of several policies is limited to their chunk size")
+        return torch.cat([self._act_block(part) for part in states.split(self.chunk)])
+
+
+def as_actor(policy: Callable[[Tensor], Tensor]) -> Callable[[Tensor], Tensor]:
+    """The fastest function states → actions for ``policy`` (its own ``_actor`` if any).
+
+    Parameters
+    ----------
+    policy : Policy
+
+    Returns
+    -------
+    callable
+        ``states [N, d] -> actions [N]``, without the per-call input checks.
+    """
+    fast = getattr(policy, "_actor", None)
+    return fast() if callable(fast) else policy
+
+
+class PolicySet:
+    """Several policies simulated in one batch of equal blocks of episodes.
+
+    Policy ``j`` drives rows ``j·n, …, (j+1)·n − 1`` of the batch. SVM policies that share
+    a kernel are evaluated together in one batched kernel expansion (their own support
+    vectors only); any other policy is called on its own rows.
+
+    Parameters
+    ----------
+    policies : sequence of Policy
+        The members, in block order.
+    """
+
+    def __init__(self, policies: Sequence[Callable[[Tensor], Tensor]]) -> None:
+        if len(policies) == 0:
+            raise ValueError("a PolicySet needs at least one policy")
+        self.policies = list(policies)
+
+    def __len__(self) -> int:
+        return len(self.policies)
+
+    def actor(self, block: int, device: torch.device | str) -> Callable[[Tensor], Tensor]:
+        """A function ``states [len(self) * block, d] -> actions``, block by block.
+
+        Parameters
+        ----------
+        block : int
+            Rows per policy.
+        device : torch.device or str
+            Where the states live.
+
+        Returns
+        -------
+        callable
+        """
+        groups: dict[tuple, list[int]] = {}
+        parts: list[tuple[Callable, list[int]]] = []
+        for j, p in enumerate(self.policies):
+            if isinstance(p, SVMPolicy):
+                groups.setdefault(_kernel_key(p), []).append(j)
+            else:
+                parts.append((as_actor(p), [j]))
+        for members in groups.values():
+            parts.insert(0, (_KernelActor([self.policies[j] for j in members]), members))
+        P = len(self.policies)
+        if len(parts) == 1:
+            only = parts[0][0]
+
+            def single(states: Tensor) -> Tensor:
+                return only(states)
+
+            single.recordable_rows = getattr(only, "recordable_rows", 0)
+            return single
+        offsets = torch.arange(block, device=device)
+        plan = [
+            (actor, torch.cat([offsets + j * block for j in members])) for actor, members in parts
+        ]
+
+        def act(states: Tensor) -> Tensor:
+            out = torch.empty(P * block, dtype=torch.long, device=states.device)
+            for actor, rows in plan:
+                out.index_copy_(0, rows, actor(states.index_select(0, rows)).long())
+            return out
+
+        act.recordable_rows = min(getattr(actor, "recordable_rows", 0) for actor, _ in parts)
+        return act
 
 
 def load_policy(

@@ -1,21 +1,23 @@
-"""Batched Monte-Carlo estimation of Q̂π(s, a) (SPEC §1).
+"""Batched Monte-Carlo estimation of Q̂π(s, a).
 
-All n × |A| × K trajectories advance as one batch: the first action is forced, then the
-policy acts on every live trajectory in a single call per step. Terminated trajectories
-leave the live set, so neither the simulator nor the policy spends time on them.
+All n × |A| × K trajectories advance as one batch of the episode engine
+(:func:`torchdrcpi.episodes.simulate`): the first action is forced, then the policy acts
+on every live trajectory in a single call per step. :func:`estimate_q_many` runs the
+probe sets of several improvement attempts in the same batch, each with its own noise
+stream, so every attempt gets exactly the numbers it would get alone.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from torchdrcpi.domains import Domain
-
-Policy = Callable[[Tensor], Tensor]
+from torchdrcpi.episodes import NoiseStreams, simulate
+from torchdrcpi.policies import Policy
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,12 @@ class QEstimate:
     simulation_steps: int
 
 
+def _check_counts(n_rollouts: int, horizon: int) -> None:
+    for name, v in (("n_rollouts", n_rollouts), ("horizon", horizon)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+
+
 def estimate_q(
     domain: Domain,
     policy: Policy,
@@ -54,7 +62,7 @@ def estimate_q(
     ----------
     domain : Domain
         The simulator (its ``gamma`` discounts the rewards).
-    policy : callable
+    policy : Policy
         Raw states ``[N, d]`` → action indices ``[N]``; followed after the first action.
     states : Tensor
         ``[n, d]`` probe states on the domain's device and dtype.
@@ -69,35 +77,56 @@ def estimate_q(
     -------
     QEstimate
     """
-    if int(n_rollouts) < 1 or int(horizon) < 1:
-        raise ValueError(f"n_rollouts and horizon must be >= 1, got {n_rollouts}, {horizon}")
-    if states.ndim != 2 or states.shape[1] != domain.state_dim:
-        raise ValueError(
-            f"states must have shape [n, {domain.state_dim}], got {tuple(states.shape)}"
-        )
-    n, n_actions, k = states.shape[0], domain.n_actions, int(n_rollouts)
-    total = n * n_actions * k
-    # Trajectory index = (state * |A| + action) * K + trial.
-    s = states.repeat_interleave(n_actions * k, dim=0)
-    actions = torch.arange(n_actions, device=states.device).repeat_interleave(k).repeat(n)
-    returns = torch.zeros(total, dtype=states.dtype, device=states.device)
-    live = torch.arange(total, device=states.device)
-    discount = 1.0
-    steps = 0
-    for t in range(int(horizon)):
-        # Inputs are validated on the first step; later ones are ours and known good.
-        s, rewards, terminated = domain.step(s, actions, generator, validate=t == 0)
-        steps += live.numel()
-        returns.index_add_(0, live, rewards * discount)
-        discount *= domain.gamma
-        if t == horizon - 1:
-            break
-        if bool(terminated.any()):
-            keep = ~terminated
-            live, s = live[keep], s[keep]
-            if live.numel() == 0:
-                break
-        actions = policy(s)
-    returns = returns.view(n, n_actions, k)
-    std = returns.std(dim=2) if k > 1 else torch.zeros_like(returns[..., 0])
-    return QEstimate(returns.mean(dim=2), std, total, steps)
+    return estimate_q_many(domain, policy, [states], n_rollouts, horizon, [generator])[0]
+
+
+def estimate_q_many(
+    domain: Domain,
+    policy: Policy,
+    states: Sequence[Tensor],
+    n_rollouts: int,
+    horizon: int,
+    generators: Sequence[torch.Generator | None],
+) -> list[QEstimate]:
+    """:func:`estimate_q` for several probe sets at once, one noise stream each.
+
+    Parameters
+    ----------
+    domain, policy, n_rollouts, horizon :
+        As for :func:`estimate_q`.
+    states : sequence of Tensor
+        One ``[n_j, d]`` probe set per attempt.
+    generators : sequence of torch.Generator or None
+        One noise source per probe set; set ``j`` gets the same numbers as
+        ``estimate_q(..., states[j], ..., generators[j])`` would.
+
+    Returns
+    -------
+    list of QEstimate
+        One per probe set, in order.
+    """
+    _check_counts(n_rollouts, horizon)
+    if len(states) == 0 or len(states) != len(generators):
+        raise ValueError("need one generator per probe set, and at least one probe set")
+    for s in states:
+        if not isinstance(s, Tensor) or s.ndim != 2 or s.shape[1] != domain.state_dim:
+            got = tuple(s.shape) if isinstance(s, Tensor) else type(s).__name__
+            raise ValueError(f"states must have shape [n, {domain.state_dim}], got {got}")
+    A, K = domain.n_actions, int(n_rollouts)
+    device = domain.device
+    sizes = [int(s.shape[0]) * A * K for s in states]
+    # Trajectory index within a probe set = (state * |A| + action) * K + trial.
+    start = torch.cat([s.repeat_interleave(A * K, dim=0) for s in states])
+    first = torch.cat(
+        [torch.arange(A, device=device).repeat_interleave(K).repeat(s.shape[0]) for s in states]
+    )
+    noise = NoiseStreams(list(generators), sizes, torch.arange(sum(sizes), device=device))
+    ep = simulate(domain, policy, start, first_actions=first, max_steps=int(horizon), noise=noise)
+    out, offset = [], 0
+    for s, size in zip(states, sizes, strict=True):
+        returns = ep.returns[offset : offset + size].view(s.shape[0], A, K)
+        steps = int(ep.lengths[offset : offset + size].sum())
+        std = returns.std(dim=2) if K > 1 else torch.zeros_like(returns[..., 0])
+        out.append(QEstimate(returns.mean(dim=2), std, size, steps))
+        offset += size
+    return out

@@ -118,6 +118,7 @@ class Acrobot(ContinuousDomain):
     name = "acrobot"
     state_names = ("theta", "theta_dot", "psi", "psi_dot")
     termination_is_success = True  # terminating = reaching the goal
+    traceable = True  # _transition has no value-dependent branch
     params_class = AcrobotParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:

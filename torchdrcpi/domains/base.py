@@ -164,6 +164,12 @@ class Domain:
     #: True if termination means the goal was reached (mountain car, acrobot); False
     #: if it means failure (pendulum falling).
     termination_is_success: ClassVar[bool] = True
+    #: True if :meth:`_transition` is branch-free tensor code: the same sequence of tensor
+    #: operations whatever the values (Python branches on parameters are fine, ``if``
+    #: on a tensor's value is not). The episode engine then records each step once with
+    #: ``torch.jit.trace`` and replays it, about halving the per-step overhead of small
+    #: batches; a recording that does not reproduce the eager step is discarded.
+    traceable: ClassVar[bool] = False
     params_class: ClassVar[type]
 
     actions: Tensor

@@ -72,6 +72,7 @@ class MountainCar(Domain):
     state_names = ("x", "x_dot")
     action_names = ("left", "none", "right")
     termination_is_success = True  # terminating = reaching the goal
+    traceable = True  # _transition has no value-dependent branch
     params_class = MountainCarParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:

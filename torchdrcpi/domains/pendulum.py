@@ -73,6 +73,7 @@ class Pendulum(ContinuousDomain):
     name = "pendulum"
     state_names = ("theta", "theta_dot")
     termination_is_success = False  # terminating = falling over
+    traceable = True  # _transition has no value-dependent branch
     params_class = PendulumParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:

@@ -1,0 +1,342 @@
+"""The one batched episode engine: every rollout and every evaluation runs through
+:func:`simulate`.
+
+All episodes of a call advance together, one policy call and one domain transition per
+step for the whole batch. Ended episodes stay in the batch (masked, their state frozen)
+until enough of them have ended to make removing them pay; the returns, lengths and the
+count of simulated transitions are those of the live episodes only.
+
+Control noise is indexed by *(noise row, step)*: at every step each noise stream draws one
+standard normal per row it owns, whatever has ended, and episode ``i`` reads row
+``noise_rows[i]``. Episodes that share a noise row therefore see the same noise sequence
+(common random numbers, e.g. every candidate policy evaluated from the same initial
+states), and an episode's noise does not depend on which other episodes are in the batch
+or when they end.
+
+Per-step cost: on a CPU, small batches (evaluation episodes) are bound by the overhead of
+each tensor operation, not by arithmetic. When the domain declares its transition
+branch-free (:attr:`~torchdrcpi.domains.Domain.traceable`, true for the built-in domains),
+one step (policy, controls, transition, bookkeeping) is recorded once per call with
+``torch.jit.trace`` and replayed, which halves that overhead; the recording is checked
+against the eager step on the same inputs before it is used.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torchdrcpi.domains import Domain
+from torchdrcpi.policies import Policy, PolicySet, as_actor
+
+__all__ = ["Episodes", "NoiseStreams", "simulate"]
+
+# Remove ended episodes once this many (and this fraction) of the batch have ended: below
+# that, masking them costs less than compacting every tensor of the batch.
+_COMPACT_MIN_ENDED = 256
+_COMPACT_FRACTION = 0.125
+
+
+@dataclass(frozen=True)
+class NoiseStreams:
+    """Where the control noise of a batch of episodes comes from.
+
+    Parameters
+    ----------
+    generators : sequence of torch.Generator
+        One generator per stream, on the domain's device.
+    sizes : sequence of int
+        Rows of each stream: stream ``j`` draws ``sizes[j]`` normals per step.
+    rows : Tensor
+        ``[N]`` int64, the noise row of every episode, indexing the concatenation of the
+        streams' rows (stream 0's rows first).
+    """
+
+    generators: Sequence[torch.Generator]
+    sizes: Sequence[int]
+    rows: Tensor
+
+    @classmethod
+    def single(cls, generator: torch.Generator | None, n: int, device) -> NoiseStreams:
+        """One stream, one row per episode (independent noise for every episode)."""
+        return cls([generator], [int(n)], torch.arange(int(n), device=device))
+
+    def draw(self, dtype: torch.dtype, device: torch.device) -> Tensor:
+        """One step of noise: ``[sum(sizes)]`` standard normals in ``dtype``."""
+        # float32 normals cast to the domain's dtype, exactly as Domain.controls draws them
+        parts = [
+            torch.randn(n, generator=g, dtype=torch.float32, device=device)
+            for g, n in zip(self.generators, self.sizes, strict=True)
+        ]
+        noise = parts[0] if len(parts) == 1 else torch.cat(parts)
+        return noise.to(dtype)
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """What :func:`simulate` returns, one entry per episode (in input order).
+
+    Attributes
+    ----------
+    returns : Tensor
+        ``[N]`` discounted returns ``Σ_t γ^t r_t`` in the domain's dtype.
+    lengths : Tensor
+        ``[N]`` int64 transitions taken (the terminating one included).
+    terminated : Tensor
+        ``[N]`` bool, True where the episode ended by termination before ``max_steps``
+        ran out (False: cut by ``max_steps``).
+    transitions : int
+        Transitions simulated, ``lengths.sum()``.
+    """
+
+    returns: Tensor
+    lengths: Tensor
+    terminated: Tensor
+    transitions: int
+
+
+def _check_actions(actions, n: int, domain: Domain, who: str) -> None:
+    """Once per simulation: a policy's output must be valid action indices."""
+    if not isinstance(actions, Tensor):
+        raise TypeError(f"{who} must return a torch.Tensor of actions, got {type(actions)}")
+    if actions.dtype == torch.bool or actions.dtype.is_floating_point or actions.is_complex():
+        raise TypeError(
+            f"{who} returned actions of dtype {actions.dtype}; a policy must return integer "
+            f"action indices in [0, {domain.n_actions}) {domain.action_names}"
+        )
+    if actions.shape != (n,):
+        raise ValueError(
+            f"{who} returned actions of shape {list(actions.shape)} for {n} states; expected [{n}]"
+        )
+    if actions.device != domain.device:
+        raise ValueError(
+            f"{who} returned actions on {actions.device}, the domain is on {domain.device}"
+        )
+    if n and bool((actions.min() < 0) | (actions.max() >= domain.n_actions)):
+        raise ValueError(
+            f"{who} returned action indices in [{int(actions.min())}, {int(actions.max())}]; "
+            f"allowed: [0, {domain.n_actions}) {domain.action_names}"
+        )
+
+
+def _advance(domain: Domain, noise_std: float):
+    """The domain part of a step, shared by the eager and the recorded paths."""
+    values = domain.actions
+
+    def advance(s, a, noise, alive, returns, lengths, discount):
+        u = values.index_select(0, a)
+        if noise_std > 0.0:
+            u = u + noise * noise_std
+        s_next, r, term = domain._transition(s, u)
+        returns = returns + torch.where(alive, r, 0.0) * discount
+        lengths = lengths + alive.long()
+        alive = alive & ~term
+        # Ended episodes keep their last state, so the policy never sees what lies past a
+        # termination (which may be outside the domain's valid region).
+        s = torch.where(alive[:, None], s_next, s)
+        return s, alive, returns, lengths
+
+    return advance
+
+
+def _record(fn, args, who: str):
+    """``torch.jit.trace(fn)`` if it replays ``fn`` exactly on ``args``, else ``fn``."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # jit.trace's deprecation and tracer notes
+            traced = torch.jit.trace(fn, args, check_trace=False)
+            same = all(torch.equal(x, y) for x, y in zip(fn(*args), traced(*args), strict=True))
+    except Exception:  # tracing is an optimisation: any failure means eager
+        return fn
+    if not same:
+        warnings.warn(
+            f"{who}: the recorded step differs from the eager one (is the transition "
+            "free of value-dependent branches?); running eagerly",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return fn
+    return traced
+
+
+def simulate(
+    domain: Domain,
+    policy: Policy | PolicySet,
+    states: Tensor,
+    *,
+    first_actions: Tensor | None = None,
+    max_steps: int,
+    generator: torch.Generator | None = None,
+    noise: NoiseStreams | None = None,
+    trace: bool | None = None,
+) -> Episodes:
+    """Run one episode from every row of ``states``, all in one batch.
+
+    Parameters
+    ----------
+    domain : Domain
+        The simulator; its ``gamma`` discounts the rewards.
+    policy : Policy or PolicySet
+        Maps raw states ``[n, d]`` to action indices ``[n]``. With a
+        :class:`~torchdrcpi.policies.PolicySet` of ``P`` policies the ``N`` episodes form
+        ``P`` equal blocks, block ``j`` following policy ``j``.
+    states : Tensor
+        ``[N, d]`` start states in the domain's dtype and on its device.
+    first_actions : Tensor, optional
+        ``[N]`` actions forced at the first step (Q-value rollouts); the policy acts from
+        the second step on.
+    max_steps : int
+        Transitions per episode at most (the forced first one included).
+    generator : torch.Generator, optional
+        The noise source when ``noise`` is not given (one independent row per episode).
+    noise : NoiseStreams, optional
+        Several noise streams, or rows shared between episodes (common random numbers).
+    trace : bool, optional
+        Record the step with ``torch.jit.trace``; default: when the domain is
+        :attr:`~torchdrcpi.domains.Domain.traceable`. Results are identical either way.
+
+    Returns
+    -------
+    Episodes
+    """
+    domain.check_states(states)
+    n = states.shape[0]
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    if first_actions is not None:
+        domain.check_actions(first_actions, n)
+    if noise is None:
+        noise = NoiseStreams.single(generator, n, domain.device)
+    elif noise.rows.shape != (n,):
+        raise ValueError(f"noise.rows must have shape [{n}], got {list(noise.rows.shape)}")
+    for g in noise.generators:
+        domain._check_generator(g)
+    members = policy.policies if isinstance(policy, PolicySet) else None
+    if members is not None and n % len(members):
+        raise ValueError(
+            f"{n} episodes cannot form {len(members)} equal blocks, one per policy of the set"
+        )
+    block = n // len(members) if members is not None else n
+    if trace is None:
+        trace = bool(getattr(domain, "traceable", False))
+
+    device, dtype = domain.device, domain.dtype
+    noise_std = domain.noise_std
+    advance = _advance(domain, noise_std)
+    out_returns = torch.zeros(n, dtype=dtype, device=device)
+    out_lengths = torch.zeros(n, dtype=torch.long, device=device)
+    out_alive = torch.zeros(n, dtype=torch.bool, device=device)
+
+    def actor_for(live_members):
+        if live_members is None:
+            return as_actor(policy), "the policy"
+        return PolicySet(live_members).actor(block, device), "a policy of the set"
+
+    # The live batch: everything below is indexed by batch row, `ids` maps rows to episodes.
+    ids = torch.arange(n, device=device)
+    s, rows = states, noise.rows
+    returns = torch.zeros(n, dtype=dtype, device=device)
+    lengths = torch.zeros(n, dtype=torch.long, device=device)
+    alive = torch.ones(n, dtype=torch.bool, device=device)
+    live_members = members
+    act, who = actor_for(live_members)
+    zero_noise = torch.zeros(0, dtype=dtype, device=device)
+    discounts, d = [], 1.0
+    for _ in range(max_steps):  # γ^t by repeated products, in double precision
+        discounts.append(d)
+        d *= domain.gamma
+    discounts = torch.tensor(discounts, dtype=dtype, device=device)
+    n_alive, transitions = n, 0
+    step = None  # the policy + domain step, recorded once the policy's output is checked
+    with torch.no_grad():
+        for t in range(max_steps):
+            eps = noise.draw(dtype, device).index_select(0, rows) if noise_std > 0 else zero_noise
+            disc = discounts[t]
+            if t == 0 and first_actions is not None:
+                a = first_actions if first_actions.dtype == torch.int64 else first_actions.long()
+                s, alive, returns, lengths = advance(s, a, eps, alive, returns, lengths, disc)
+            elif step is None:
+                a = act(s)
+                _check_actions(a, s.shape[0], domain, who)
+                a = a if a.dtype == torch.int64 else a.long()
+                s, alive, returns, lengths = advance(s, a, eps, alive, returns, lengths, disc)
+                step = _make_step(
+                    act, advance, trace, (s, eps, alive, returns, lengths, disc), domain
+                )
+            else:
+                s, alive, returns, lengths = step(s, eps, alive, returns, lengths, disc)
+            transitions += n_alive
+            if live_members is None:
+                n_alive = int(alive.sum())
+                finished = None
+            else:  # one host transfer per step: the live count of every block
+                counts = alive.view(len(live_members), block).sum(1).tolist()
+                n_alive = sum(counts)
+                finished = [c == 0 for c in counts]
+            if n_alive == 0 or t + 1 == max_steps:
+                break
+            if finished is not None:
+                if not any(finished):
+                    continue
+                # Drop the blocks whose episodes have all ended; the rest keep their layout.
+                keep_blocks = [j for j, f in enumerate(finished) if not f]
+                keep = torch.cat(
+                    [torch.arange(j * block, (j + 1) * block, device=device) for j in keep_blocks]
+                )
+                live_members = [live_members[j] for j in keep_blocks]
+                act, who = actor_for(live_members)
+            else:
+                n_ended = s.shape[0] - n_alive
+                if n_ended < _COMPACT_MIN_ENDED or n_ended < _COMPACT_FRACTION * s.shape[0]:
+                    continue
+                keep = alive.nonzero().squeeze(1)
+            gone = torch.ones(s.shape[0], dtype=torch.bool, device=device)
+            gone[keep] = False
+            out_returns[ids[gone]] = returns[gone]
+            out_lengths[ids[gone]] = lengths[gone]
+            out_alive[ids[gone]] = alive[gone]
+            ids, s, rows = ids[keep], s[keep], rows[keep]
+            returns, lengths, alive = returns[keep], lengths[keep], alive[keep]
+            if finished is not None:
+                # the new layout needs a new recording; its first step runs eagerly
+                step = _make_step(
+                    act, advance, trace, (s, eps[keep], alive, returns, lengths, disc), domain
+                )
+        out_returns[ids] = returns
+        out_lengths[ids] = lengths
+        out_alive[ids] = alive
+    # An episode that ran all max_steps without terminating was cut, not terminated.
+    return Episodes(out_returns, out_lengths, ~out_alive, transitions)
+
+
+def _make_step(act, advance, trace, args, domain):
+    """The step from the second policy call on: policy + domain, recorded when allowed.
+
+    The library's own policies are recorded with the domain in one graph; a user's policy
+    (which may branch on values) stays eager and only the domain part is recorded.
+    ``args`` are example inputs ``(states, noise, alive, returns, lengths, discount)``.
+    """
+    who = f"domain {domain.name!r}"
+    s = args[0]
+
+    def step(s, eps, alive, returns, lengths, disc):
+        return advance(s, act(s), eps, alive, returns, lengths, disc)
+
+    if not trace:
+        return step
+    if getattr(act, "recordable_rows", 0) >= s.shape[0]:
+        return _record(step, args, who)
+    a = act(s)
+    a = a if a.dtype == torch.int64 else a.long()
+    recorded = _record(advance, (s, a, *args[1:]), who)
+    if recorded is advance:
+        return step
+
+    def mixed(s, eps, alive, returns, lengths, disc):
+        return recorded(s, act(s).long(), eps, alive, returns, lengths, disc)
+
+    return mixed

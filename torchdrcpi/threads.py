@@ -1,0 +1,55 @@
+"""How many CPU threads a fit uses, and why one is the default.
+
+A fit's hot loops are small tensor operations: an evaluation step on a few hundred
+states is bound by the per-operation overhead, and even the large rollout batches
+(10⁴–10⁵ trajectories) gain little from a second thread on a 2-core machine. Extra threads
+cost a synchronisation per operation, and when another process competes for the cores a
+thread that waits for a core stalls every operation: measured on a 2-core machine, a
+mountain-car fit took 2.6× longer with torch's default of 2 threads than with 1 while one
+other CPU-bound process ran, and was no faster with 2 when the machine was quiet. So
+:func:`torchdrcpi.fit` runs single-threaded on a CPU device unless told otherwise, and
+restores the caller's setting afterwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import numbers
+from collections.abc import Iterator
+
+import torch
+
+__all__ = ["thread_policy"]
+
+
+@contextlib.contextmanager
+def thread_policy(device: torch.device | str, threads: int | None = None) -> Iterator[int]:
+    """Run the enclosed block with ``threads`` torch intra-op threads on a CPU device.
+
+    Parameters
+    ----------
+    device : torch.device or str
+        The device the work runs on; on a non-CPU device the thread count is left alone
+        (the host thread only launches kernels).
+    threads : int, optional
+        Threads to use, ``>= 1``; default 1.
+
+    Yields
+    ------
+    int
+        The thread count in effect inside the block.
+    """
+    if threads is not None and (
+        isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1
+    ):
+        raise ValueError(f"threads must be an integer >= 1 or None, got {threads!r}")
+    before = torch.get_num_threads()
+    if torch.device(device).type != "cpu":
+        yield before
+        return
+    wanted = 1 if threads is None else int(threads)
+    torch.set_num_threads(wanted)
+    try:
+        yield wanted
+    finally:
+        torch.set_num_threads(before)
