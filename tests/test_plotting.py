@@ -23,7 +23,8 @@ def _distinct_colors(path) -> int:
 
 @pytest.fixture(scope="module")
 def mc_result():
-    return torchdrcpi.fit("mountain_car", seed=0, progress=False, **FAST)
+    # seed and iteration budget chosen so that the run ends by a rejected directed iteration
+    return torchdrcpi.fit("mountain_car", seed=0, progress=False, **{**FAST, "max_iterations": 6})
 
 
 def test_iterations_figure(mc_result, tmp_path):
@@ -34,10 +35,11 @@ def test_iterations_figure(mc_result, tmp_path):
     # One panel per accepted iteration, each with the policy image and the scatter layers,
     # plus the final policy with the directed probes of the last (rejected) attempts.
     used = [ax for ax in fig.axes if ax.images]
-    last = [r for r in mc_result.history if r.iteration == mc_result.iterations]
-    assert last[0].probe_kind == "directed" and not last[0].accepted
+    last = [r for r in mc_result.history if r.iteration == mc_result.iterations + 1]
+    assert last and last[0].probe_kind == "directed" and not last[0].accepted
     assert len(used) == mc_result.iterations + 1
     assert "directed probes" in used[-1].get_title()
+    assert used[0].get_title().startswith("iteration 1:")
     assert all(len(ax.collections) >= 1 for ax in used)
 
 

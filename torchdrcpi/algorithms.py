@@ -85,7 +85,7 @@ class Config:
     n_uniform : int
         U, uniform probe states.
     n_directed : int
-        M, directed probe states (DRCPI after iteration 0).
+        M, directed probe states (DRCPI after the first iteration).
     max_iterations : int
         Guard on the number of policy improvements.
     evaluation_episodes, evaluation_steps : int

@@ -157,7 +157,7 @@ def plot_iterations(
     resolution: int = 150,
 ) -> Figure:
     """Figures 1–2: per iteration, the policy map, its support vectors and the probe states
-    that trained it (uniform at iteration 0, directed later for DRCPI).
+    that trained it (uniform at iteration 1, directed later for DRCPI).
 
     For a domain with more than two state variables the maps are slices over the first two
     at ``fixed`` (default: the centre of the box, e.g. ψ = ψ̇ = 0 for the acrobot) and the
@@ -167,7 +167,7 @@ def plot_iterations(
     accepted = [r for r in result.history if r.accepted][:max_panels]
     # The last iteration improved on nothing; its first directed attempt still shows where
     # DRCPI looks next: probes around the *final* policy's boundaries.
-    last = [r for r in result.history if r.iteration == result.iterations]
+    last = [r for r in result.history if r.iteration == result.iterations + 1]
     tail = [last[0]] if last and last[0].probe_kind == "directed" and not last[0].accepted else []
     domain = result.domain
     panels = max(1, len(accepted) + len(tail))
@@ -183,7 +183,7 @@ def plot_iterations(
         policy_map(r.candidate, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
         _overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
         ax.set_title(
-            f"iteration {r.iteration + 1}: {r.probe_kind} probes ({len(r.probe_states)}), "
+            f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
             f"SVs {sum(r.support_vectors)}",
             fontsize=8,
         )
