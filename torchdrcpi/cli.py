@@ -53,6 +53,19 @@ def _build_parser() -> argparse.ArgumentParser:
     p_table.add_argument("--seed", type=int, default=0, help="first seed")
     p_table.add_argument("--workers", type=int, default=1, help="worker processes")
     p_table.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local worker processes, or one Ray task per run (needs the ray extra; "
+        "see docs/cluster.md)",
+    )
+    p_table.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to join: auto, HOST:PORT or ray://HOST:PORT "
+        "(default: a local Ray instance)",
+    )
+    p_table.add_argument(
         "--records",
         metavar="FILE",
         default="torchdrcpi_runs.jsonl",
@@ -127,6 +140,10 @@ def _cmd_table(args: argparse.Namespace) -> int:
 
     names = domains.available() if args.domain == "all" else [args.domain]
     kernels = ["rbf", "poly"] if args.kernel == "all" else [args.kernel]
+    if args.executor == "ray" and not experiments.ray_available():
+        hint = experiments.RAY_INSTALL_HINT
+        print(f"torchdrcpi: error: --executor ray needs Ray: {hint}", file=sys.stderr)
+        return 2
     rows, config, records = experiments.table(
         names,
         kernels,
@@ -136,6 +153,8 @@ def _cmd_table(args: argparse.Namespace) -> int:
         workers=args.workers,
         records_path=args.records,
         progress=not args.quiet,
+        executor=args.executor,
+        address=args.address,
     )
     markdown = experiments.to_markdown(rows)
     print(markdown, end="")

@@ -1,11 +1,14 @@
 """The Table I harness: many seeded RCPI/DRCPI runs, aggregated as in the paper.
 
 A *sweep* runs every (domain, kernel, algorithm, seed) job once. RCPI and DRCPI get the same
-parameters except how probe states are chosen (SPEC §5). Runs are independent, so they run
-in worker processes (``workers``); each run is single-threaded and seeded by its own seed,
-so its result does not depend on the worker count. Every finished run is appended at once to
-a JSON-lines *records* file: an interrupted sweep resumes from it, and a run that crashed is
-written with its error (and retried on resume), never dropped.
+parameters except how probe states are chosen. Runs are independent, so they run in
+parallel: in local worker processes (``executor="local"``, ``workers``) or as tasks on a Ray
+cluster (``executor="ray"``, see ``docs/cluster.md``). Each run is single-threaded and
+seeded by its own seed, so its result depends on neither the executor nor the worker count.
+One driver, in the calling process, is the only writer of a JSON-lines *records* file: every
+finished run is appended to it at once, an interrupted sweep resumes from it, and a run that
+crashed (or whose worker process or node died) is written with its error and retried on
+resume, never dropped.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -39,6 +42,8 @@ METRICS = (
     "evaluation_steps",
 )
 RECORD_FORMAT_VERSION = 1
+EXECUTORS = ("local", "ray")
+RAY_INSTALL_HINT = 'pip install "torchdrcpi[ray]" (from a checkout: pip install -e ".[ray]")'
 
 
 @dataclass(frozen=True)
@@ -159,6 +164,8 @@ def sweep(
     workers: int = 1,
     records_path: str | os.PathLike | None = None,
     progress: bool | Callable[[int, int, dict[str, Any]], None] = True,
+    executor: str = "local",
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``jobs`` (skipping those already in ``records_path``) and return all records.
 
@@ -168,18 +175,38 @@ def sweep(
     params : dict, optional
         :func:`torchdrcpi.fit` keyword parameters shared by every run.
     workers : int
-        Worker processes; 1 runs in this process.
+        Local worker processes; 1 runs in this process. Only for ``executor="local"``: a
+        Ray sweep runs as many runs at once as the cluster has CPUs (or GPUs).
     records_path : path-like, optional
         JSON-lines file: finished runs are appended as they complete and skipped on a rerun
-        (runs recorded with an error are retried).
+        (runs recorded with an error are retried). This process is its only writer, whatever
+        the executor.
     progress : bool or callable
-        True prints one line per finished run to stderr; a callable gets
-        ``(done, total, record)``.
+        True prints one line per finished run to stderr, with the runs done, the total and
+        an estimate of the time left; a callable gets ``(done, total, record)``.
+    executor : {"local", "ray"}
+        ``"local"``: spawned worker processes on this machine. ``"ray"``: one Ray task per
+        run (one CPU, or one GPU and one CPU when ``params["device"]`` is CUDA); needs the
+        ``ray`` extra (``pip install "torchdrcpi[ray]"``), imported only here.
+    address : str, optional
+        Ray only: the cluster to join, ``"auto"`` (a cluster started on this node with
+        ``ray start``), ``"host:port"`` or ``"ray://host:port"`` (Ray Client). None starts
+        a local Ray instance on this machine, or uses the one this process already
+        initialised with ``ray.init``.
+
+    Returns
+    -------
+    list of dict
+        One record per job, in the order of ``jobs``: the recorded ones and the new ones.
     """
     params = dict(params or {})
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_executor(executor, address, workers)
     check_params(jobs, params)
+    if executor == "ray":
+        _check_ray_device(params)
+        _import_ray()  # fail before anything runs when the extra is missing
     previous = read_records(records_path) if records_path else []
     done = {_key(r): r for r in previous if r.get("status") == "ok"}
     mismatched = [r for r in done.values() if r.get("params", {}) != params]
@@ -193,35 +220,211 @@ def sweep(
     todo = [j for j in jobs if j.key not in done]
     wanted = {j.key for j in jobs}
     results = {k: r for k, r in done.items() if k in wanted}
-    total, finished = len(jobs), len(results)
+    if todo:
+        if executor == "ray":
+            finished = _ray_runs(todo, params, address)
+        else:
+            finished = _local_runs(todo, params, workers)
+        _drive(finished, len(jobs), len(results), results, records_path, progress)
+    return [results[j.key] for j in jobs]
 
-    def report(record: dict[str, Any]) -> None:
-        nonlocal finished
-        finished += 1
-        if records_path:
-            with open(records_path, "a", encoding="utf-8") as f:
-                f.write(json.dumps(record) + "\n")
-        results[_key(record)] = record
-        if progress is True:
-            print(_progress_line(finished, total, record), file=sys.stderr, flush=True)
-        elif callable(progress):
-            progress(finished, total, record)
 
+def check_executor(executor: str, address: str | None, workers: int = 1) -> None:
+    """Raise ``ValueError`` for an unknown executor, or an address it cannot use.
+
+    Parameters
+    ----------
+    executor : str
+        ``"local"`` or ``"ray"``.
+    address : str or None
+        Ray cluster address: None, ``"auto"``, ``"host:port"`` or ``"ray://host:port"``.
+    workers : int
+        Local worker processes; more than 1 is refused with ``executor="ray"``.
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    if executor == "local":
+        if address is not None:
+            raise ValueError(f"address is for executor='ray' only, got address={address!r}")
+        return
+    if workers != 1:
+        raise ValueError(
+            "workers sets the local executor's processes; with executor='ray' every CPU of "
+            "the Ray cluster is used (to use fewer, start Ray with ray.init(num_cpus=N) or "
+            "ray start --num-cpus N)"
+        )
+    if address is None or address == "auto":
+        return
+    if not isinstance(address, str):
+        raise ValueError(f"address must be a string or None, got {address!r}")
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not (sep and host and port.isdigit() and 0 < int(port) < 65536) or "/" in host:
+        raise ValueError(
+            f"address must be 'auto', 'host:port' or 'ray://host:port', got {address!r}"
+        )
+
+
+def _drive(
+    finished: Iterator[dict[str, Any]],
+    total: int,
+    already: int,
+    results: dict[tuple[str, str, str, int], dict[str, Any]],
+    records_path: str | os.PathLike | None,
+    progress: bool | Callable[[int, int, dict[str, Any]], None],
+) -> None:
+    """The executor-independent part of a sweep: record, collect and report each run."""
+    t0, ran = time.perf_counter(), 0
+    try:
+        for record in finished:
+            ran += 1
+            if records_path:
+                _append_line(records_path, json.dumps(record) + "\n")
+            results[_key(record)] = record
+            done = already + ran
+            if progress is True:
+                eta = (time.perf_counter() - t0) / ran * (total - done)
+                print(_progress_line(done, total, record, eta), file=sys.stderr, flush=True)
+            elif callable(progress):
+                progress(done, total, record)
+    finally:
+        # An interrupted driver (Ctrl-C, an error in a progress callback) stops its workers.
+        close = getattr(finished, "close", None)
+        if close is not None:
+            close()
+
+
+def _append_line(path: str | os.PathLike, line: str) -> None:
+    """Append one whole line with ``O_APPEND`` writes: no buffering splits it."""
+    data = line.encode("utf-8")
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        while data:  # one write() for any record of normal size; loop for partial writes
+            data = data[os.write(fd, data) :]
+    finally:
+        os.close(fd)
+
+
+def _failed_record(job: Job, params: dict[str, Any], error: str) -> dict[str, Any]:
+    record = _base_record(job, params)
+    record.update(status="error", error=error)
+    return record
+
+
+def _local_runs(todo: list[Job], params: dict[str, Any], workers: int) -> Iterator[dict]:
+    """Records of ``todo`` as they finish, from this process or spawned worker processes."""
     if workers == 1 or len(todo) <= 1:
         for job in todo:
-            report(run_job(job, params))
-    else:
-        # spawn: workers start clean (no inherited torch thread pools or CUDA state).
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(run_job, job, params): job for job in todo}
+            yield run_job(job, params)
+        return
+    # spawn: workers start clean (no inherited torch thread pools or CUDA state).
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(run_job, job, params): job for job in todo}
+        try:
             for fut in as_completed(futures):
                 try:
                     record = fut.result()
                 except Exception as exc:  # the worker process died (OOM, signal, ...)
-                    record = _base_record(futures[fut], params)
-                    record.update(status="error", error=f"worker died: {type(exc).__name__}: {exc}")
-                report(record)
-    return [results[j.key] for j in jobs]
+                    error = f"worker died: {type(exc).__name__}: {exc}"
+                    record = _failed_record(futures[fut], params, error)
+                yield record
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+def ray_available() -> bool:
+    """Whether ``executor="ray"`` can run here (the ``ray`` extra is installed).
+
+    Returns
+    -------
+    bool
+    """
+    try:
+        _import_ray()
+    except ImportError:
+        return False
+    return True
+
+
+def _import_ray():
+    """Ray, imported on first use only: it is an optional extra."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError(
+            f"executor='ray' needs Ray, which is not installed: {RAY_INSTALL_HINT}"
+        ) from exc
+    return ray
+
+
+def _is_cuda(device: Any) -> bool:
+    return device is not None and str(device).startswith("cuda")
+
+
+def _check_ray_device(params: dict[str, Any]) -> None:
+    device = params.get("device")
+    if _is_cuda(device) and str(device) != "cuda":
+        # Ray hides every GPU but the one it gives a task: that one is always "cuda".
+        raise ValueError(
+            f"with executor='ray' use device='cuda' (Ray assigns each run its GPU), got {device!r}"
+        )
+
+
+def _ray_resources(params: dict[str, Any]) -> dict[str, Any]:
+    """What one run asks of Ray: a CPU, plus a GPU for a CUDA run; never retried by Ray."""
+    resources: dict[str, Any] = {"num_cpus": 1, "max_retries": 0}
+    if _is_cuda(params.get("device")):
+        resources["num_gpus"] = 1
+    return resources
+
+
+def _ray_task(job: Job, params: dict[str, Any]) -> dict[str, Any]:
+    """The body of one Ray task: exactly the local worker's run (single-threaded)."""
+    return run_job(job, params)
+
+
+def _ray_runs(todo: list[Job], params: dict[str, Any], address: str | None) -> Iterator[dict]:
+    """Records of ``todo`` as they finish, one Ray task per run.
+
+    ``max_retries=0``: a task whose worker process or node dies comes back as a failed
+    record at once, which the next sweep on the same records file retries, as with the
+    local executor. A Ray instance this function starts is shut down when it ends; one the
+    caller initialised is left running.
+    """
+    ray = _import_ray()
+    from ray import exceptions as ray_exceptions
+
+    own = not ray.is_initialized()
+    if own:
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage reports sent out
+        if address is None:
+            # A private local instance: no dashboard, nothing bound beyond 127.0.0.1.
+            ray.init(include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+        else:
+            ray.init(address=address, log_to_driver=False)
+    pending: dict[Any, Job] = {}
+    try:
+        task = ray.remote(**_ray_resources(params))(_ray_task)
+        pending = {task.remote(job, params): job for job in todo}
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ref)
+            try:
+                record = ray.get(ref)
+            except ray_exceptions.RayError as exc:  # worker crashed, node died, task lost
+                error = f"ray task died: {type(exc).__name__}: {_first_line(exc)}"
+                record = _failed_record(job, params, error)
+            yield record
+    finally:
+        for ref in pending:  # the driver stopped early: don't leave runs burning CPUs
+            ray.cancel(ref, force=True)
+        if own:
+            ray.shutdown()
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else ""
 
 
 def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
@@ -243,11 +446,22 @@ def _drop_torn_tail(path: str | os.PathLike) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
-def _progress_line(done: int, total: int, r: dict[str, Any]) -> str:
+def _progress_line(done: int, total: int, r: dict[str, Any], eta_s: float | None = None) -> str:
     head = f"[{done}/{total}] {r['domain']} {r['kernel']} {r['algorithm']} seed {r['seed']}"
+    tail = f", ETA {_duration(eta_s)}" if eta_s is not None and done < total else ""
     if r["status"] != "ok":
-        return f"{head}: FAILED {r['error']}"
-    return f"{head}: {r['time_s']:.1f} s, return {r['return']:.4f}, success {r['success']:.0%}"
+        return f"{head}: FAILED {r['error']}{tail}"
+    run = f"{r['time_s']:.1f} s, return {r['return']:.4f}, success {r['success']:.0%}"
+    return f"{head}: {run}{tail}"
+
+
+def _duration(seconds: float) -> str:
+    s = round(seconds)
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
@@ -340,12 +554,38 @@ def table(
     workers: int = 1,
     records_path: str | os.PathLike | None = None,
     progress: bool | Callable[[int, int, dict[str, Any]], None] = True,
+    executor: str = "local",
+    address: str | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, Any], list[dict[str, Any]]]:
-    """Run a sweep and aggregate it: returns ``(rows, config, records)``."""
+    """Run a sweep and aggregate it: returns ``(rows, config, records)``.
+
+    Parameters
+    ----------
+    domain_names, kernels : sequence of str
+    runs : int
+        Seeds per (domain, kernel, algorithm), ``seed .. seed + runs − 1``.
+    seed, params, workers, records_path, progress, executor, address :
+        As in :func:`make_jobs` and :func:`sweep`.
+
+    Returns
+    -------
+    rows : list of dict
+        :func:`aggregate` of the records.
+    config : dict
+        What was run, with the executor and the sweep's wall time.
+    records : list of dict
+        One per run, as :func:`sweep` returns them.
+    """
     jobs = make_jobs(domain_names, kernels, runs, seed)
     t0 = time.perf_counter()
     records = sweep(
-        jobs, params=params, workers=workers, records_path=records_path, progress=progress
+        jobs,
+        params=params,
+        workers=workers,
+        records_path=records_path,
+        progress=progress,
+        executor=executor,
+        address=address,
     )
     config = {
         "domains": list(domain_names),
@@ -353,6 +593,7 @@ def table(
         "runs": runs,
         "seed": seed,
         "params": dict(params or {}),
+        "executor": executor,
         "workers": workers,
         "wall_time_s": time.perf_counter() - t0,
         "torch": torch.__version__,
