@@ -16,6 +16,10 @@ import pytest
 from torchdrcpi import experiments
 from torchdrcpi.cli import main
 
+# Read when ray is imported: keep the local instance on 127.0.0.1 (loopback node address,
+# no lookup of a routable one) and send no usage statistics.
+os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 try:
     import ray
 except ImportError:
@@ -50,8 +54,6 @@ def _by_key(records):
 @pytest.fixture
 def ray_env(monkeypatch):
     """Environment for a local Ray instance that its workers inherit; shut down after."""
-    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
     monkeypatch.delenv("RAY_ADDRESS", raising=False)  # never join someone else's cluster
     # Ray workers import torchdrcpi by name: make it this checkout, as in the test process.
     path = os.environ.get("PYTHONPATH")
@@ -160,7 +162,8 @@ def _running_task_workers():
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds workers in /proc")
 def test_a_killed_ray_worker_is_recorded_failed_and_rerun_on_resume(ray_env, tmp_path):
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    assert ray.util.get_node_ip_address() == "127.0.0.1"
     jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=3, seed=0)
     path = tmp_path / "runs.jsonl"
     killed = []

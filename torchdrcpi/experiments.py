@@ -398,8 +398,8 @@ def _ray_runs(todo: list[Job], params: dict[str, Any], address: str | None) -> I
     if own:
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage reports sent out
         if address is None:
-            # A private local instance: no dashboard, nothing bound beyond 127.0.0.1.
-            ray.init(include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+            # A private local instance on this machine: no dashboard to serve.
+            ray.init(include_dashboard=False, log_to_driver=False)
         else:
             ray.init(address=address, log_to_driver=False)
     pending: dict[Any, Job] = {}
