@@ -13,6 +13,7 @@ resume, never dropped.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -417,7 +418,8 @@ def _ray_runs(todo: list[Job], params: dict[str, Any], address: str | None) -> I
             yield record
     finally:
         for ref in pending:  # the driver stopped early: don't leave runs burning CPUs
-            ray.cancel(ref, force=True)
+            with contextlib.suppress(Exception):  # best effort: the cluster may be gone
+                ray.cancel(ref, force=True)
         if own:
             ray.shutdown()
 
