@@ -10,8 +10,7 @@ Control noise is indexed by *(noise row, step)*: at every step each noise stream
 standard normal per row it owns, whatever has ended, and episode ``i`` reads row
 ``noise_rows[i]``. Episodes that share a noise row therefore see the same noise sequence
 (common random numbers, e.g. every candidate policy evaluated from the same initial
-states), and an episode's noise does not depend on which other episodes are in the batch
-or when they end.
+states), and an episode's noise does not depend on when the other episodes end.
 
 Per-step cost: on a CPU, small batches (evaluation episodes) are bound by the overhead of
 each tensor operation, not by arithmetic. When the domain declares its transition

@@ -1,0 +1,177 @@
+"""Full DRCPI fits, this working tree against an older git revision, in the same run.
+
+For each domain (seed 0, the library's defaults, default threads of each revision) a fresh
+process runs ``torchdrcpi.fit`` and reports its wall time, the time in each phase
+(evaluation, rollouts, SVM fits, boundary projections), the transitions per second of the
+rollouts and of the evaluation, and the final success rate. The older revision is checked
+out side by side with ``git worktree`` (removed afterwards). With ``--busy`` every fit is
+repeated while one competing CPU-bound process (``yes > /dev/null``) runs, and the ratio
+busy / quiet is printed.
+
+Run: ``python benchmarks/fit_speed.py [--revision ac646b5] [--domains pendulum ...]
+[--busy] [--set NAME=VALUE ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Runs in a fresh interpreter against whichever torchdrcpi PYTHONPATH selects. It wraps
+# the phase functions under the names either revision uses (the older one calls
+# estimate_q / evaluate per attempt, the newer estimate_q_many / evaluate_many per batch).
+CHILD = r"""
+import collections, json, sys, time
+import torch
+import torchdrcpi, torchdrcpi.algorithms as A, torchdrcpi.api as API
+T = collections.defaultdict(float)
+steps = collections.Counter()
+
+def timed(mod, name, phase, count=None):
+    f = getattr(mod, name, None)
+    if f is None:
+        return
+    def g(*a, **k):
+        t = time.perf_counter()
+        out = f(*a, **k)
+        T[phase] += time.perf_counter() - t
+        if count is not None:
+            steps[phase] += count(out)
+        return out
+    setattr(mod, name, g)
+
+ev_steps = lambda out: sum(e.steps for e in (out if isinstance(out, list) else [out]))
+q_steps = lambda out: sum(q.simulation_steps for q in (out if isinstance(out, list) else [out]))
+for name in ("evaluate", "evaluate_many"):
+    timed(A, name, "evaluation", ev_steps)
+timed(API, "evaluate", "evaluation", ev_steps)  # the older revision's final evaluation
+for name in ("estimate_q", "estimate_q_many"):
+    timed(A, name, "rollouts", q_steps)
+timed(A, "project_support_vectors", "projections")
+fit_svm = A.OneVsRestSVC.fit
+def svm(self, *a, **k):
+    t = time.perf_counter()
+    out = fit_svm(self, *a, **k)
+    T["svm"] += time.perf_counter() - t
+    return out
+A.OneVsRestSVC.fit = svm
+threads = []
+loop = API.policy_iteration
+def run_loop(*a, **k):
+    threads.append(torch.get_num_threads())  # what the fit runs with, before any restore
+    return loop(*a, **k)
+API.policy_iteration = run_loop
+params = json.loads(sys.argv[2])
+t = time.perf_counter()
+r = torchdrcpi.fit(sys.argv[1], seed=0, progress=False, **params)
+wall = time.perf_counter() - t
+print(json.dumps({
+    "wall": wall, "phases": dict(T), "steps": dict(steps), "threads": threads[0],
+    "success": r.evaluation.success_rate, "iterations": r.iterations, "attempts": r.attempts,
+    "rollouts": r.rollouts, "simulation_steps": r.simulation_steps,
+}))
+"""
+
+
+def run_fit(pythonpath: Path, domain: str, params: dict, threads: int | None = None) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(pythonpath)}
+    if threads is not None:
+        env["OMP_NUM_THREADS"] = str(threads)
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, domain, json.dumps(params)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=pythonpath,  # `python -c` puts the working directory first on sys.path
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--revision", default="ac646b5", help="older revision to compare with")
+    parser.add_argument("--domains", nargs="+", default=["pendulum", "mountain_car", "acrobot"])
+    parser.add_argument("--busy", action="store_true", help="also with a competing process")
+    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[])
+    parser.add_argument(
+        "--baseline-threads",
+        type=int,
+        default=1,
+        help="also run the older revision with this many threads (0: skip)",
+    )
+    args = parser.parse_args()
+    params = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        params[name] = (
+            json.loads(value) if value[:1].isdigit() or value in ("true", "false") else value
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        old = Path(tmp) / "old"
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(old), args.revision],
+            check=True,
+        )
+        try:
+            rows = []
+            for domain in args.domains:
+                variants = [(args.revision, old, None)]
+                if args.baseline_threads:
+                    variants.append(
+                        (f"{args.revision}/{args.baseline_threads}t", old, args.baseline_threads)
+                    )
+                variants.append(("this tree", ROOT, None))
+                for label, path, threads in variants:
+                    res = run_fit(path, domain, params, threads)
+                    if args.busy:
+                        hog = subprocess.Popen("yes > /dev/null", shell=True)
+                        try:
+                            res["busy"] = run_fit(path, domain, params, threads)["wall"]
+                        finally:
+                            hog.kill()
+                            subprocess.run("pkill -x yes", shell=True, check=False)
+                    rows.append((domain, label, res))
+                    print(f"  done {domain} @ {label}: {res['wall']:.1f} s", file=sys.stderr)
+        finally:
+            subprocess.run(
+                ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], check=False
+            )
+    head = (
+        f"{'domain':<13} {'revision':<12} {'thr':>3} {'wall s':>7} {'eval s':>7} "
+        f"{'roll s':>7} {'svm s':>6} {'proj s':>6} {'roll Mt/s':>9} {'eval Mt/s':>9} "
+        f"{'it/att':>6} {'success':>7}"
+        + (f" {'busy s':>7} {'busy/quiet':>10}" if args.busy else "")
+    )
+    print(head)
+    base = {}
+    for domain, label, r in rows:
+        ph, st = r["phases"], r["steps"]
+        roll_rate = st.get("rollouts", 0) / ph["rollouts"] / 1e6 if ph.get("rollouts") else 0
+        eval_rate = st.get("evaluation", 0) / ph["evaluation"] / 1e6 if ph.get("evaluation") else 0
+        line = (
+            f"{domain:<13} {label:<12} {r['threads']:>3} {r['wall']:>7.2f} "
+            f"{ph.get('evaluation', 0):>7.2f} {ph.get('rollouts', 0):>7.2f} "
+            f"{ph.get('svm', 0):>6.2f} {ph.get('projections', 0):>6.2f} {roll_rate:>9.2f} "
+            f"{eval_rate:>9.2f} {r['iterations']:>2}/{r['attempts']:<3} "
+            f"{100 * r['success']:>6.0f}%"
+        )
+        if args.busy:
+            line += f" {r['busy']:>7.2f} {r['busy'] / r['wall']:>10.2f}"
+        print(line)
+        if label != "this tree":
+            base.setdefault(domain, {})[label] = r["wall"]
+        else:
+            ups = ", ".join(f"{w / r['wall']:.2f}x over {k}" for k, w in base[domain].items())
+            print(f"{'':<13} speed-up {ups}")
+
+
+if __name__ == "__main__":
+    main()
