@@ -44,12 +44,16 @@ def kkt_gap(m: KernelSVC, X, y, C):
 
 
 def test_kernels_match_direct_formulas():
-    X, Y = torch.randn(7, 3, dtype=torch.float64), torch.randn(5, 3, dtype=torch.float64)
+    g = torch.Generator().manual_seed(0)
+    X = torch.randn(7, 3, dtype=torch.float64, generator=g)
+    Y = torch.randn(5, 3, dtype=torch.float64, generator=g)
     d2 = ((X[:, None] - Y[None]) ** 2).sum(-1)
     torch.testing.assert_close(rbf_kernel(X, Y, 0.7), torch.exp(-0.7 * d2))
     torch.testing.assert_close(polynomial_kernel(X, Y, 0.5, 2.0, 3), (0.5 * X @ Y.T + 2.0) ** 3)
     torch.testing.assert_close(kernel("rbf", X, Y, gamma=0.7), rbf_kernel(X, Y, 0.7))
-    assert (rbf_kernel(X, X, 1.0).diagonal() == 1.0).all()  # clamped at 0: no exp(+ε)
+    diag = rbf_kernel(X, X, 1.0).diagonal()
+    # Clamped at 0: rounding of ‖x‖² + ‖x‖² − 2x·x never gives exp(+ε) > 1.
+    assert (diag <= 1.0).all() and (diag >= 1.0 - 1e-14).all()
     with pytest.raises(ValueError, match="unknown kernel"):
         kernel("linear", X, Y)
 

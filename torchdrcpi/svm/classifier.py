@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from torchdrcpi.svm.kernels import KERNELS, kernel, polynomial_features
-from torchdrcpi.svm.solver import DEFAULT_MEMORY_BUDGET, solve_dual
+from torchdrcpi.svm.kernels import KERNELS, KernelSpec
+from torchdrcpi.svm.solver import BACKENDS, DEFAULT_MEMORY_BUDGET, solve_dual
 
 __all__ = ["KernelSVC", "OneVsRestSVC"]
 
@@ -51,9 +51,7 @@ def _check_xy(X: Any, y: Any, dtype, device, name: str = "") -> tuple[Tensor, Te
     return X, y
 
 
-def _decision(
-    X: Tensor, sv: Tensor, coef: Tensor, intercept: Tensor, params: dict[str, Any]
-) -> Tensor:
+def _decision(X: Tensor, sv: Tensor, coef: Tensor, intercept: Tensor, spec: KernelSpec) -> Tensor:
     """``k(X, sv) @ coef + intercept`` in row chunks that bound the kernel block's memory."""
     if sv.shape[0] == 0:
         out_shape = (X.shape[0],) + tuple(coef.shape[1:])
@@ -62,11 +60,8 @@ def _decision(
         return intercept.expand(out_shape) + zero
     step = max(1, _CHUNK_ELEMENTS // sv.shape[0])
     if X.shape[0] <= step:
-        return kernel(params["kernel"], X, sv, **params["kw"]) @ coef + intercept
-    parts = [
-        kernel(params["kernel"], X[s : s + step], sv, **params["kw"]) @ coef
-        for s in range(0, X.shape[0], step)
-    ]
+        return spec.matrix(X, sv) @ coef + intercept
+    parts = [spec.matrix(X[s : s + step], sv) @ coef for s in range(0, X.shape[0], step)]
     return torch.cat(parts) + intercept
 
 
@@ -84,6 +79,7 @@ class _Params:
         max_iter: int | None = None,
         device: str | torch.device | None = None,
         dtype: torch.dtype | None = None,
+        backend: str = "auto",
     ):
         self.kernel = kernel
         self.C = C
@@ -94,8 +90,9 @@ class _Params:
         self.max_iter = max_iter
         self.device = device
         self.dtype = dtype
+        self.backend = backend
 
-    _PARAM_NAMES = ("kernel", "C", "gamma", "degree", "coef0", "tol", "max_iter")
+    _PARAM_NAMES = ("kernel", "C", "gamma", "degree", "coef0", "tol", "max_iter", "backend")
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
         """Constructor parameters (scikit-learn convention)."""
@@ -130,6 +127,8 @@ class _Params:
             not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1
         ):
             raise ValueError(f"max_iter must be None or a positive integer, got {self.max_iter!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; expected one of {BACKENDS}")
         if self.dtype not in (None, torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {self.dtype!r}")
 
@@ -141,15 +140,10 @@ class _Params:
     def _device(self) -> torch.device | None:
         return torch.device(self.device) if self.device is not None else None
 
-    def _kernel_params(self) -> dict[str, Any]:
-        return {
-            "kernel": self.kernel,
-            "kw": {
-                "gamma": float(self.gamma),
-                "degree": int(self.degree),
-                "coef0": float(self.coef0),
-            },
-        }
+    def _kernel_params(self) -> KernelSpec:
+        """The kernel as a :class:`KernelSpec` (one description for solver and decision)."""
+        degree = int(self.degree) if self.kernel == "poly" else self.degree
+        return KernelSpec(self.kernel, float(self.gamma), degree, float(self.coef0))
 
     def _input(self, X: Any) -> Tensor:
         """``X`` as a ``[n, n_features_in_]`` tensor on the fitted device and dtype."""
@@ -176,13 +170,11 @@ class _Params:
             Xp,
             yp,
             C=float(self.C),
-            kernel=self.kernel,
-            gamma=float(self.gamma),
-            degree=int(self.degree),
-            coef0=float(self.coef0),
+            kernel=self._kernel_params(),
             tol=float(self.tol),
             max_iter=self.max_iter,
             memory_budget=DEFAULT_MEMORY_BUDGET,
+            backend=self.backend,
         )
 
 
@@ -204,6 +196,9 @@ class KernelSVC(_Params):
     device, dtype
         Where and in which precision the fitted tensors live (default: the input's
         device, float64). The dual is always solved in float64.
+    backend : {"auto", "numpy", "torch"}
+        Where the solver iterates (:func:`~torchdrcpi.svm.solve_dual`): ``"auto"`` is
+        NumPy on the CPU and torch (on the data's device) elsewhere.
 
     Attributes
     ----------
@@ -256,7 +251,7 @@ class KernelSVC(_Params):
 
     def _set_solution(self, sol, b: int, X: Tensor, y: Tensor) -> KernelSVC:
         n = X.shape[0]
-        alpha = torch.as_tensor(sol.alpha[b, :n], device=X.device)
+        alpha = sol.alpha[b, :n].to(X.device)
         sv = torch.nonzero(alpha > 0).flatten()
         self.is_constant_ = False
         self.support_ = sv
@@ -385,24 +380,20 @@ class OneVsRestSVC(_Params):
         # explicit feature map costs rank·(degree + 1) per point instead of n_SV·(d + 2).
         self.primal_coef_ = None
         if self._primal_usable(uniq.shape[0], uniq.shape[1] if uniq.ndim == 2 else 0):
-            self.primal_coef_ = polynomial_features(uniq, **self._kernel_params()["kw"]).T @ W
+            self.primal_coef_ = self._kernel_params().features(uniq).T @ W
 
     def _primal_decision(self, X: Tensor) -> Tensor:
-        kw = self._kernel_params()["kw"]
+        spec = self._kernel_params()
         P = self.primal_coef_
-        step = max(1, _CHUNK_ELEMENTS // (P.shape[0] * (kw["degree"] + 1)))
+        step = max(1, _CHUNK_ELEMENTS // (P.shape[0] * (spec.degree + 1)))
         if X.shape[0] <= step:
-            return polynomial_features(X, **kw) @ P + self.intercept_
-        parts = [polynomial_features(X[i : i + step], **kw) @ P for i in range(0, len(X), step)]
+            return spec.features(X) @ P + self.intercept_
+        parts = [spec.features(X[i : i + step]) @ P for i in range(0, len(X), step)]
         return torch.cat(parts) + self.intercept_
 
     def _primal_usable(self, n_sv: int, d: int) -> bool:
-        degree = self.degree
-        if self.kernel != "poly" or int(degree) != degree or degree < 1 or n_sv == 0:
-            return False
-        if not (self.gamma > 0 and self.coef0 >= 0):
-            return False
-        return math.comb(d + int(degree), int(degree)) * (int(degree) + 1) < n_sv
+        rank = self._kernel_params().feature_rank(d)
+        return n_sv > 0 and rank is not None and rank * (int(self.degree) + 1) < n_sv
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "estimators_"):

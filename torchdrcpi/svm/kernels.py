@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 from itertools import combinations_with_replacement
 
 import numpy as np
@@ -17,6 +18,7 @@ from torch import Tensor
 
 __all__ = [
     "KERNELS",
+    "KernelSpec",
     "kernel",
     "polynomial_features",
     "polynomial_kernel",
@@ -119,3 +121,128 @@ def polynomial_features(X: Tensor, gamma: float, coef0: float, degree: int) -> T
     index = torch.as_tensor(idx, device=X.device)
     weights = torch.as_tensor(w, dtype=X.dtype, device=X.device)
     return weights * Z[..., index].prod(-1)
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """One kernel with its parameters: the single description the solver and classifiers share.
+
+    Parameters
+    ----------
+    name : {"rbf", "poly"}
+    gamma : float
+        ``γ`` of ``exp(−γ‖x − y‖²)`` or ``(γ x·y + coef0)^degree``; finite.
+    degree : int
+        Polynomial degree, an integer ``≥ 1`` (ignored by ``"rbf"``).
+    coef0 : float
+        Polynomial offset; finite (ignored by ``"rbf"``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, a non-finite ``gamma``/``coef0`` or a bad polynomial degree.
+    """
+
+    name: str = "rbf"
+    gamma: float = 1.0
+    degree: int = 3
+    coef0: float = 1.0
+
+    def __post_init__(self):
+        if self.name not in KERNELS:
+            raise ValueError(f"unknown kernel {self.name!r}; expected one of {KERNELS}")
+        for field in ("gamma", "coef0"):
+            v = getattr(self, field)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"{field} must be a finite number, got {v!r}")
+        deg = self.degree
+        if self.name == "poly" and (
+            isinstance(deg, bool)
+            or not isinstance(deg, int | float | np.integer)
+            or int(deg) != deg
+            or deg < 1
+        ):
+            raise ValueError(f"degree must be an integer >= 1, got {deg!r}")
+        # Canonical Python scalars, so equal specs compare and hash equal.
+        object.__setattr__(self, "gamma", float(self.gamma))
+        object.__setattr__(self, "coef0", float(self.coef0))
+        if self.name == "poly":
+            object.__setattr__(self, "degree", int(deg))
+
+    def matrix(self, X: Tensor, Y: Tensor) -> Tensor:
+        """Kernel matrix ``k(X, Y)``, ``[..., n, m]`` (differentiable, on ``X``'s device).
+
+        Parameters
+        ----------
+        X : Tensor of shape (..., n, d)
+        Y : Tensor of shape (..., m, d)
+
+        Returns
+        -------
+        Tensor of shape (..., n, m)
+        """
+        if self.name == "rbf":
+            return rbf_kernel(X, Y, self.gamma)
+        return polynomial_kernel(X, Y, self.gamma, self.coef0, self.degree)
+
+    def diagonal(self, X: Tensor) -> Tensor:
+        """``k(x_i, x_i)`` for each row, ``[..., n]``, without forming the matrix.
+
+        Parameters
+        ----------
+        X : Tensor of shape (..., n, d)
+
+        Returns
+        -------
+        Tensor of shape (..., n)
+        """
+        if self.name == "rbf":
+            return torch.ones(X.shape[:-1], dtype=X.dtype, device=X.device)
+        return (self.gamma * (X * X).sum(-1) + self.coef0) ** self.degree
+
+    @property
+    def has_features(self) -> bool:
+        """True when an exact finite feature map exists (POLY with ``γ > 0``, ``coef0 ≥ 0``)."""
+        return self.name == "poly" and self.gamma > 0 and self.coef0 >= 0
+
+    def feature_rank(self, d: int) -> int | None:
+        """Rank ``C(d + degree, degree)`` of the exact feature map in ``d`` dimensions.
+
+        Parameters
+        ----------
+        d : int
+            Input dimension.
+
+        Returns
+        -------
+        int or None
+            ``None`` when the kernel has no finite feature map (RBF, or POLY with
+            ``γ ≤ 0`` or ``coef0 < 0``).
+        """
+        return math.comb(d + self.degree, self.degree) if self.has_features else None
+
+    def features(self, X: Tensor) -> Tensor:
+        """Explicit features ``φ(X)`` with ``φ(x)·φ(y) = k(x, y)`` (:func:`polynomial_features`).
+
+        Parameters
+        ----------
+        X : Tensor of shape (..., n, d)
+
+        Returns
+        -------
+        Tensor of shape (..., n, feature_rank(d))
+
+        Raises
+        ------
+        ValueError
+            When the kernel has no finite feature map.
+        """
+        if not self.has_features:
+            raise ValueError(f"{self} has no finite feature map (poly, gamma > 0, coef0 >= 0)")
+        return polynomial_features(X, self.gamma, self.coef0, self.degree)
+
+    def describe(self) -> str:
+        """The kernel and the parameters that matter for it, for error messages."""
+        if self.name == "rbf":
+            return f"kernel 'rbf' (gamma={self.gamma:g})"
+        return f"kernel 'poly' (gamma={self.gamma:g}, degree={self.degree}, coef0={self.coef0:g})"
