@@ -10,6 +10,18 @@ from torchdrcpi.svm import KernelSVC, OneVsRestSVC, kernel
 
 svm = pytest.importorskip("sklearn.svm")
 
+# (backend, device): NumPy on the CPU (the default there) and torch on every device here.
+BACKENDS = [
+    pytest.param("numpy", "cpu", id="numpy-cpu"),
+    pytest.param("torch", "cpu", id="torch-cpu"),
+    pytest.param(
+        "torch",
+        "cuda",
+        id="torch-cuda",
+        marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device"),
+    ),
+]
+
 
 def smooth_problem(n: int, d: int, seed: int, noise: float = 0.3):
     """Points uniform in [-1, 1]^d, labels = sign of a smooth function plus noise."""
@@ -48,14 +60,19 @@ def reference(kern, degree, X, y):
     return svm.SVC(C=C, kernel=kern, degree=degree, gamma=1.0, coef0=1.0, tol=1e-3).fit(X, y)
 
 
+@pytest.mark.parametrize(("backend", "device"), BACKENDS)
 @pytest.mark.parametrize(("kern", "degree", "d", "n"), CASES)
-def test_matches_libsvm(kern, degree, d, n):
+def test_matches_libsvm(kern, degree, d, n, backend, device):
     X, y = smooth_problem(n, d, seed=n + d + degree)
     ref = reference(kern, degree, X, y)
-    ours = KernelSVC(kernel=kern, C=C, gamma=1.0, degree=degree, coef0=1.0).fit(X, y)
+    ours = KernelSVC(
+        kernel=kern, C=C, gamma=1.0, degree=degree, coef0=1.0, backend=backend, device=device
+    ).fit(X, y)
+    assert ours.intercept_.device.type == device
 
     obj_ref = dual_objective(kern, degree, X, ref.support_, ref.dual_coef_[0])
-    obj_ours = dual_objective(kern, degree, X, ours.support_.numpy(), ours.dual_coef_.numpy())
+    sv, coef = ours.support_.cpu().numpy(), ours.dual_coef_.cpu().numpy()
+    obj_ours = dual_objective(kern, degree, X, sv, coef)
     assert ours.objective_ == pytest.approx(obj_ours, rel=1e-8)
     # Both solve to gap tol; ours may be (slightly) better, never worse beyond 1e-3.
     assert obj_ours <= obj_ref + 1e-3 * abs(obj_ref)
@@ -63,24 +80,28 @@ def test_matches_libsvm(kern, degree, d, n):
 
     X_new = np.random.default_rng(7).uniform(-1, 1, (4000, d))
     f_ref = ref.decision_function(X_new)
-    f_ours = ours.decision_function(torch.as_tensor(X_new)).numpy()
+    f_ours = ours.decision_function(torch.as_tensor(X_new)).cpu().numpy()
     assert np.mean(np.sign(f_ref) == np.sign(f_ours)) >= 0.99
     # The bias is only determined to within the stopping gap (tol = 1e-3) on each side.
     assert float(ours.intercept_) == pytest.approx(ref.intercept_[0], abs=1e-2)
-    np.testing.assert_array_equal(ours.predict(X_new).numpy(), np.where(f_ours > 0, 1, -1))
+    np.testing.assert_array_equal(ours.predict(X_new).cpu().numpy(), np.where(f_ours > 0, 1, -1))
 
 
+@pytest.mark.parametrize(("backend", "device"), BACKENDS)
 @pytest.mark.parametrize("kern", ["rbf", "poly"])
-def test_one_vs_rest_matches_libsvm_per_action(kern):
+def test_one_vs_rest_matches_libsvm_per_action(kern, backend, device):
     d, n = 2, 600
     data = [smooth_problem(n - 150 * a, d, seed=a) for a in range(3)]
-    ovr = OneVsRestSVC(kernel=kern, C=C, gamma=1.0, degree=4, coef0=1.0).fit(data)
+    ovr = OneVsRestSVC(
+        kernel=kern, C=C, gamma=1.0, degree=4, coef0=1.0, backend=backend, device=device
+    ).fit(data)
     X_new = torch.as_tensor(np.random.default_rng(3).uniform(-1, 1, (3000, d)))
     F = ovr.decision_function(X_new)
-    assert F.shape == (3000, 3)
+    assert F.shape == (3000, 3) and F.device.type == device
+    Fc = F.cpu().numpy()
     for a, (X, y) in enumerate(data):
         ref = reference(kern, 4, X, y)
-        agree = np.mean(np.sign(ref.decision_function(X_new.numpy())) == np.sign(F[:, a].numpy()))
+        agree = np.mean(np.sign(ref.decision_function(X_new.numpy())) == np.sign(Fc[:, a]))
         assert agree >= 0.99
         torch.testing.assert_close(F[:, a], ovr.estimators_[a].decision_function(X_new))
     torch.testing.assert_close(ovr.predict(X_new), F.argmax(1))

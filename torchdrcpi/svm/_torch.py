@@ -82,8 +82,9 @@ class _SMOState:
     def __init__(self, rows: Rows, Kd, y, mask, C, tol, budget, alpha, shrinking):
         B, n = y.shape
         self.rows, self.Kd, self.C, self.tol, self.budget = rows, Kd, C, tol, budget
-        self.hi = torch.where(y > 0, C, 0.0) * mask
-        self.lo = torch.where(y < 0, -C, 0.0) * mask
+        box = torch.full_like(y, C)  # not torch.where(.., C, 0.0): that is float32
+        self.hi = torch.where(y > 0, box, 0.0) * mask
+        self.lo = torch.where(y < 0, -box, 0.0) * mask
         self.hi_e, self.lo_e = self.hi.clone(), self.lo.clone()  # ∓inf where shrunk
         if alpha is None:
             self.t = torch.zeros_like(y)
@@ -121,8 +122,9 @@ class _SMOState:
         lim_i, lim_j = hi_i - ti, tj - lo_j
         lam = torch.where(run[:, None], lam.minimum(lim_i).minimum(lim_j), 0.0)
         # A variable reaching its bound lands on it exactly (the membership tests are exact).
-        ti_new = torch.where(lam >= lim_i, hi_i, ti + lam)
-        tj_new = torch.where(lam >= lim_j, lo_j, tj - lam)
+        # The min/max guard the other variable against a rounding step past its bound.
+        ti_new = torch.where(lam >= lim_i, hi_i, (ti + lam).minimum(hi_i))
+        tj_new = torch.where(lam >= lim_j, lo_j, (tj - lam).maximum(lo_j))
         self.t.scatter_(1, i1, ti_new)
         self.t.scatter_(1, j1, tj_new)
         self.vy.addcmul_(Ki, ti_new - ti, value=-1.0)
@@ -367,7 +369,7 @@ def active_set(rows: Rows, b: int, y, mask, alpha, vy, C: float, tol: float) -> 
             break  # not a descent step (rounding on a near-singular Q_FF)
         newF = aF + t * pF
         hit = ratio <= t if t < 1.0 else torch.zeros_like(pF, dtype=torch.bool)
-        newF = torch.where(hit, torch.where(pF > 0, C, 0.0), newF).clamp(0.0, C)
+        newF = torch.where(hit, (pF > 0).to(pF.dtype) * C, newF).clamp(0.0, C)
         a[F] = newF
         vyv -= (yF * (newF - aF)) @ Kall
         if t < 1.0:
