@@ -2,13 +2,20 @@
 
 from torchdrcpi.svm import kernels
 from torchdrcpi.svm.classifier import KernelSVC, OneVsRestSVC
-from torchdrcpi.svm.kernels import kernel, polynomial_kernel, rbf_kernel
-from torchdrcpi.svm.solver import ConvergenceWarning, DualSolution, solve_dual
+from torchdrcpi.svm.kernels import KernelSpec, kernel, polynomial_kernel, rbf_kernel
+from torchdrcpi.svm.solver import (
+    ConvergenceWarning,
+    DualSolution,
+    KernelOverflowError,
+    solve_dual,
+)
 
 __all__ = [
     "ConvergenceWarning",
     "DualSolution",
+    "KernelOverflowError",
     "KernelSVC",
+    "KernelSpec",
     "OneVsRestSVC",
     "kernel",
     "kernels",
