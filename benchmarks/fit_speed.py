@@ -70,7 +70,7 @@ def run_loop(*a, **k):
 API.policy_iteration = run_loop
 params = json.loads(sys.argv[2])
 t = time.perf_counter()
-r = torchdrcpi.fit(sys.argv[1], seed=0, progress=False, **params)
+r = torchdrcpi.fit(sys.argv[1], seed=int(sys.argv[3]), progress=False, **params)
 wall = time.perf_counter() - t
 print(json.dumps({
     "wall": wall, "phases": dict(T), "steps": dict(steps), "threads": threads[0],
@@ -80,12 +80,12 @@ print(json.dumps({
 """
 
 
-def run_fit(pythonpath: Path, domain: str, params: dict, threads: int | None = None) -> dict:
+def run_fit(pythonpath: Path, domain: str, params: dict, threads: int | None, seed: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(pythonpath)}
     if threads is not None:
         env["OMP_NUM_THREADS"] = str(threads)
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, domain, json.dumps(params)],
+        [sys.executable, "-c", CHILD, domain, json.dumps(params), str(seed)],
         env=env,
         capture_output=True,
         text=True,
@@ -95,10 +95,24 @@ def run_fit(pythonpath: Path, domain: str, params: dict, threads: int | None = N
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _mean(runs: list[dict]) -> dict:
+    """Seed-averaged record: means of times, counts and success; attempts summed."""
+    n = len(runs)
+    out = {k: sum(r[k] for r in runs) / n for k in ("wall", "success")}
+    out["threads"] = runs[0]["threads"]
+    out["iterations"] = sum(r["iterations"] for r in runs)
+    out["attempts"] = sum(r["attempts"] for r in runs)
+    for key in ("phases", "steps"):
+        names = {k for r in runs for k in r[key]}
+        out[key] = {k: sum(r[key].get(k, 0) for r in runs) / n for k in names}
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--revision", default="ac646b5", help="older revision to compare with")
     parser.add_argument("--domains", nargs="+", default=["pendulum", "mountain_car", "acrobot"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--busy", action="store_true", help="also with a competing process")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[])
     parser.add_argument(
@@ -130,11 +144,13 @@ def main() -> None:
                     )
                 variants.append(("this tree", ROOT, None))
                 for label, path, threads in variants:
-                    res = run_fit(path, domain, params, threads)
+                    runs = [run_fit(path, domain, params, threads, s) for s in args.seeds]
+                    res = _mean(runs)
                     if args.busy:
                         hog = subprocess.Popen("yes > /dev/null", shell=True)
                         try:
-                            res["busy"] = run_fit(path, domain, params, threads)["wall"]
+                            busy = [run_fit(path, domain, params, threads, s) for s in args.seeds]
+                            res["busy"] = _mean(busy)["wall"]
                         finally:
                             hog.kill()
                             subprocess.run("pkill -x yes", shell=True, check=False)
@@ -150,6 +166,7 @@ def main() -> None:
         f"{'it/att':>6} {'success':>7}"
         + (f" {'busy s':>7} {'busy/quiet':>10}" if args.busy else "")
     )
+    print(f"seeds {args.seeds} (times and success: means over the seeds; it/att: totals)")
     print(head)
     base = {}
     for domain, label, r in rows:

@@ -209,7 +209,8 @@ class _KernelActor:
             W[j, : m.shape[0]] = m
         self.intercept = torch.stack([p.classifier.intercept_ for p in policies])[:, None, :]
         self.sv_t = sv.transpose(1, 2).contiguous()  # [P, d, S]
-        self.sv_sq = (sv * sv).sum(2)[:, None, :]  # [P, 1, S]
+        self.neg_gamma_sv_sq = -self.gamma * (sv * sv).sum(2)[:, None, :]  # [P, 1, S]
+        self.ones = torch.ones(1, d, 1, dtype=dtype, device=device)
         self.W = W
         self.primal = None
         if self.kernel == "poly" and S:
@@ -232,9 +233,11 @@ class _KernelActor:
             feats = polynomial_features(z, self.gamma, self.coef0, self.degree)
             return torch.baddbmm(self.intercept, feats, self.primal)
         if self.kernel == "rbf":
-            # exp(-γ ‖z − sv‖²) with ‖z − sv‖² = ‖sv‖² − 2 z·sv + ‖z‖², clamped at 0
-            G = torch.baddbmm(self.sv_sq, z, self.sv_t, alpha=-2.0)
-            G.add_((z * z).sum(2, keepdim=True)).clamp_min_(0.0).mul_(-self.gamma).exp_()
+            # exp(−γ‖z − sv‖²) = exp(2γ z·sv − γ‖sv‖² − γ‖z‖²), the exponent clamped at 0;
+            # ‖z‖² as a product with ones: a reduction over 2–4 columns is ~6× slower
+            G = torch.baddbmm(self.neg_gamma_sv_sq, z, self.sv_t, alpha=2.0 * self.gamma)
+            zz = torch.bmm(z * z, self.ones.expand(z.shape[0], -1, -1))
+            G.sub_(zz, alpha=self.gamma).clamp_max_(0.0).exp_()
         else:
             G = torch.bmm(z, self.sv_t).mul_(self.gamma).add_(self.coef0).pow_(self.degree)
         return torch.baddbmm(self.intercept, G, self.W)
