@@ -139,22 +139,29 @@ class Acrobot(ContinuousDomain):
         m1, m2, l1, lc1, lc2, I1, I2, g = p.m1, p.m2, p.l1, p.lc1, p.lc2, p.I1, p.I2, p.g
         theta, theta_dot, psi, psi_dot = cols
         cos_psi, sin_psi = torch.cos(psi), torch.sin(psi)
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos_psi) + I1 + I2
-        d2 = m2 * (lc2**2 + l1 * lc2 * cos_psi) + I2
-        phi2 = m2 * lc2 * g * torch.cos(theta + psi - math.pi / 2)
-        phi1 = (
-            -m2 * l1 * lc2 * psi_dot**2 * sin_psi
-            - 2 * m2 * l1 * lc2 * psi_dot * theta_dot * sin_psi
-            + (m1 * lc1 + m2 * l1) * g * torch.cos(theta - math.pi / 2)
-            + phi2
-        )
-        if p.variant == "paper":
-            psi_ddot = (tau + d2 / d1 * phi1 - phi2) / (m2 * lc2**2 + I2 - d2**2 / d1)
-        else:  # book: extra −m2 l1 lc2 θ̇² sin ψ in the numerator
-            psi_ddot = (tau + d2 / d1 * phi1 - m2 * l1 * lc2 * theta_dot**2 * sin_psi - phi2) / (
-                m2 * lc2**2 + I2 - d2**2 / d1
-            )
-        theta_ddot = -(d2 * psi_ddot + phi1) / d1
+        # The equations of Sutton & Barto (gymnasium's AcrobotEnv), with cos(x − π/2)
+        # written sin x and the constant factors folded, so that a step is about 25
+        # tensor operations instead of 37 (a small batch's cost is per operation):
+        #   d1 = m1 lc1² + m2 (l1² + lc2² + 2 l1 lc2 cos ψ) + I1 + I2
+        #   d2 = m2 (lc2² + l1 lc2 cos ψ) + I2
+        #   φ2 = m2 lc2 g cos(θ + ψ − π/2)
+        #   φ1 = −m2 l1 lc2 ψ̇² sin ψ − 2 m2 l1 lc2 ψ̇ θ̇ sin ψ + (m1 lc1 + m2 l1) g cos(θ − π/2) + φ2
+        #   ψ̈ = (τ + d2/d1 φ1 − φ2) / (m2 lc2² + I2 − d2²/d1)      [book: − m2 l1 lc2 θ̇² sin ψ
+        #                                                           in the numerator]
+        #   θ̈ = −(d2 ψ̈ + φ1) / d1
+        k = m2 * l1 * lc2
+        d1 = (cos_psi * (2 * k)).add_(m1 * lc1**2 + m2 * (l1**2 + lc2**2) + I1 + I2)
+        d2 = (cos_psi * k).add_(m2 * lc2**2 + I2)
+        phi2 = torch.sin(theta + psi).mul_(m2 * lc2 * g)
+        phi1 = torch.sin(theta).mul_((m1 * lc1 + m2 * l1) * g).add_(phi2)
+        # −k sin ψ (ψ̇² + 2 ψ̇ θ̇) = −k sin ψ · ψ̇ (ψ̇ + 2 θ̇)
+        phi1.addcmul_(torch.add(psi_dot, theta_dot, alpha=2.0).mul_(psi_dot), sin_psi, value=-k)
+        ratio = d2 / d1
+        num = torch.addcmul(tau, ratio, phi1).sub_(phi2)
+        if p.variant == "book":
+            num.addcmul_(theta_dot * theta_dot, sin_psi, value=-k)
+        psi_ddot = num.div_(torch.rsub(ratio * d2, m2 * lc2**2 + I2))
+        theta_ddot = torch.addcmul(phi1, d2, psi_ddot).div_(d1).neg_()
         return theta_dot, theta_ddot, psi_dot, psi_ddot
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:

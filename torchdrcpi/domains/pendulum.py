@@ -92,10 +92,14 @@ class Pendulum(ContinuousDomain):
         alpha = 1.0 / (p.m + p.M)
         sin, cos = torch.sin(theta), torch.cos(theta)
         # θ̈ = (g sin θ − α m l θ̇² sin(2θ)/2 − α cos θ · u) / (4l/3 − α m l cos² θ),
-        # with sin(2θ)/2 = sin θ cos θ
-        num = p.g * sin - (alpha * p.m * p.l) * theta_dot**2 * sin * cos - alpha * cos * u
-        den = (4.0 * p.l / 3.0) - (alpha * p.m * p.l) * cos**2
-        return theta_dot, num / den
+        # with sin(2θ)/2 = sin θ cos θ, evaluated as
+        # (sin θ · (g − α m l θ̇² cos θ) − α u cos θ) / (4l/3 − α m l cos² θ):
+        # ten tensor operations instead of fifteen (the step's cost is per operation)
+        aml = alpha * p.m * p.l
+        num = (theta_dot * theta_dot).mul_(cos).mul_(-aml).add_(p.g).mul_(sin)
+        num.addcmul_(u, cos, value=-alpha)
+        den = (cos * cos).mul_(-aml).add_(4.0 * p.l / 3.0)
+        return theta_dot, num.div_(den)
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         theta, theta_dot = self.integrate(states, controls)
