@@ -46,7 +46,7 @@ from torchdrcpi.boundary import (
 )
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import DOMINANCE_RULES, training_sets, training_summary
-from torchdrcpi.evaluation import Evaluation, evaluate_many
+from torchdrcpi.evaluation import Evaluation, _evaluate_blocks, evaluate_many
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.rollouts import QEstimate, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
@@ -368,6 +368,17 @@ class _Run:
             self.domain, policies, c.evaluation_episodes, c.evaluation_steps, generators
         )
 
+    def evaluate_blocks(self, policies, generators, stop_when):
+        c = self.config
+        return _evaluate_blocks(
+            self.domain,
+            policies,
+            c.evaluation_episodes,
+            c.evaluation_steps,
+            generators,
+            stop_when,
+        )
+
     def score(self, evaluation: Evaluation) -> tuple:
         return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
 
@@ -502,19 +513,25 @@ def _iteration_batched(run, policy, best, iteration, report):
     for a in attempts:
         run.improve(a)
     shared = run.acceptance_generator()  # one generator object = the same episodes for all
-    members = ([policy] if best is None else []) + [a.candidate for a in attempts if a.candidate]
-    evaluations = run.evaluate(
-        members + [policy], [shared] * len(members) + [run.final_generator()]
+    first = 1 if best is None else 0  # π0's perf rides along in the first iteration
+    candidates = [a.candidate for a in attempts if a.candidate]
+    members = ([policy] if best is None else []) + candidates + [policy]
+    gens = [shared] * (len(members) - 1) + [run.final_generator()]
+    evaluations, transitions = run.evaluate_blocks(
+        members, gens, _stop_rule(run, best, first, len(candidates))
     )
     final = evaluations.pop()
     if best is None:
         best = evaluations.pop(0)
     by_attempt = iter(evaluations)
     results = [(a, next(by_attempt) if a.candidate else None) for a in attempts]
-    accepted_at = next(
-        (i for i, (_, e) in enumerate(results) if e is not None and run.score(e) > run.score(best)),
-        None,
-    )
+    accepted_at = None
+    for i, (a, e) in enumerate(results):
+        if a.candidate is not None and e is None:  # stopped: a candidate before it is better
+            raise RuntimeError("internal error: an attempt needed for acceptance was stopped")
+        if e is not None and run.score(e) > run.score(best):
+            accepted_at = i
+            break
     ran = len(results) if accepted_at is None else accepted_at + 1
     seconds = (time.perf_counter() - t0) / len(results)
     records = []
@@ -523,15 +540,40 @@ def _iteration_batched(run, policy, best, iteration, report):
         records.append(rec)
         report(rec)
     extra = SpeculativeWork()
-    for a, e in results[ran:]:
+    for a, _ in results[ran:]:
         extra.attempts += 1
         extra.rollouts += a.estimate.rollouts
         extra.simulation_steps += a.estimate.simulation_steps
-        extra.evaluation_steps += e.steps if e else 0
+    # every evaluation transition that the sequential definition would not have spent
+    needed = sum(r.evaluation_steps for r in records) + (0 if first == 0 else best.steps)
+    needed += final.steps if accepted_at is None else 0
+    extra.evaluation_steps = transitions - needed
     if accepted_at is not None:
-        extra.evaluation_steps += final.steps
         return records, best, results[accepted_at][1], None, extra
     return records, best, best, final, extra
+
+
+def _stop_rule(run: _Run, best: Evaluation | None, first: int, n_candidates: int):
+    """When to stop evaluating candidates of a batched iteration early (return acceptance).
+
+    Once some candidate's mean return is sure to beat perf(π_k) (its lowest reachable value
+    above π_k's highest), the first accepted attempt is at or before it: the candidates
+    after it and π_k's final evaluation cannot matter any more. Members are
+    ``[π0 (first iteration only)] + candidates + [π_k final]``.
+    """
+    if run.config.acceptance != "return":
+        return None
+    final = first + n_candidates
+
+    def rule(bounds: list[tuple[float, float]]) -> list[int]:
+        best_high = bounds[0][1] if best is None else best.mean_return
+        margin = 1e-9 * (1.0 + abs(best_high))  # far above the rounding of a mean
+        for m in range(first, final):
+            if bounds[m][0] > best_high + margin:
+                return [*range(m + 1, final), final]
+        return []
+
+    return rule
 
 
 def policy_iteration(

@@ -23,7 +23,7 @@ against the eager step on the same inputs before it is used.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -87,15 +87,19 @@ class Episodes:
         ``[N]`` int64 transitions taken (the terminating one included).
     terminated : Tensor
         ``[N]`` bool, True where the episode ended by termination before ``max_steps``
-        ran out (False: cut by ``max_steps``).
+        ran out (False: cut by ``max_steps``, or stopped).
     transitions : int
         Transitions simulated, ``lengths.sum()``.
+    stopped : Tensor
+        ``[N]`` bool, True for the episodes of a block that ``on_blocks`` stopped early
+        (their returns and lengths are partial).
     """
 
     returns: Tensor
     lengths: Tensor
     terminated: Tensor
     transitions: int
+    stopped: Tensor
 
 
 def _check_actions(actions, n: int, domain: Domain, who: str) -> None:
@@ -172,6 +176,7 @@ def simulate(
     generator: torch.Generator | None = None,
     noise: NoiseStreams | None = None,
     trace: bool | None = None,
+    on_blocks: Callable[[int, list[float], list[int]], Sequence[int]] | None = None,
 ) -> Episodes:
     """Run one episode from every row of ``states``, all in one batch.
 
@@ -197,6 +202,13 @@ def simulate(
     trace : bool, optional
         Record the step with ``torch.jit.trace``; default: when the domain is
         :attr:`~torchdrcpi.domains.Domain.traceable`. Results are identical either way.
+    on_blocks : callable, optional
+        With a ``PolicySet``: called after every step ``t`` (from 0) as
+        ``on_blocks(t, return_sums, alive_counts)``, with the sum of the discounted
+        returns so far and the number of running episodes of every block (all blocks, in
+        set order); it returns the blocks to stop now (e.g. candidates whose evaluation can
+        no longer change a decision). Stopped episodes are flagged in
+        :attr:`Episodes.stopped`.
 
     Returns
     -------
@@ -215,6 +227,8 @@ def simulate(
     for g in noise.generators:
         domain._check_generator(g)
     members = policy.policies if isinstance(policy, PolicySet) else None
+    if on_blocks is not None and members is None:
+        raise ValueError("on_blocks needs a PolicySet")
     if members is not None and n % len(members):
         raise ValueError(
             f"{n} episodes cannot form {len(members)} equal blocks, one per policy of the set"
@@ -229,6 +243,7 @@ def simulate(
     out_returns = torch.zeros(n, dtype=dtype, device=device)
     out_lengths = torch.zeros(n, dtype=torch.long, device=device)
     out_alive = torch.zeros(n, dtype=torch.bool, device=device)
+    out_stopped = torch.zeros(n, dtype=torch.bool, device=device)
 
     def actor_for(live_members):
         if live_members is None:
@@ -242,6 +257,9 @@ def simulate(
     lengths = torch.zeros(n, dtype=torch.long, device=device)
     alive = torch.ones(n, dtype=torch.bool, device=device)
     live_members = members
+    live_blocks = list(range(len(members))) if members is not None else None
+    block_sums = [0.0] * len(members) if members is not None else None
+    block_alive = [block] * len(members) if members is not None else None
     act, who = actor_for(live_members)
     zero_noise = torch.zeros(0, dtype=dtype, device=device)
     discounts, d = [], 1.0
@@ -249,7 +267,7 @@ def simulate(
         discounts.append(d)
         d *= domain.gamma
     discounts = torch.tensor(discounts, dtype=dtype, device=device)
-    n_alive, transitions = n, 0
+    n_alive = n
     step = None  # the policy + domain step, recorded once the policy's output is checked
     with torch.no_grad():
         for t in range(max_steps):
@@ -268,25 +286,41 @@ def simulate(
                 )
             else:
                 s, alive, returns, lengths = step(s, eps, alive, returns, lengths, disc)
-            transitions += n_alive
+            stop: set[int] = set()
             if live_members is None:
                 n_alive = int(alive.sum())
                 finished = None
-            else:  # one host transfer per step: the live count of every block
-                counts = alive.view(len(live_members), block).sum(1).tolist()
+            else:  # one host transfer per step: the live count (and return sum) of each block
+                shape = (len(live_members), block)
+                if on_blocks is None:
+                    counts = alive.view(shape).sum(1).tolist()
+                else:
+                    both = torch.stack(
+                        (alive.view(shape).sum(1).to(dtype), returns.view(shape).sum(1))
+                    ).tolist()
+                    counts = [int(c) for c in both[0]]
+                    for j, c, r in zip(live_blocks, counts, both[1], strict=True):
+                        block_alive[j], block_sums[j] = c, r
+                    stop = {int(j) for j in on_blocks(t, list(block_sums), list(block_alive))}
                 n_alive = sum(counts)
-                finished = [c == 0 for c in counts]
+                finished = [c == 0 or j in stop for c, j in zip(counts, live_blocks, strict=True)]
             if n_alive == 0 or t + 1 == max_steps:
                 break
             if finished is not None:
                 if not any(finished):
                     continue
-                # Drop the blocks whose episodes have all ended; the rest keep their layout.
+                # Drop the blocks whose episodes have all ended (or that were stopped); the
+                # rest keep their layout.
                 keep_blocks = [j for j, f in enumerate(finished) if not f]
+                for j, f in enumerate(finished):
+                    if f and live_blocks[j] in stop:
+                        out_stopped[ids[j * block : (j + 1) * block]] = True
                 keep = torch.cat(
                     [torch.arange(j * block, (j + 1) * block, device=device) for j in keep_blocks]
+                    or [ids[:0]]
                 )
                 live_members = [live_members[j] for j in keep_blocks]
+                live_blocks = [live_blocks[j] for j in keep_blocks]
                 act, who = actor_for(live_members)
             else:
                 n_ended = s.shape[0] - n_alive
@@ -300,16 +334,21 @@ def simulate(
             out_alive[ids[gone]] = alive[gone]
             ids, s, rows = ids[keep], s[keep], rows[keep]
             returns, lengths, alive = returns[keep], lengths[keep], alive[keep]
+            if ids.numel() == 0:  # every remaining block was stopped
+                break
             if finished is not None:
-                # the new layout needs a new recording; its first step runs eagerly
+                # the new layout (fewer blocks) needs its own recording
                 step = _make_step(
                     act, advance, trace, (s, eps[keep], alive, returns, lengths, disc), domain
                 )
-        out_returns[ids] = returns
-        out_lengths[ids] = lengths
-        out_alive[ids] = alive
-    # An episode that ran all max_steps without terminating was cut, not terminated.
-    return Episodes(out_returns, out_lengths, ~out_alive, transitions)
+        if ids.numel():
+            out_returns[ids] = returns
+            out_lengths[ids] = lengths
+            out_alive[ids] = alive
+    # An episode that ran all max_steps without terminating was cut, not terminated; a
+    # stopped one neither.
+    terminated = ~out_alive & ~out_stopped
+    return Episodes(out_returns, out_lengths, terminated, int(out_lengths.sum()), out_stopped)
 
 
 def _make_step(act, advance, trace, args, domain):

@@ -10,7 +10,7 @@ does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -79,7 +79,9 @@ def evaluate_many(
     episodes: int,
     max_steps: int,
     generators: Sequence[torch.Generator | None],
-) -> list[Evaluation]:
+    *,
+    stop_when: Callable[[list[tuple[float, float]]], Sequence[int]] | None = None,
+) -> list[Evaluation | None]:
     """Evaluate several policies in one batch.
 
     Policies given the *same generator object* are evaluated on the same episodes: the
@@ -95,12 +97,23 @@ def evaluate_many(
         As for :func:`evaluate`, the same for every policy.
     generators : sequence of torch.Generator or None
         ``generators[j]`` is the source of policy ``j``'s initial states and noise.
+    stop_when : callable, optional
+        Called after every step with ``bounds[j] = (low, high)``, the range that policy
+        ``j``'s final mean return can still reach (a single point once its episodes have
+        ended); returns the policies whose evaluation is no longer needed, which are
+        stopped and get ``None``. Needs the domain's
+        :attr:`~torchdrcpi.domains.Domain.reward_range`; without it, nothing is stopped.
 
     Returns
     -------
-    list of Evaluation
-        One per policy, in order.
+    list of Evaluation or None
+        One per policy, in order; None for a stopped one.
     """
+    return _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_when)[0]
+
+
+def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_when=None):
+    """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too)."""
     for name, v in (("episodes", episodes), ("max_steps", max_steps)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -117,9 +130,30 @@ def evaluate_many(
     local = torch.arange(E, device=device)
     rows = torch.cat([local + i * E for i in stream_of])
     noise = NoiseStreams(streams, [E] * len(streams), rows)
+    on_blocks = None
+    if stop_when is not None and len(policies) > 1 and domain.reward_range is not None:
+        r_min, r_max = domain.reward_range
+        # tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s: the most discounting left after step t
+        tail, acc, d = [0.0] * max_steps, 0.0, domain.gamma ** (max_steps - 1)
+        for t in range(max_steps - 1, 0, -1):
+            acc += d
+            tail[t - 1] = acc
+            d /= domain.gamma
+
+        def on_blocks(t, sums, alive):
+            bounds = [
+                ((r + a * r_min * tail[t]) / E, (r + a * r_max * tail[t]) / E)
+                for r, a in zip(sums, alive, strict=True)
+            ]
+            return stop_when(bounds)
+
     batch = policies[0] if len(policies) == 1 else PolicySet(policies)
-    ep = simulate(domain, batch, states, max_steps=max_steps, noise=noise)
-    return [_summary(ep, j * E, E, max_steps, domain) for j in range(len(policies))]
+    ep = simulate(domain, batch, states, max_steps=max_steps, noise=noise, on_blocks=on_blocks)
+    out = [
+        None if bool(ep.stopped[j * E]) else _summary(ep, j * E, E, max_steps, domain)
+        for j in range(len(policies))
+    ]
+    return out, ep.transitions
 
 
 def _summary(ep: Episodes, start: int, n: int, max_steps: int, domain: Domain) -> Evaluation:

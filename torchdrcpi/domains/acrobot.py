@@ -119,6 +119,7 @@ class Acrobot(ContinuousDomain):
     state_names = ("theta", "theta_dot", "psi", "psi_dot")
     termination_is_success = True  # terminating = reaching the goal
     traceable = True  # _transition has no value-dependent branch
+    reward_range = (-1.0, 0.0)  # -1 per step, 0 on reaching the goal
     params_class = AcrobotParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:

@@ -170,6 +170,10 @@ class Domain:
     #: ``torch.jit.trace`` and replays it, about halving the per-step overhead of small
     #: batches; a recording that does not reproduce the eager step is discarded.
     traceable: ClassVar[bool] = False
+    #: ``(r_min, r_max)`` bounds of every step's reward, or None if unknown. With them,
+    #: a batched evaluation can stop candidates early once their results cannot change
+    #: which attempt is accepted (return acceptance only).
+    reward_range: ClassVar[tuple[float, float] | None] = None
     params_class: ClassVar[type]
 
     actions: Tensor

@@ -73,6 +73,7 @@ class MountainCar(Domain):
     action_names = ("left", "none", "right")
     termination_is_success = True  # terminating = reaching the goal
     traceable = True  # _transition has no value-dependent branch
+    reward_range = (0.0, 1.0)  # 1 on reaching the goal
     params_class = MountainCarParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:

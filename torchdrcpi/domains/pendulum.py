@@ -74,6 +74,7 @@ class Pendulum(ContinuousDomain):
     state_names = ("theta", "theta_dot")
     termination_is_success = False  # terminating = falling over
     traceable = True  # _transition has no value-dependent branch
+    reward_range = (0.0, 1.0)  # 1 while upright, 0 on the falling step
     params_class = PendulumParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
