@@ -153,7 +153,10 @@ def test_step_rejects_device_mismatch(car):
 
 
 def test_generator_device_mismatch_is_clear():
-    env = domains.make("mountain_car", device="meta")
+    # "meta" stands in for an accelerator; make() refuses it, so it is set afterwards.
+    env = domains.make("mountain_car")
+    env.device = torch.device("meta")
+    env.actions = env.actions.to("meta")
     with pytest.raises(ValueError, match="Generator"):
         env.controls(torch.zeros(2, dtype=torch.long, device="meta"), gen())
 

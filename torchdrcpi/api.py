@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import domains
+from torchdrcpi._limits import check_memory
 from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
@@ -147,6 +148,47 @@ def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) 
     return Config(algorithm=algorithm, kernel=kernel, **merged)
 
 
+def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
+    """Bytes of the largest allocations a run of ``config`` on ``domain`` makes.
+
+    An estimate from the sizes alone (the batched rollouts, the evaluation batch, the SVM
+    Gram matrices, the grid of π0), used to refuse work that cannot fit before it starts.
+
+    Parameters
+    ----------
+    domain : Domain
+    config : Config
+
+    Returns
+    -------
+    dict of str to int
+        Bytes by what they are for; the items are not all alive at once.
+    """
+    item = torch.empty((), dtype=domain.dtype).element_size()
+    d, A = domain.state_dim, domain.n_actions
+    # A trajectory row: its state, the RK4 stages and temporaries, return, length, flags,
+    # noise and indices.
+    row = item * (10 * d + 4) + 40
+    n_probes = config.n_uniform
+    if config.algorithm == "drcpi":
+        n_probes = max(config.n_uniform, config.n_directed)
+    batch = config.attempts if config.batch_attempts else 1
+    return {
+        "rollouts": n_probes * A * config.n_rollouts * batch * row,
+        "evaluation": config.evaluation_episodes * (batch + 1) * row,
+        "SVM Gram matrices": A * n_probes * n_probes * max(item, 8),
+        "initial policy grid": config.initial_resolution**d * 8,
+    }
+
+
+def check_progress(progress: Any) -> None:
+    """Raise ``TypeError`` unless ``progress`` is True, False or a callable."""
+    if not (isinstance(progress, bool) or callable(progress)):
+        raise TypeError(
+            f"progress must be True, False or a callable taking an AttemptRecord, got {progress!r}"
+        )
+
+
 def fit(
     domain: str | Domain = "mountain_car",
     *,
@@ -168,10 +210,12 @@ def fit(
     algorithm : {"drcpi", "rcpi"}
     kernel : {"rbf", "poly"}
     seed : int
-        Makes the run reproducible: π0, noise, probes and evaluation all derive from it.
+        Makes the run reproducible: π0, noise, probes and evaluation all derive from it
+        (any non-negative integer; streams come from :class:`numpy.random.SeedSequence`).
     device, dtype :
         For a domain given by name (default CPU, float64; ``dtype`` also as ``"float32"`` /
-        ``"float64"``). A domain object carries its own.
+        ``"float64"``). A domain object carries its own. A device this machine does not
+        have is refused with the list of those it has.
     progress : bool or callable
         Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
         callable.
@@ -189,18 +233,28 @@ def fit(
     -------
     FitResult
 
+    Raises
+    ------
+    TypeError, ValueError
+        Before any work: a bad domain, device, dtype, seed, ``progress``, ``threads`` or
+        parameter, or sizes whose memory estimate (:func:`estimate_memory`) exceeds the
+        memory available on the device. During the run: a ``ValueError`` from the SVM
+        solver (e.g. an overflowing kernel), with the message naming it.
+
     Examples
     --------
     >>> import torchdrcpi
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
     >>> print(result.summary())  # doctest: +SKIP
     """
-    if isinstance(dtype, str):
-        if dtype not in DTYPES:
+    if isinstance(dtype, str) or dtype is None:
+        if dtype is not None and dtype not in DTYPES:
             raise ValueError(
                 f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}"
             )
-        dtype = DTYPES[dtype]
+        dtype = None if dtype is None else DTYPES[dtype]
+    elif dtype not in DTYPES.values():
+        raise ValueError(f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}")
     if isinstance(domain, str):
         domain_obj = domains.make(domain, device=device, dtype=dtype)
     elif isinstance(domain, Domain):
@@ -212,7 +266,9 @@ def fit(
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
+    check_progress(progress)
     config = resolve_config(domain_obj.name, algorithm, kernel, params)
+    check_memory(estimate_memory(domain_obj, config), domain_obj.device)
 
     t0 = time.perf_counter()
     with thread_policy(domain_obj.device, threads):

@@ -14,8 +14,11 @@ tensors and JSON-able values only; :func:`load_policy` reads them back with
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
 import json
 import math
+import numbers
 import os
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
@@ -24,12 +27,17 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import domains as domains_module
+from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi._limits import check_memory
 from torchdrcpi.domains import Domain
 from torchdrcpi.svm import OneVsRestSVC
 from torchdrcpi.svm.kernels import polynomial_features
 
 POLICY_FORMAT = "torchdrcpi.policy"
-POLICY_FORMAT_VERSION = 1
+#: Version 2 adds a SHA-256 checksum of the content; version 1 files (no checksum) are
+#: still read, with every field validated.
+POLICY_FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 # Rows of states per decision-function call: bounds the [rows, n_SV] kernel block in memory.
 _DECISION_CHUNK_ELEMENTS = 1 << 24
@@ -49,15 +57,23 @@ class Policy(Protocol):
 
 
 def _check_shape(states: Tensor, domain: Domain) -> None:
-    # Shape and device only: a full finiteness check would cost a host sync per step.
-    if not isinstance(states, Tensor) or states.ndim != 2 or states.shape[1] != domain.state_dim:
-        got = tuple(states.shape) if isinstance(states, Tensor) else type(states).__name__
+    # The public entry points only: the episode engine calls the unchecked _actor() path,
+    # where a finiteness check would cost a host sync per step.
+    if not isinstance(states, Tensor):
+        raise ValueError(
+            f"states must be a tensor of shape [N, {domain.state_dim}], got {type(states).__name__}"
+        )
+    if states.ndim != 2 or states.shape[1] != domain.state_dim:
         raise ValueError(
             f"states must be a tensor of shape [N, {domain.state_dim}] "
-            f"({', '.join(domain.state_names)}), got {got}"
+            f"({', '.join(domain.state_names)}), got {tuple(states.shape)}"
         )
+    if not states.dtype.is_floating_point:
+        raise TypeError(f"states must be floating point, got dtype {states.dtype}")
     if states.device != domain.device:
         raise ValueError(f"states are on {states.device}, the policy's domain on {domain.device}")
+    if not bool(torch.isfinite(states).all()):
+        raise ValueError("states contain NaN or infinite values; a policy acts on finite states")
 
 
 class RandomGridPolicy:
@@ -74,12 +90,21 @@ class RandomGridPolicy:
     """
 
     def __init__(self, domain: Domain, seed: int, resolution: int = 10) -> None:
-        if int(resolution) < 1:
-            raise ValueError(f"resolution must be >= 1, got {resolution}")
+        if not isinstance(domain, Domain):
+            raise TypeError(f"domain must be a Domain, got {type(domain).__name__}")
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+            raise TypeError(f"seed must be an integer, got {seed!r}")
+        if not 0 <= seed < 2**64:
+            raise ValueError(f"seed must be in [0, 2**64), got {seed!r}")
+        if isinstance(resolution, bool) or not isinstance(resolution, numbers.Integral):
+            raise TypeError(f"resolution must be an integer >= 1, got {resolution!r}")
+        if resolution < 1:
+            raise ValueError(f"resolution must be an integer >= 1, got {resolution!r}")
+        n_cells = int(resolution) ** domain.state_dim
+        check_memory({"initial policy grid": n_cells * 8}, domain.device)
         self.domain = domain
         self.resolution = int(resolution)
         g = torch.Generator().manual_seed(int(seed))
-        n_cells = self.resolution**domain.state_dim
         self.table = torch.randint(domain.n_actions, (n_cells,), generator=g).to(domain.device)
         self._strides = (self.resolution ** torch.arange(domain.state_dim)).to(domain.device)
 
@@ -112,6 +137,21 @@ class SVMPolicy:
     """
 
     def __init__(self, domain: Domain, classifier: OneVsRestSVC) -> None:
+        if not isinstance(domain, Domain):
+            raise TypeError(f"domain must be a Domain, got {type(domain).__name__}")
+        if not isinstance(classifier, OneVsRestSVC):
+            raise TypeError(f"classifier must be a OneVsRestSVC, got {type(classifier).__name__}")
+        if not hasattr(classifier, "estimators_"):
+            raise ValueError("classifier is not fitted; call classifier.fit(...) first")
+        if classifier.n_features_in_ != domain.state_dim:
+            raise ValueError(
+                f"classifier takes {classifier.n_features_in_}-D states, domain "
+                f"{domain.name!r} has {domain.state_dim}"
+            )
+        if classifier.intercept_.device != domain.device:
+            raise ValueError(
+                f"classifier is on {classifier.intercept_.device}, domain on {domain.device}"
+            )
         if classifier.n_classes_ != domain.n_actions:
             raise ValueError(
                 f"classifier has {classifier.n_classes_} classes, domain {domain.n_actions} actions"
@@ -142,7 +182,25 @@ class SVMPolicy:
         return self._kernel_actor
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`)."""
+        """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`).
+
+        The write is atomic: the content goes to a temporary file in the same folder,
+        is flushed to disk, then renamed over ``path``, so a full disk or a crash leaves
+        any previous file intact. The file carries a SHA-256 checksum of its content.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; its folder must exist.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``path`` is not a path, is a directory or is in a missing/unwritable folder.
+        OSError
+            The write failed (the previous file, if any, is untouched).
+        """
+        check_output_path(path, "policy file")
         params = dataclasses.asdict(self.domain.params)
         try:
             params_json = json.dumps(params)
@@ -159,7 +217,37 @@ class SVMPolicy:
             "dtype": str(self.domain.dtype).removeprefix("torch."),
             "classifier": self.classifier.to_dict(),
         }
-        torch.save(payload, path)
+        payload["checksum"] = _checksum(payload)
+        buffer = io.BytesIO()
+        torch.save(payload, buffer)
+        atomic_write(path, buffer.getvalue(), "policy file")
+
+
+def _feed(h: Any, value: Any) -> None:
+    """Hash ``value`` (nested dicts, lists, tensors, JSON scalars) canonically into ``h``."""
+    if isinstance(value, dict):
+        h.update(b"{")
+        for key in sorted(value, key=str):
+            _feed(h, str(key))
+            _feed(h, value[key])
+        h.update(b"}")
+    elif isinstance(value, list | tuple):
+        h.update(b"[")
+        for v in value:
+            _feed(h, v)
+        h.update(b"]")
+    elif isinstance(value, Tensor):
+        t = value.detach().cpu().contiguous()
+        h.update(f"T{t.dtype}{list(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    else:
+        h.update(f"{type(value).__name__}:{value!r};".encode())
+
+
+def _checksum(payload: dict[str, Any]) -> str:
+    h = hashlib.sha256()
+    _feed(h, {k: v for k, v in payload.items() if k != "checksum"})
+    return h.hexdigest()
 
 
 def _kernel_key(policy: SVMPolicy) -> tuple:
@@ -334,10 +422,169 @@ class PolicySet:
         return act
 
 
+_FLOAT_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+class _Fields:
+    """Checks of the fields of a loaded policy file; every failure names the file and field."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def fail(self, field: str, problem: str) -> ValueError:
+        return ValueError(f"{self.path!r} is not a valid torchdrcpi policy: {field} {problem}")
+
+    def get(self, data: Any, key: str, field: str, types: type | tuple) -> Any:
+        if not isinstance(data, dict) or key not in data:
+            raise self.fail(field, "is missing")
+        value = data[key]
+        if isinstance(value, bool) and bool not in (
+            types if isinstance(types, tuple) else (types,)
+        ):
+            raise self.fail(field, f"must be {_names(types)}, got {value!r}")
+        if not isinstance(value, types):
+            raise self.fail(field, f"must be {_names(types)}, got {type(value).__name__}")
+        return value
+
+    def number(self, data: Any, key: str, field: str, rule: str) -> float:
+        v = self.get(data, key, field, (int, float))
+        ok = math.isfinite(v) and (v > 0 if rule == "> 0" else v >= 0 if rule == ">= 0" else True)
+        if not ok:
+            raise self.fail(field, f"must be a finite number {rule}, got {v!r}")
+        return v
+
+    def tensor(self, data: Any, key: str, field: str, shape: tuple, floating: bool) -> Tensor:
+        t = self.get(data, key, field, Tensor)
+        if floating and t.dtype not in _FLOAT_DTYPES.values():
+            raise self.fail(field, f"must be float32 or float64, got {t.dtype}")
+        if not floating and t.dtype not in (torch.int64, torch.int32):
+            raise self.fail(field, f"must be an integer tensor, got {t.dtype}")
+        wrong = t.ndim != len(shape) or any(
+            w is not None and w != n for w, n in zip(shape, t.shape, strict=True)
+        )
+        if wrong:
+            want = "[" + ", ".join("n" if w is None else str(w) for w in shape) + "]"
+            raise self.fail(field, f"must have shape {want}, got {list(t.shape)}")
+        if floating and not bool(torch.isfinite(t).all()):
+            raise self.fail(field, "contains NaN or infinite values")
+        return t
+
+
+def _names(types: type | tuple) -> str:
+    types = types if isinstance(types, tuple) else (types,)
+    return " or ".join(t.__name__ for t in types)
+
+
+def _check_payload(payload: Any, f: _Fields, domain: Domain | None) -> None:
+    """Validate every field of a policy file before anything is built from it."""
+    if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+        raise ValueError(f"{f.path!r} is not a torchdrcpi policy file")
+    version = payload.get("version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        raise ValueError(
+            f"{f.path!r} has policy format version {version!r}; this torchdrcpi reads "
+            f"versions {list(READABLE_VERSIONS)}"
+        )
+    if version >= 2:
+        stored = f.get(payload, "checksum", "checksum", str)
+        if stored != _checksum(payload):
+            raise ValueError(
+                f"{f.path!r} fails its checksum: the file was modified after it was saved "
+                "(or is damaged)"
+            )
+    name = f.get(payload, "domain", "domain", str)
+    params_json = f.get(payload, "domain_params", "domain_params", str)
+    try:
+        params = json.loads(params_json)
+    except json.JSONDecodeError as exc:
+        raise f.fail("domain_params", f"is not JSON: {exc}") from None
+    if not isinstance(params, dict):
+        raise f.fail("domain_params", f"must be a JSON object, got {type(params).__name__}")
+    dtype_name = f.get(payload, "dtype", "dtype", str)
+    if dtype_name not in _FLOAT_DTYPES:
+        raise f.fail("dtype", f"must be one of {list(_FLOAT_DTYPES)}, got {dtype_name!r}")
+    clf = f.get(payload, "classifier", "classifier", dict)
+    config = f.get(clf, "config", "classifier.config", dict)
+    kernel = f.get(config, "kernel", "classifier.config.kernel", str)
+    if kernel not in ("rbf", "poly"):
+        raise f.fail("classifier.config.kernel", f"must be 'rbf' or 'poly', got {kernel!r}")
+    for key in ("C", "gamma", "tol"):
+        f.number(config, key, f"classifier.config.{key}", "> 0")
+    f.number(config, "coef0", "classifier.config.coef0", "finite")
+    degree = f.get(config, "degree", "classifier.config.degree", int)
+    if degree < 1:
+        raise f.fail("classifier.config.degree", f"must be an integer >= 1, got {degree!r}")
+    max_iter = config.get("max_iter")
+    if max_iter is not None and (
+        isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1
+    ):
+        raise f.fail("classifier.config.max_iter", f"must be None or >= 1, got {max_iter!r}")
+    param_dtype = config.get("dtype")
+    if param_dtype is not None and param_dtype not in _FLOAT_DTYPES:
+        raise f.fail(
+            "classifier.config.dtype", f"must be None, float32 or float64, got {param_dtype!r}"
+        )
+    tensor_dtype = f.get(config, "tensor_dtype", "classifier.config.tensor_dtype", str)
+    if tensor_dtype not in _FLOAT_DTYPES:
+        raise f.fail(
+            "classifier.config.tensor_dtype",
+            f"must be one of {list(_FLOAT_DTYPES)}, got {tensor_dtype!r}",
+        )
+    d = f.get(config, "n_features_in", "classifier.config.n_features_in", int)
+    if d < 1:
+        raise f.fail("classifier.config.n_features_in", f"must be >= 1, got {d!r}")
+    estimators = f.get(clf, "estimators", "classifier.estimators", list)
+    if not estimators:
+        raise f.fail("classifier.estimators", "is empty (one binary classifier per action)")
+    for a, e in enumerate(estimators):
+        base = f"classifier.estimators[{a}]"
+        if not isinstance(e, dict):
+            raise f.fail(base, f"must be a dict, got {type(e).__name__}")
+        sv = f.tensor(e, "support_vectors", f"{base}.support_vectors", (None, d), True)
+        n = sv.shape[0]
+        f.tensor(e, "dual_coef", f"{base}.dual_coef", (n,), True)
+        f.tensor(e, "intercept", f"{base}.intercept", (), True)
+        support = f.tensor(e, "support", f"{base}.support", (n,), False)
+        if support.numel() and bool((support < 0).any()):
+            raise f.fail(f"{base}.support", "holds negative indices")
+        is_constant = f.get(e, "is_constant", f"{base}.is_constant", bool)
+        if is_constant and n:
+            raise f.fail(f"{base}.is_constant", f"is True but there are {n} support vectors")
+        n_iter = f.get(e, "n_iter", f"{base}.n_iter", int)
+        if n_iter < 0:
+            raise f.fail(f"{base}.n_iter", f"must be >= 0, got {n_iter!r}")
+        f.number(e, "objective", f"{base}.objective", "finite")
+    if domain is not None:
+        if name != domain.name:
+            raise ValueError(
+                f"the policy in {f.path!r} was trained on domain {name!r}, "
+                f"not on the given {domain.name!r}"
+            )
+        _check_against(f, d, len(estimators), domain)
+
+
+def _check_against(f: _Fields, d: int, n_classes: int, domain: Domain) -> None:
+    if d != domain.state_dim:
+        raise f.fail(
+            "classifier.config.n_features_in",
+            f"is {d}, but domain {domain.name!r} has {domain.state_dim}-D states",
+        )
+    if n_classes != domain.n_actions:
+        raise f.fail(
+            "classifier.estimators",
+            f"has {n_classes} classifiers, but domain {domain.name!r} has "
+            f"{domain.n_actions} actions",
+        )
+
+
 def load_policy(
     path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
 ) -> SVMPolicy:
     """Load a policy written by :meth:`SVMPolicy.save`.
+
+    The file is read with ``torch.load(weights_only=True)`` (no code runs), its checksum
+    verified, and every field checked (types, shapes, finiteness, ranges, agreement with
+    the domain) before anything is built from it.
 
     Parameters
     ----------
@@ -347,49 +594,66 @@ def load_policy(
         The domain to attach; required for a user-defined domain, otherwise rebuilt from the
         name and parameters stored in the file.
     device : optional
-        Where to rebuild a registered domain (default: the CPU).
+        Where to rebuild a registered domain (default: the CPU). Only without ``domain``.
+
+    Returns
+    -------
+    SVMPolicy
 
     Raises
     ------
+    FileNotFoundError
+        No such file.
+    TypeError
+        ``path`` is not a path, or ``domain`` is not a :class:`~torchdrcpi.domains.Domain`.
     ValueError
-        If the file is not a torchdrcpi policy, is corrupt, or has another format version.
+        The file is not a torchdrcpi policy, is damaged or edited (checksum), has another
+        format version, or a field is invalid; the message names the file and the field.
     """
+    if isinstance(path, bool) or not isinstance(path, str | bytes | os.PathLike):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    if domain is not None and not isinstance(domain, Domain):
+        raise TypeError(
+            f"domain must be a Domain object (or None to rebuild the domain stored in the "
+            f"file), got {type(domain).__name__} {domain!r}"
+        )
+    if domain is not None and device is not None:
+        raise ValueError("device is for a domain rebuilt from the file; the given one has its own")
+    shown = os.fsdecode(os.fspath(path))
+    if os.path.isdir(shown):
+        raise ValueError(f"{shown!r} is a directory, not a policy file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise
     except Exception as exc:  # torch raises several types for corrupt files
-        raise ValueError(f"{os.fspath(path)!r} is not a readable torchdrcpi policy: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
-        raise ValueError(f"{os.fspath(path)!r} is not a torchdrcpi policy file")
-    if payload.get("version") != POLICY_FORMAT_VERSION:
-        raise ValueError(
-            f"{os.fspath(path)!r} has policy format version {payload.get('version')!r}; "
-            f"this torchdrcpi reads version {POLICY_FORMAT_VERSION}"
+        raise ValueError(f"{shown!r} is not a readable torchdrcpi policy: {exc}") from exc
+    fields = _Fields(shown)
+    _check_payload(payload, fields, domain)
+    if domain is None:
+        name = payload["domain"]
+        if name not in domains_module.available():
+            raise ValueError(
+                f"the policy in {shown!r} was trained on domain {name!r}, which is not "
+                "registered; pass domain=... to load_policy"
+            )
+        params = json.loads(payload["domain_params"])
+        try:
+            domain = domains_module.make(
+                name, device=device, dtype=_FLOAT_DTYPES[payload["dtype"]], **params
+            )
+        except TypeError as exc:
+            raise fields.fail("domain_params", f"are invalid: {exc}") from None
+        except ValueError as exc:
+            if device is not None and "device" in str(exc):
+                raise
+            raise fields.fail("domain_params", f"are invalid: {exc}") from None
+        config = payload["classifier"]["config"]
+        _check_against(
+            fields, config["n_features_in"], len(payload["classifier"]["estimators"]), domain
         )
     try:
-        if domain is None:
-            name = payload["domain"]
-            if name not in domains_module.available():
-                raise ValueError(
-                    f"the policy was trained on domain {name!r}, which is not registered; "
-                    "pass domain=... to load_policy"
-                )
-            params = json.loads(payload["domain_params"])
-            domain = domains_module.make(
-                name, device=device, dtype=getattr(torch, payload["dtype"]), **params
-            )
-        elif payload["domain"] != domain.name:
-            raise ValueError(
-                f"the policy was trained on domain {payload['domain']!r}, "
-                f"not on the given {domain.name!r}"
-            )
         classifier = OneVsRestSVC.from_dict(payload["classifier"], device=domain.device)
-    except (KeyError, TypeError, AttributeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{os.fspath(path)!r} is a corrupt policy file: {exc!r}") from exc
-    if classifier.n_features_in_ != domain.state_dim:
-        raise ValueError(
-            f"the policy expects {classifier.n_features_in_}-D states, "
-            f"domain {domain.name!r} has {domain.state_dim}"
-        )
+    except (KeyError, TypeError, AttributeError, ValueError, RuntimeError, IndexError) as exc:
+        raise ValueError(f"{shown!r} is a corrupt policy file: {exc!r}") from exc
     return SVMPolicy(domain, classifier)

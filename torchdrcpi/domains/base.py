@@ -59,6 +59,8 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor
 
+from torchdrcpi._limits import check_device
+
 __all__ = ["ContinuousDomain", "Domain", "check_common_params", "check_positive", "rk4"]
 
 
@@ -142,7 +144,8 @@ class Domain:
     params : dataclass instance, optional
         The domain's parameters; default ``params_class()`` (the paper's values).
     device : torch.device or str, optional
-        Device of every tensor the domain makes; default ``"cpu"``.
+        Device of every tensor the domain makes; default ``"cpu"``. A device this machine
+        does not have raises ``ValueError`` listing those it has.
     dtype : torch.dtype, optional
         Floating dtype of states, controls and rewards; default ``torch.float64``.
     **overrides
@@ -204,7 +207,7 @@ class Domain:
         if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating torch.dtype, got {dtype!r}")
         self.params = params
-        self.device = torch.device("cpu" if device is None else device)
+        self.device = check_device(device)
         self.dtype = dtype
 
     # ----------------------------------------------------------------- helpers
@@ -237,6 +240,10 @@ class Domain:
 
     # -------------------------------------------------------------- validation
     def _check_generator(self, generator: torch.Generator | None) -> None:
+        if generator is not None and not isinstance(generator, torch.Generator):
+            raise TypeError(
+                f"generator must be a torch.Generator or None, got {type(generator).__name__}"
+            )
         if generator is not None and generator.device.type != self.device.type:
             raise ValueError(
                 f"generator is on {generator.device}, the domain on {self.device}; "
@@ -320,8 +327,8 @@ class Domain:
         generator : torch.Generator, optional
             Source of the control noise (global RNG if ``None``).
         validate : bool
-            Check the inputs (a few reductions and a host sync); turn off in hot loops
-            whose inputs are known good.
+            Check the inputs (a few reductions and a host sync) and the outputs; turn off
+            in hot loops whose inputs are known good.
 
         Returns
         -------
@@ -331,19 +338,54 @@ class Domain:
             ``[N]`` in the domain's dtype.
         terminated : Tensor
             ``[N]`` bool, True where the step ended the episode.
+
+        Raises
+        ------
+        TypeError, ValueError
+            With ``validate``: bad states (wrong type, dtype, device or shape, NaN or
+            infinite), actions or generator; or a step whose physics overflowed.
+
+        Notes
+        -----
+        Finite states far outside the state box (say ``θ̇ = 1e200``) can overflow the
+        physics: the next state is then infinite or NaN, and as every comparison with NaN
+        is false, such a row reads as not terminated with the reward of a non-terminal
+        step. With ``validate=True`` (the default) a step that turns finite states into
+        non-finite ones raises ``ValueError`` naming the first such row instead of
+        returning it; with ``validate=False`` the rows are returned as computed (the
+        episode engine only starts from states inside the domain's boxes, where the
+        built-in physics stays finite).
         """
-        if validate:
-            self.check_states(states)
-            self.check_actions(actions, states.shape[0])
-        return self._transition(states, self.controls(actions, generator))
+        if not validate:
+            return self._transition(states, self.controls(actions, generator))
+        self.check_states(states)
+        self.check_actions(actions, states.shape[0])
+        self._check_generator(generator)
+        out = self._transition(states, self.controls(actions, generator))
+        bad = ~torch.isfinite(out[0]).all(dim=1) | ~torch.isfinite(out[1])
+        if bool(bad.any()):
+            i = int(bad.nonzero()[0, 0])
+            raise ValueError(
+                f"the physics overflowed: finite state {states[i].tolist()} stepped to "
+                f"{out[0][i].tolist()} (reward {float(out[1][i])}); states far outside the "
+                f"box [{self.state_low.tolist()}, {self.state_high.tolist()}] are not "
+                "simulated reliably"
+            )
+        return out
 
     def transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Deterministic step on given (continuous) control values ``[N]``."""
+        """Deterministic step on given (continuous) control values ``[N]``.
+
+        Inputs are validated as in :meth:`step` (finite controls too); the output is
+        returned as computed (see the notes of :meth:`step` on overflow).
+        """
         self.check_states(states)
         if not isinstance(controls, Tensor) or controls.shape != states.shape[:1]:
             raise ValueError(f"controls must be a tensor of shape [{states.shape[0]}]")
         if controls.dtype != self.dtype or controls.device != self.device:
             raise TypeError(f"controls must be {self.dtype} on {self.device}")
+        if not bool(torch.isfinite(controls).all()):
+            raise ValueError("controls contain NaN or infinite values")
         return self._transition(states, controls)
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:

@@ -63,8 +63,11 @@ class PendulumParams:
     def __post_init__(self) -> None:
         check_common_params(self)
         check_positive(self, "m", "M", "l", "force", "theta_max", "theta_dot_max")
-        if not self.initial_range >= 0.0:
-            raise ValueError(f"initial_range must be >= 0, got {self.initial_range!r}")
+        if not 0.0 <= self.initial_range < self.theta_max:
+            raise ValueError(
+                f"initial_range must be in [0, theta_max = {self.theta_max!r}) so that "
+                f"episodes start upright, got {self.initial_range!r}"
+            )
 
 
 class Pendulum(ContinuousDomain):

@@ -1,0 +1,144 @@
+"""Up-front checks of devices and memory, so that bad requests fail before any work.
+
+:func:`check_device` turns every way of naming an unusable device (a CUDA device on a
+CPU-only build, ``"meta"``, a misspelling) into one ``ValueError`` that lists the devices
+this machine has. :func:`check_memory` compares an estimate with the memory available on
+the device and refuses work that cannot fit, with the estimate in the message.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+
+__all__ = ["available_devices", "available_memory", "check_device", "check_memory"]
+
+
+def available_devices() -> list[str]:
+    """Devices usable on this machine: ``"cpu"``, then ``"cuda:i"`` and ``"mps"`` if any.
+
+    Returns
+    -------
+    list of str
+    """
+    names = ["cpu"]
+    if torch.cuda.is_available():
+        names += [f"cuda:{i}" for i in range(torch.cuda.device_count())]
+    mps = getattr(torch.backends, "mps", None)
+    if mps is not None and mps.is_available():
+        names.append("mps")
+    return names
+
+
+def check_device(device: object) -> torch.device:
+    """``device`` as a usable :class:`torch.device`, or a ``ValueError`` naming the usable ones.
+
+    Parameters
+    ----------
+    device : str, torch.device or None
+        ``None`` means the CPU.
+
+    Returns
+    -------
+    torch.device
+
+    Raises
+    ------
+    TypeError
+        ``device`` is neither a string, a :class:`torch.device` nor None.
+    ValueError
+        The device does not exist on this machine (or this torch build).
+    """
+    if device is None:
+        return torch.device("cpu")
+    if not isinstance(device, str | torch.device):
+        raise TypeError(
+            f"device must be a string such as 'cpu' or 'cuda:0', a torch.device or None, "
+            f"got {type(device).__name__}"
+        )
+    usable = available_devices()
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"unknown device {device!r}; available: {usable}") from None
+    if dev.type == "cpu":
+        return dev
+    if dev.type == "cuda" and torch.cuda.is_available():
+        if dev.index is None or dev.index < torch.cuda.device_count():
+            return dev
+    elif dev.type == "mps" and "mps" in usable:
+        return dev
+    raise ValueError(f"device {str(device)!r} is not available here; available: {usable}")
+
+
+def available_memory(device: torch.device) -> int | None:
+    """Bytes free for new tensors on ``device`` (None if unknown).
+
+    Parameters
+    ----------
+    device : torch.device
+
+    Returns
+    -------
+    int or None
+        On the CPU, ``MemAvailable`` of ``/proc/meminfo`` (else the free physical pages); on
+        CUDA, the free memory reported by the driver.
+    """
+    if device.type == "cuda":
+        try:
+            return int(torch.cuda.mem_get_info(device)[0])
+        except Exception:  # no driver answer: do not guess
+            return None
+    if device.type != "cpu":
+        return None
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _format_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024
+    return f"{n:.3g} PiB"  # pragma: no cover
+
+
+def check_memory(estimate: dict[str, int], device: torch.device) -> None:
+    """Raise ``ValueError`` if the largest item of ``estimate`` cannot fit on ``device``.
+
+    Parameters
+    ----------
+    estimate : dict of str to int
+        Bytes of the large allocations of the work, by what they are for (they are not all
+        alive at once: the largest has to fit).
+    device : torch.device
+
+    Raises
+    ------
+    ValueError
+        With every item of the estimate and the memory available.
+    """
+    if not estimate:
+        return
+    name, peak = max(estimate.items(), key=lambda kv: kv[1])
+    free = available_memory(device)
+    # Beyond 2^62 bytes nothing fits anywhere, even where the free memory is unknown.
+    if (free is not None and peak > free) or peak > 1 << 62:
+        items = ", ".join(f"{k} {_format_bytes(v)}" for k, v in estimate.items())
+        have = "unknown" if free is None else _format_bytes(free)
+        raise ValueError(
+            f"this run needs about {_format_bytes(peak)} for {name} at once, more than the "
+            f"{have} available on {device} (estimate: {items}); lower the sizes "
+            "(n_rollouts K, n_uniform U, n_directed M, attempts L, evaluation_episodes, "
+            "initial_resolution)"
+        )
