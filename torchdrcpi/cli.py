@@ -7,6 +7,21 @@ import sys
 from collections.abc import Sequence
 
 from torchdrcpi import domains
+from torchdrcpi._io import atomic_write, check_output_path
+
+# fit() keywords that have their own option: --set must not give them a second time.
+_OWN_OPTIONS = {
+    "algorithm": "--algorithm",
+    "kernel": "--kernel",
+    "seed": "--seed",
+    "device": "--device",
+    "dtype": "--dtype",
+    "progress": "--quiet",
+    "domain": "the DOMAIN argument",
+}
+# The errors a bad command line, a bad file or a failing output produce: reported in one
+# line with exit code 2, never as a traceback.
+_EXPECTED_ERRORS = (ValueError, TypeError, OSError)
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -97,20 +112,34 @@ def _cmd_domains(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_set(items: list[str]) -> dict:
+def _parse_set(items: list[str], own: dict[str, str] | None = None) -> dict:
+    own = _OWN_OPTIONS if own is None else own
     params = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name:
             raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+        if name in own:
+            raise ValueError(f"--set {name}=...: use {own[name]} instead")
+        if name in params:
+            raise ValueError(f"--set {name} given twice")
         params[name] = _parse_value(value)
     return params
+
+
+def _output_failed(what: str, path: str, exc: BaseException) -> None:
+    print(f"torchdrcpi: error: could not write {what} {path!r}: {exc}", file=sys.stderr)
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
     from torchdrcpi.api import fit
 
     params = _parse_set(args.set)
+    # Every output is checked before the (long) training, not after it.
+    if args.save:
+        check_output_path(args.save, "--save")
+    if args.plot:
+        check_output_path(args.plot, "--plot")
     result = fit(
         args.domain,
         algorithm=args.algorithm,
@@ -123,16 +152,27 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     )
     if args.quiet:
         print(result.summary())
-    if args.plot:
-        result.plot(args.plot)
-        print(f"figure written to {args.plot}")
+    status = 0
+    # One failing output does not cost the others: each is tried, failures are reported.
     if args.save:
         if not hasattr(result.policy, "save"):
             print("no attempt improved on the random initial policy: nothing to save")
-            return 1
-        result.policy.save(args.save)
-        print(f"policy written to {args.save}")
-    return 0
+            status = 1
+        else:
+            try:
+                result.policy.save(args.save)
+                print(f"policy written to {args.save}")
+            except _EXPECTED_ERRORS as exc:
+                _output_failed("the policy to", args.save, exc)
+                status = 2
+    if args.plot:
+        try:
+            result.plot(args.plot)
+            print(f"figure written to {args.plot}")
+        except Exception as exc:  # matplotlib raises many types (missing extra, bad format)
+            _output_failed("the figure to", args.plot, exc)
+            status = 2
+    return status
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
@@ -144,12 +184,20 @@ def _cmd_table(args: argparse.Namespace) -> int:
         hint = experiments.RAY_INSTALL_HINT
         print(f"torchdrcpi: error: --executor ray needs Ray: {hint}", file=sys.stderr)
         return 2
+    own = {"seed": "--seed", "progress": "--quiet", "domain": "--domain", "kernel": "--kernel"}
+    params = _parse_set(args.set, own)
+    # Every output is checked before the sweep, not after it.
+    if args.records:
+        check_output_path(args.records, "--records")
+    for option, path in (("--json", args.json), ("--markdown", args.markdown)):
+        if path:
+            check_output_path(path, option)
     rows, config, records = experiments.table(
         names,
         kernels,
         args.runs,
         seed=args.seed,
-        params=_parse_set(args.set),
+        params=params,
         workers=args.workers,
         records_path=args.records,
         progress=not args.quiet,
@@ -161,13 +209,19 @@ def _cmd_table(args: argparse.Namespace) -> int:
     failed = [r for r in records if r["status"] != "ok"]
     for r in failed:
         print(f"FAILED {r['domain']} {r['kernel']} {r['algorithm']} seed {r['seed']}: {r['error']}")
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            f.write(experiments.to_json(rows, config))
-    if args.markdown:
-        with open(args.markdown, "w", encoding="utf-8") as f:
-            f.write(markdown)
-    return 1 if failed else 0
+    status = 1 if failed else 0
+    outputs = (
+        ("--json", args.json, lambda: experiments.to_json(rows, config)),
+        ("--markdown", args.markdown, lambda: markdown),
+    )
+    for option, path, text in outputs:
+        if path:
+            try:
+                atomic_write(path, text(), option)
+            except _EXPECTED_ERRORS as exc:
+                _output_failed(f"{option} output", path, exc)
+                status = 2
+    return status
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -179,8 +233,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return args.handler(args)
-    except ValueError as exc:
-        print(f"torchdrcpi: error: {exc}", file=sys.stderr)
+    except _EXPECTED_ERRORS as exc:
+        text = str(exc) if not isinstance(exc, OSError) else f"{type(exc).__name__}: {exc}"
+        print(f"torchdrcpi: error: {text}", file=sys.stderr)
         return 2
 
 

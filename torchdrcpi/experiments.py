@@ -29,8 +29,10 @@ from typing import Any
 import torch
 
 from torchdrcpi import domains
+from torchdrcpi._io import check_output_path
+from torchdrcpi._limits import check_memory
 from torchdrcpi.algorithms import ALGORITHMS, KERNELS
-from torchdrcpi.api import DTYPES, fit, resolve_config
+from torchdrcpi.api import DTYPES, estimate_memory, fit, resolve_config
 
 METRICS = (
     "simulation_steps",
@@ -135,22 +137,78 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
+# Fields every record has, with their types (seed: a non-negative int).
+_RECORD_FIELDS = {"domain": str, "kernel": str, "algorithm": str, "seed": int, "status": str}
+_OK_FIELDS = ("params", *METRICS)
+
+
+def _check_record(record: Any, where: str) -> None:
+    if not isinstance(record, dict):
+        raise ValueError(f"{where} is not a record (a JSON object), got {type(record).__name__}")
+    version = record.get("version")
+    if isinstance(version, bool) or version != RECORD_FORMAT_VERSION:
+        raise ValueError(
+            f"{where} has record format version {version!r}; this torchdrcpi reads version "
+            f"{RECORD_FORMAT_VERSION} (use another records file)"
+        )
+    for name, kind in _RECORD_FIELDS.items():
+        value = record.get(name)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise ValueError(f"{where}: field {name!r} must be a {kind.__name__}, got {value!r}")
+    if record["seed"] < 0:
+        raise ValueError(f"{where}: field 'seed' must be >= 0, got {record['seed']!r}")
+    if record["status"] == "ok":
+        missing = [k for k in _OK_FIELDS if k not in record]
+        if missing:
+            raise ValueError(f"{where}: a finished run lacks the field(s) {missing}")
+        if not isinstance(record["params"], dict):
+            raise ValueError(f"{where}: field 'params' must be an object")
+        for m in METRICS:
+            v = record[m]
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"{where}: field {m!r} must be a finite number, got {v!r}")
+    elif not isinstance(record.get("error", ""), str):
+        raise ValueError(f"{where}: field 'error' must be a string")
+
+
 def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """The records of a (possibly interrupted) sweep; a torn last line is ignored."""
+    """The records of a (possibly interrupted) sweep; a torn last line is ignored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A JSON-lines records file (it need not exist).
+
+    Returns
+    -------
+    list of dict
+
+    Raises
+    ------
+    ValueError
+        A line (other than a torn last one) is not JSON, is not a record object, has
+        another format version, or lacks or mistypes a field; the message names the file
+        and the line.
+    """
+    if os.path.isdir(path):
+        raise ValueError(f"records file {os.fspath(path)!r} is a directory")
     if not os.path.exists(path):
         return []
     records = []
-    with open(path, encoding="utf-8") as f:
+    with open(path, encoding="utf-8", errors="replace") as f:
         lines = f.read().splitlines()
     for i, line in enumerate(lines):
         if not line.strip():
             continue
+        where = f"{os.fspath(path)!r} line {i + 1}"
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             if i == len(lines) - 1:
                 continue  # the process died while writing it: that run reruns
-            raise ValueError(f"{os.fspath(path)!r} line {i + 1} is not a JSON record") from None
+            raise ValueError(f"{where} is not a JSON record") from None
+        _check_record(record, where)
+        records.append(record)
     return records
 
 
@@ -208,6 +266,8 @@ def sweep(
     if executor == "ray":
         _check_ray_device(params)
         _import_ray()  # fail before anything runs when the extra is missing
+    if records_path:
+        check_output_path(records_path, "records file")  # before any run, not after one
     previous = read_records(records_path) if records_path else []
     done = {_key(r): r for r in previous if r.get("status") == "ok"}
     mismatched = [r for r in done.values() if r.get("params", {}) != params]
@@ -301,6 +361,7 @@ def _append_line(path: str | os.PathLike, line: str) -> None:
     try:
         while data:  # one write() for any record of normal size; loop for partial writes
             data = data[os.write(fd, data) :]
+        os.fsync(fd)  # a finished run survives a power cut, not just a killed process
     finally:
         os.close(fd)
 
@@ -430,12 +491,31 @@ def _first_line(exc: BaseException) -> str:
 
 
 def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
-    """Raise ``ValueError`` before anything runs if ``params`` are invalid for any job."""
+    """Raise ``ValueError`` before anything runs if ``params`` are invalid for any job.
+
+    Checks the names and values of the parameters, the device, and the memory estimate of
+    each (domain, kernel, algorithm) against the memory the device has.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+    params : dict
+        :func:`torchdrcpi.fit` keyword parameters shared by every run.
+    """
+    if not isinstance(params, dict):
+        raise TypeError(f"params must be a dict, got {type(params).__name__}")
+    reserved = sorted(set(params) & {"domain", "algorithm", "kernel", "seed", "progress"})
+    if reserved:
+        raise ValueError(f"params must not set {reserved}: every job sets them itself")
     rest = {k: v for k, v in params.items() if k not in ("dtype", "device")}
     if "dtype" in params and params["dtype"] not in DTYPES:
         raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {params['dtype']!r}")
+    dtype = DTYPES[params["dtype"]] if "dtype" in params else None
     for domain, kernel in sorted({(j.domain, j.kernel) for j in jobs}):
-        resolve_config(domain, "drcpi", kernel, rest)
+        dom = domains.make(domain, device=params.get("device"), dtype=dtype)
+        for algorithm in sorted({j.algorithm for j in jobs}):
+            config = resolve_config(domain, algorithm, kernel, rest)
+            check_memory(estimate_memory(dom, config), dom.device)
 
 
 def _drop_torn_tail(path: str | os.PathLike) -> None:
