@@ -121,8 +121,6 @@ def _parse_set(items: list[str], own: dict[str, str] | None = None) -> dict:
             raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
         if name in own:
             raise ValueError(f"--set {name}=...: use {own[name]} instead")
-        if name in params:
-            raise ValueError(f"--set {name} given twice")
         params[name] = _parse_value(value)
     return params
 

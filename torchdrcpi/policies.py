@@ -475,8 +475,8 @@ def _names(types: type | tuple) -> str:
     return " or ".join(t.__name__ for t in types)
 
 
-def _check_payload(payload: Any, f: _Fields, domain: Domain | None) -> None:
-    """Validate every field of a policy file before anything is built from it."""
+def _check_header(payload: Any, f: _Fields) -> None:
+    """Validate the fields of a policy file that describe it and its domain."""
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
         raise ValueError(f"{f.path!r} is not a torchdrcpi policy file")
     version = payload.get("version")
@@ -492,7 +492,7 @@ def _check_payload(payload: Any, f: _Fields, domain: Domain | None) -> None:
                 f"{f.path!r} fails its checksum: the file was modified after it was saved "
                 "(or is damaged)"
             )
-    name = f.get(payload, "domain", "domain", str)
+    f.get(payload, "domain", "domain", str)
     params_json = f.get(payload, "domain_params", "domain_params", str)
     try:
         params = json.loads(params_json)
@@ -503,6 +503,10 @@ def _check_payload(payload: Any, f: _Fields, domain: Domain | None) -> None:
     dtype_name = f.get(payload, "dtype", "dtype", str)
     if dtype_name not in _FLOAT_DTYPES:
         raise f.fail("dtype", f"must be one of {list(_FLOAT_DTYPES)}, got {dtype_name!r}")
+
+
+def _check_classifier(payload: dict, f: _Fields, domain: Domain) -> None:
+    """Validate every field of the classifier of a policy file, against ``domain``."""
     clf = f.get(payload, "classifier", "classifier", dict)
     config = f.get(clf, "config", "classifier.config", dict)
     kernel = f.get(config, "kernel", "classifier.config.kernel", str)
@@ -531,11 +535,10 @@ def _check_payload(payload: Any, f: _Fields, domain: Domain | None) -> None:
             f"must be one of {list(_FLOAT_DTYPES)}, got {tensor_dtype!r}",
         )
     d = f.get(config, "n_features_in", "classifier.config.n_features_in", int)
-    if d < 1:
-        raise f.fail("classifier.config.n_features_in", f"must be >= 1, got {d!r}")
     estimators = f.get(clf, "estimators", "classifier.estimators", list)
     if not estimators:
         raise f.fail("classifier.estimators", "is empty (one binary classifier per action)")
+    _check_against(f, d, len(estimators), domain)
     for a, e in enumerate(estimators):
         base = f"classifier.estimators[{a}]"
         if not isinstance(e, dict):
@@ -554,13 +557,6 @@ def _check_payload(payload: Any, f: _Fields, domain: Domain | None) -> None:
         if n_iter < 0:
             raise f.fail(f"{base}.n_iter", f"must be >= 0, got {n_iter!r}")
         f.number(e, "objective", f"{base}.objective", "finite")
-    if domain is not None:
-        if name != domain.name:
-            raise ValueError(
-                f"the policy in {f.path!r} was trained on domain {name!r}, "
-                f"not on the given {domain.name!r}"
-            )
-        _check_against(f, d, len(estimators), domain)
 
 
 def _check_against(f: _Fields, d: int, n_classes: int, domain: Domain) -> None:
@@ -629,9 +625,9 @@ def load_policy(
     except Exception as exc:  # torch raises several types for corrupt files
         raise ValueError(f"{shown!r} is not a readable torchdrcpi policy: {exc}") from exc
     fields = _Fields(shown)
-    _check_payload(payload, fields, domain)
+    _check_header(payload, fields)
+    name = payload["domain"]
     if domain is None:
-        name = payload["domain"]
         if name not in domains_module.available():
             raise ValueError(
                 f"the policy in {shown!r} was trained on domain {name!r}, which is not "
@@ -648,10 +644,12 @@ def load_policy(
             if device is not None and "device" in str(exc):
                 raise
             raise fields.fail("domain_params", f"are invalid: {exc}") from None
-        config = payload["classifier"]["config"]
-        _check_against(
-            fields, config["n_features_in"], len(payload["classifier"]["estimators"]), domain
+    elif name != domain.name:
+        raise ValueError(
+            f"the policy in {shown!r} was trained on domain {name!r}, "
+            f"not on the given {domain.name!r}"
         )
+    _check_classifier(payload, fields, domain)
     try:
         classifier = OneVsRestSVC.from_dict(payload["classifier"], device=domain.device)
     except (KeyError, TypeError, AttributeError, ValueError, RuntimeError, IndexError) as exc:
