@@ -695,6 +695,7 @@ def test_overwriting_a_policy_on_a_full_disk_keeps_the_old_file(policy, tmp_path
 
 
 # ------------------------------------------------------------------------- kill -9
+@pytest.mark.slow
 def test_kill_9_of_a_two_worker_sweep_loses_and_duplicates_nothing(tmp_path):
     records = tmp_path / "runs.jsonl"
     argv = [

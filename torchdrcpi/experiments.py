@@ -262,9 +262,10 @@ def sweep(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     check_executor(executor, address, workers)
-    check_params(jobs, params)
     if executor == "ray":
         _check_ray_device(params)
+    check_params(jobs, params, local=executor == "local")
+    if executor == "ray":
         _import_ray()  # fail before anything runs when the extra is missing
     if records_path:
         check_output_path(records_path, "records file")  # before any run, not after one
@@ -490,7 +491,7 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else ""
 
 
-def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
+def check_params(jobs: Sequence[Job], params: dict[str, Any], local: bool = True) -> None:
     """Raise ``ValueError`` before anything runs if ``params`` are invalid for any job.
 
     Checks the names and values of the parameters, the device, and the memory estimate of
@@ -501,6 +502,9 @@ def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
     jobs : sequence of Job
     params : dict
         :func:`torchdrcpi.fit` keyword parameters shared by every run.
+    local : bool
+        The runs use this machine: check the device and the memory here too (a Ray
+        sweep's runs use the cluster's nodes, whose devices this machine need not have).
     """
     if not isinstance(params, dict):
         raise TypeError(f"params must be a dict, got {type(params).__name__}")
@@ -512,10 +516,11 @@ def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
         raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {params['dtype']!r}")
     dtype = DTYPES[params["dtype"]] if "dtype" in params else None
     for domain, kernel in sorted({(j.domain, j.kernel) for j in jobs}):
-        dom = domains.make(domain, device=params.get("device"), dtype=dtype)
+        dom = domains.make(domain, device=params.get("device") if local else None, dtype=dtype)
         for algorithm in sorted({j.algorithm for j in jobs}):
             config = resolve_config(domain, algorithm, kernel, rest)
-            check_memory(estimate_memory(dom, config), dom.device)
+            if local:
+                check_memory(estimate_memory(dom, config), dom.device)
 
 
 def _drop_torn_tail(path: str | os.PathLike) -> None:
