@@ -565,14 +565,11 @@ def test_bad_input_is_refused_quickly_by_name(case, tmp_path, pend, policy):
         assert p.read_bytes() == data, f"{p.name} changed"
 
 
-# Left for the SVM package's owner (the layer above refuses them, see 'fit C=True'):
-@pytest.mark.xfail(reason="KernelSVC accepts C=True; validation belongs to torchdrcpi.svm")
 def test_svm_refuses_boolean_C():
     with pytest.raises(ValueError, match="C"):
         KernelSVC(C=True).fit(torch.randn(6, 2).double(), torch.tensor([1.0, -1.0] * 3).double())
 
 
-@pytest.mark.xfail(reason="KernelSVC.predict on NaN gives -1; validation belongs to torchdrcpi.svm")
 def test_svm_predict_refuses_nan():
     m = KernelSVC().fit(torch.randn(6, 2).double(), torch.tensor([1.0, -1.0] * 3).double())
     with pytest.raises(ValueError, match="NaN"):

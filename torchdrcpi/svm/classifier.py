@@ -116,12 +116,21 @@ class _Params:
             raise ValueError(f"unknown kernel {self.kernel!r}; expected one of {KERNELS}")
         for name in ("C", "gamma", "tol"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            number = isinstance(v, (int, float, np.number)) and not isinstance(v, (bool, np.bool_))
+            if not number or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         if self.kernel == "poly":
-            if not isinstance(self.degree, (int, np.integer)) or self.degree < 1:
+            if (
+                isinstance(self.degree, bool)
+                or not isinstance(self.degree, (int, np.integer))
+                or self.degree < 1
+            ):
                 raise ValueError(f"degree must be an integer >= 1, got {self.degree!r}")
-            if not isinstance(self.coef0, (int, float)) or not math.isfinite(self.coef0):
+            if (
+                isinstance(self.coef0, bool)
+                or not isinstance(self.coef0, (int, float, np.number))
+                or not math.isfinite(self.coef0)
+            ):
                 raise ValueError(f"coef0 must be a finite number, got {self.coef0!r}")
         if self.max_iter is not None and (
             not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1
@@ -153,6 +162,8 @@ class _Params:
         X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
+        if not bool(torch.isfinite(X).all()):
+            raise ValueError("X contains NaN or infinite values")
         return X
 
     def _solve(self, Xs: list[Tensor], ys: list[Tensor]):
