@@ -185,19 +185,19 @@ def test_thread_policy_restores_the_callers_setting():
 
 
 @pytest.mark.parametrize("domain", ["pendulum", "mountain_car"])
-def test_batched_attempts_equal_sequential_attempts(domain):
+@pytest.mark.parametrize("mode", [True, "auto"])
+def test_batched_attempts_equal_sequential_attempts(domain, mode):
     kw = {
         "K": 6,
         "U": 40,
-        "M": 15,
+        "M": 10,
         "L": 3,
         "evaluation_episodes": 15,
         "evaluation_steps": 300,
         "max_iterations": 3,
         "progress": False,
     }
-    runs = [torchdrcpi.fit(domain, seed=2, batch_attempts=b, **kw) for b in (True, False)]
-    a, b = runs
+    a, b = (torchdrcpi.fit(domain, seed=2, batch_attempts=m, **kw) for m in (mode, False))
     assert (a.iterations, a.attempts, a.rollouts, a.simulation_steps, a.evaluation_steps) == (
         b.iterations,
         b.attempts,
@@ -223,7 +223,33 @@ def test_batched_attempts_equal_sequential_attempts(domain):
         assert torch.equal(ca.support_vectors_, cb.support_vectors_)
         assert torch.equal(ca.coef_matrix_, cb.coef_matrix_)
         assert torch.equal(ca.intercept_, cb.intercept_)
-    # speculative work is only what ran after an accepted attempt
-    per_iter = max(r.iteration for r in a.history)
-    assert a.speculative.attempts == per_iter * kw["L"] - a.attempts
+    if mode is True:  # every iteration batched: its L attempts all ran
+        per_iter = max(r.iteration for r in a.history)
+        assert a.speculative.attempts == per_iter * kw["L"] - a.attempts
+    assert a.speculative.evaluation_steps >= 0
     assert not math.isnan(a.evaluation.mean_return)
+
+
+def test_batched_evaluation_stops_candidates_that_cannot_matter():
+    """A candidate sure to beat π_k makes the later candidates and π_k's final evaluation
+    pointless: they are stopped early, and the accepted candidate's numbers do not change."""
+    walk = Walk(noise_std=0.0)
+    walk.reward_range = (0.0, 1.0)
+    left, right = always(0), always(1)
+    # members: π0 (left, never reaches), candidates right, left, left, then π0's final
+    gen = torch.Generator().manual_seed(0)
+    members = [left, right, left, left, left]
+    calls = []
+
+    def rule(bounds):
+        calls.append(bounds)
+        # the first candidate is sure to be better as soon as its low bound beats π0's high
+        return [2, 3, 4] if bounds[1][0] > bounds[0][1] else []
+
+    from torchdrcpi.evaluation import _evaluate_blocks
+
+    out, transitions = _evaluate_blocks(walk, members, 4, 200, [gen] * 4 + [gen], rule)
+    assert out[0] is not None and out[1] is not None
+    assert out[2] is None and out[3] is None and out[4] is None
+    assert out[1] == evaluate(walk, right, 4, 200, torch.Generator().manual_seed(0))
+    assert transitions < 5 * 4 * 200  # the stopped blocks did not run all 200 steps

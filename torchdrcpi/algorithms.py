@@ -96,12 +96,15 @@ class Config:
         Grid cells per dimension of the random initial policy π0.
     out_of_box : {"clip", "redraw"}
         What happens to directed samples outside the state box.
-    batch_attempts : bool
-        Run the L attempts of an iteration as one batch (their rollouts, then all their
-        candidates evaluated together) and accept the first improving one in attempt order;
-        ``False`` runs them one by one and stops at the accepted one. Both give the same
-        policies, histories and counts; the batch spends extra work on the attempts after
-        the accepted one (reported as speculative work) to save sequential evaluation loops.
+    batch_attempts : bool or "auto"
+        ``True`` runs the L attempts of an iteration as one batch (their rollouts, then all
+        their candidates evaluated together) and accepts the first improving one in
+        attempt order; ``False`` runs them one by one and stops at the accepted one. Both
+        give the same policies, histories and counts; the batch spends extra work on the
+        attempts after the accepted one (reported as speculative work) to save sequential
+        evaluation loops. ``"auto"`` (default) batches an iteration when the rollouts of
+        all its attempts together cost no more than one uniform attempt's (L·M ≤ U: the
+        directed iterations of DRCPI) and runs it one by one otherwise.
     """
 
     algorithm: str = "drcpi"
@@ -125,7 +128,7 @@ class Config:
     svm_tol: float = 1e-3
     initial_resolution: int = 10
     out_of_box: str = "clip"
-    batch_attempts: bool = True
+    batch_attempts: bool | str = "auto"
 
     def __post_init__(self) -> None:
         choices = {
@@ -169,8 +172,10 @@ class Config:
             ok = ok and (value > 0 if rule == "> 0" else value >= 0 if rule == ">= 0" else True)
             if not ok:
                 raise ValueError(f"{name} must be a finite number {rule}, got {value!r}")
-        if not isinstance(self.batch_attempts, bool):
-            raise ValueError(f"batch_attempts must be True or False, got {self.batch_attempts!r}")
+        if not (isinstance(self.batch_attempts, bool) or self.batch_attempts == "auto"):
+            raise ValueError(
+                f"batch_attempts must be True, False or 'auto', got {self.batch_attempts!r}"
+            )
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
@@ -243,7 +248,7 @@ class RunOutcome:
     stopped_by : str
         ``"no improvement"`` or ``"max_iterations"``.
     speculative : SpeculativeWork
-        Extra work of batched iterations (zero with ``batch_attempts=False``).
+        Extra work of batched iterations (zero when no iteration was batched).
     """
 
     policy: Policy
@@ -469,12 +474,21 @@ def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
     return None
 
 
-def _iteration_sequential(run, policy, best, iteration, report):
+def _batched(config: Config, boundary: BoundaryProjections | None) -> bool:
+    """Whether an iteration runs its attempts as one batch (see ``Config.batch_attempts``)."""
+    if config.batch_attempts != "auto":
+        return bool(config.batch_attempts)
+    directed = boundary is not None and len(boundary) > 0
+    # L directed probe sets cost no more rollouts than one uniform set: speculating on the
+    # later attempts is cheap, and it saves an evaluation loop per attempt.
+    return directed and config.attempts * config.n_directed <= config.n_uniform
+
+
+def _iteration_sequential(run, policy, best, iteration, boundary, report):
     """The L attempts one by one, stopping at the first improving one.
 
     Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
     """
-    boundary = _boundary(run, policy)
     if best is None:  # π0's perf, before the first attempt
         best = run.evaluate([policy], [run.acceptance_generator()])[0]
     records: list[AttemptRecord] = []
@@ -497,14 +511,13 @@ def _iteration_sequential(run, policy, best, iteration, report):
     return records, best, best, None, SpeculativeWork()
 
 
-def _iteration_batched(run, policy, best, iteration, report):
+def _iteration_batched(run, policy, best, iteration, boundary, report):
     """The L attempts as one batch; the first improving one in attempt order is accepted.
 
     π0's perf (first iteration) and π_k's final evaluation (in case no attempt improves)
     ride in the same evaluation loop as the candidates.
     """
     t0 = time.perf_counter()
-    boundary = _boundary(run, policy)
     attempts = [
         run.probes(policy, iteration, number, boundary)
         for number in range(1, run.config.attempts + 1)
@@ -601,7 +614,6 @@ def policy_iteration(
     """
     report = _reporter(progress)
     run = _Run(domain, config, seed)
-    iterate = _iteration_batched if config.batch_attempts else _iteration_sequential
     policy: Policy = RandomGridPolicy(
         domain, run.streams.seed_of("initial_policy"), config.initial_resolution
     )
@@ -619,7 +631,11 @@ def policy_iteration(
                 stacklevel=2,
             )
             break
-        records, before, best, final, extra = iterate(run, policy, best, iteration + 1, report)
+        boundary = _boundary(run, policy)
+        iterate = _iteration_batched if _batched(config, boundary) else _iteration_sequential
+        records, before, best, final, extra = iterate(
+            run, policy, best, iteration + 1, boundary, report
+        )
         initial = before if initial is None else initial  # π0's perf, from the first one
         history += records
         for name in ("attempts", "rollouts", "simulation_steps", "evaluation_steps"):

@@ -78,7 +78,7 @@ class FitResult:
         Transitions spent evaluating candidates (and π0) during the run.
     speculative : SpeculativeWork
         Work done by batched iterations beyond the sequential definition's cost (the
-        attempts after an accepted one); zero with ``batch_attempts=False``.
+        attempts after an accepted one); zero when no iteration was batched.
     wall_time_s : float
         Wall time of the whole run, final evaluation included.
     evaluation : Evaluation
@@ -172,7 +172,7 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
     n_probes = config.n_uniform
     if config.algorithm == "drcpi":
         n_probes = max(config.n_uniform, config.n_directed)
-    batch = config.attempts if config.batch_attempts else 1
+    batch = config.attempts if config.batch_attempts is not False else 1
     return {
         "rollouts": n_probes * A * config.n_rollouts * batch * row,
         "evaluation": config.evaluation_episodes * (batch + 1) * row,

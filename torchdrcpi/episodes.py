@@ -338,8 +338,9 @@ def simulate(
                 break
             if finished is not None:
                 # the new layout (fewer blocks) needs its own recording
+                eps = eps[keep] if eps.numel() else eps  # (no noise: an empty tensor)
                 step = _make_step(
-                    act, advance, trace, (s, eps[keep], alive, returns, lengths, disc), domain
+                    act, advance, trace, (s, eps, alive, returns, lengths, disc), domain
                 )
         if ids.numel():
             out_returns[ids] = returns
