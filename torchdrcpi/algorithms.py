@@ -45,15 +45,21 @@ from torchdrcpi.boundary import (
     sample_directed,
 )
 from torchdrcpi.domains import Domain
-from torchdrcpi.dominance import DOMINANCE_RULES, training_sets, training_summary
+from torchdrcpi.dominance import (
+    DOMINANCE_RULES,
+    sets_from_masks,
+    training_sets,
+    training_summary,
+)
 from torchdrcpi.evaluation import Evaluation, evaluate_many
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
-from torchdrcpi.rollouts import QEstimate, estimate_q_many
+from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
 
 ALGORITHMS = ("rcpi", "drcpi")
 KERNELS = ("rbf", "poly")
 ACCEPTANCE_RULES = ("return", "success")
+ROLLOUT_RULES = ("fixed", "adaptive")
 
 
 @dataclass(frozen=True)
@@ -102,6 +108,26 @@ class Config:
         ``False`` runs them one by one and stops at the accepted one. Both give the same
         policies, histories and counts; the batch spends extra work on the attempts after
         the accepted one (reported as speculative work) to save sequential evaluation loops.
+    rollouts : {"fixed", "adaptive"}
+        ``"fixed"`` (the paper's): K rollouts per (state, action). ``"adaptive"``: rollouts in
+        rounds of ``round_size``; a state leaves the pool once its labels are decided at
+        confidence 1 − ``confidence_delta`` (one action better than the others by the
+        dominance margin, or all within it) or its K (``n_rollouts``) are spent; undecided
+        states give no data (see :func:`torchdrcpi.dominance.sequential_decision`).
+    crn : bool
+        Common random numbers across actions: rollout k of every action from a state shares
+        its noise sequence (and adaptive allocation then uses paired bounds).
+    round_size : int
+        Rollouts per (state, action) in one adaptive round.
+    confidence_delta : float
+        δ of adaptive allocation, per state, union bound over rounds and actions.
+    tie_resolution : float
+        Adaptive allocation counts gaps below ``tie_resolution·|Q*|`` as ties.
+    recovery_attempts : int
+        DRCPI after π0: the last ``recovery_attempts`` of the L attempts of an iteration probe
+        U uniform states instead of M directed ones. They only run once the directed attempts
+        before them failed, so they cost nothing while directed probes keep improving the
+        policy; 0 is the paper's DRCPI.
     """
 
     algorithm: str = "drcpi"
@@ -126,6 +152,12 @@ class Config:
     initial_resolution: int = 10
     out_of_box: str = "clip"
     batch_attempts: bool = True
+    rollouts: str = "fixed"
+    crn: bool = False
+    round_size: int = 10
+    confidence_delta: float = 0.05
+    tie_resolution: float = 0.01
+    recovery_attempts: int = 0
 
     def __post_init__(self) -> None:
         choices = {
@@ -134,6 +166,7 @@ class Config:
             "dominance": DOMINANCE_RULES,
             "acceptance": ACCEPTANCE_RULES,
             "out_of_box": OUT_OF_BOX_RULES,
+            "rollouts": ROLLOUT_RULES,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -149,6 +182,7 @@ class Config:
             "evaluation_episodes",
             "evaluation_steps",
             "initial_resolution",
+            "round_size",
         )
         for name in positive_ints:
             value = getattr(self, name)
@@ -161,6 +195,7 @@ class Config:
             "epsilon": ">= 0",
             "dominance_z": ">= 0",
             "coef0": "finite",
+            "tie_resolution": ">= 0",
         }
         for name, rule in bounds.items():
             value = getattr(self, name)
@@ -169,8 +204,19 @@ class Config:
             ok = ok and (value > 0 if rule == "> 0" else value >= 0 if rule == ">= 0" else True)
             if not ok:
                 raise ValueError(f"{name} must be a finite number {rule}, got {value!r}")
-        if not isinstance(self.batch_attempts, bool):
-            raise ValueError(f"batch_attempts must be True or False, got {self.batch_attempts!r}")
+        for name in ("batch_attempts", "crn"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        d = self.confidence_delta
+        if isinstance(d, bool) or not isinstance(d, int | float | np.number) or not 0 < d < 1:
+            raise ValueError(f"confidence_delta must be in (0, 1), got {d!r}")
+        r = self.recovery_attempts
+        if (
+            isinstance(r, bool)
+            or not isinstance(r, int | np.integer)
+            or not 0 <= r <= self.attempts
+        ):
+            raise ValueError(f"recovery_attempts must be an integer in [0, attempts], got {r!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
@@ -179,8 +225,9 @@ class Config:
 class AttemptRecord:
     """What one improvement attempt did.
 
-    ``probe_kind`` is ``"uniform"``, ``"directed"`` or ``"uniform-fallback"`` (DRCPI found no
-    valid projection and probed uniformly). ``training_sizes`` holds (positives, negatives)
+    ``probe_kind`` is ``"uniform"``, ``"directed"``, ``"uniform-fallback"`` (DRCPI found no
+    valid projection and probed uniformly) or ``"uniform-recovery"`` (a DRCPI recovery
+    attempt, :attr:`Config.recovery_attempts`). ``training_sizes`` holds (positives, negatives)
     per action; ``support_vectors`` the support-vector count per action of the candidate;
     ``evaluation`` is None when the probes gave no training data at all. ``iteration``
     counts from 1, as ``attempt`` does. ``seconds`` is the attempt's wall time; in a batched
@@ -377,6 +424,11 @@ class _Run:
     ) -> _Attempt:
         """S: uniform (RCPI; DRCPI's first iteration) or directed around π_k's boundaries."""
         c, dom = self.config, self.domain
+        if boundary is not None and attempt > c.attempts - c.recovery_attempts:
+            # recovery: a directed iteration's last attempts probe uniformly (only reached
+            # when the directed attempts before them failed)
+            gen = self.streams.generator("probes", iteration, attempt)
+            return _Attempt(attempt, "uniform-recovery", dom.sample_uniform(c.n_uniform, gen))
         if boundary is not None and len(boundary) > 0:
             gen = self.streams.generator("directed", iteration, attempt, cpu=True)
             z = sample_directed(boundary, c.n_directed, gen, out_of_box=c.out_of_box)
@@ -389,25 +441,50 @@ class _Run:
     def rollouts(self, policy: Policy, attempts: list[_Attempt], iteration: int) -> None:
         """Q̂ for the probes of ``attempts``, in one batch, each on its own noise stream."""
         c = self.config
-        gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
-        estimates = estimate_q_many(
-            self.domain, policy, [a.states for a in attempts], c.n_rollouts, c.horizon, gens
-        )
+        states = [a.states for a in attempts]
+        if c.rollouts == "adaptive":
+            # one stream per attempt and round, keyed apart from fixed-K streams by the round
+            def gens(j: int, r: int) -> torch.Generator:
+                return self.streams.generator("simulation", iteration, attempts[j].number, r + 1)
+
+            estimates = estimate_q_adaptive_many(
+                self.domain,
+                policy,
+                states,
+                c.n_rollouts,
+                c.horizon,
+                gens,
+                round_size=c.round_size,
+                crn=c.crn,
+                rule=c.dominance,
+                epsilon=c.epsilon,
+                delta=c.confidence_delta,
+                resolution=c.tie_resolution,
+            )
+        else:
+            gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
+            estimates = estimate_q_many(
+                self.domain, policy, states, c.n_rollouts, c.horizon, gens, crn=c.crn
+            )
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est
 
     def improve(self, attempt: _Attempt) -> None:
         """Training sets by dominance, then the one-vs-rest SVM candidate π'."""
         c, dom, est = self.config, self.domain, attempt.estimate
-        sets = training_sets(
-            attempt.states,
-            est.q,
-            rule=c.dominance,
-            epsilon=c.epsilon,
-            q_std=est.std,
-            n_rollouts=c.n_rollouts,
-            z=c.dominance_z,
-        )
+        if est.decision is not None:  # adaptive allocation decided the labels
+            d = est.decision
+            sets = sets_from_masks(attempt.states, d.positive, d.negative)
+        else:
+            sets = training_sets(
+                attempt.states,
+                est.q,
+                rule=c.dominance,
+                epsilon=c.epsilon,
+                q_std=est.std,
+                n_rollouts=c.n_rollouts,
+                z=c.dominance_z,
+            )
         attempt.sizes = training_summary(sets)
         if any(len(s) for s in sets):
             clf = OneVsRestSVC(

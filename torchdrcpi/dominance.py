@@ -17,17 +17,26 @@ Two rules decide "dominated":
     data on the acrobot, where every Q̂ ≈ −43 and the relative gap never exceeds ε.
 
 In both rules the dominating actions are those with Q̂(s, a) = Q* exactly.
+
+:func:`sequential_decision` is the stopping rule of adaptive rollout allocation
+(:func:`torchdrcpi.rollouts.estimate_q_adaptive_many`): from the returns collected so far it
+decides, per state, whether more rollouts can still change the state's training labels.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
+from scipy import stats
 from torch import Tensor
 
 DOMINANCE_RULES = ("relative", "statistical")
+
+# Status of a state under the sequential rule.
+UNDECIDED, DOMINANT, TIED, BUDGET = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -118,6 +127,165 @@ def dominance_masks(
     return dominating & has_data, dominated & has_data
 
 
+@dataclass(frozen=True)
+class Decision:
+    """What :func:`sequential_decision` concluded about each state.
+
+    Attributes
+    ----------
+    status : Tensor
+        ``[n]`` int64: ``UNDECIDED`` (0, sample more), ``DOMINANT`` (1, labels decided),
+        ``TIED`` (2, no action is worse than the best by more than the margin: no data) or
+        ``BUDGET`` (3, undecided with the budget spent: no data).
+    positive, negative : Tensor
+        Boolean ``[n, n_actions]`` label masks, non-empty only for ``DOMINANT`` states.
+    """
+
+    status: Tensor
+    positive: Tensor
+    negative: Tensor
+
+    @property
+    def live(self) -> Tensor:
+        """``[n]`` bool, the states that need more rollouts."""
+        return self.status == UNDECIDED
+
+
+def confidence_quantile(k: int, delta: float, n_tests: int) -> float:
+    """One-sided Student-t quantile for a union bound over ``n_tests`` tests at level δ.
+
+    Parameters
+    ----------
+    k : int
+        Rollouts behind each mean (the t distribution has k − 1 degrees of freedom).
+    delta : float
+        Total error probability of one state's decision, in (0, 1).
+    n_tests : int
+        Tests the union bound covers (rounds × compared actions).
+
+    Returns
+    -------
+    float
+    """
+    if k < 2:
+        return math.inf
+    return float(stats.t.ppf(1.0 - delta / max(int(n_tests), 1), df=k - 1))
+
+
+def sequential_decision(
+    returns: Tensor,
+    *,
+    rule: str = "relative",
+    epsilon: float = 0.2,
+    delta: float = 0.05,
+    resolution: float = 0.01,
+    n_rounds: int = 1,
+    budget_spent: bool = False,
+    paired: bool = False,
+) -> Decision:
+    """Decide each state's training labels from its rollout returns, or ask for more.
+
+    For the best action b (largest mean) and every other action a, the gap
+    g_a = Q̂(s, b) − Q̂(s, a) gets a confidence interval g_a ± c·se_a, c the Student-t
+    quantile of :func:`confidence_quantile` with a union bound over ``n_rounds`` rounds and
+    the |A| − 1 compared actions. With the margin τ (ε·|Q*| for the relative rule, 0 for
+    the statistical one), an action is *dominated* when g_a − c·se_a > τ and *close* when
+    g_a + c·se_a ≤ max(τ, resolution·|Q*|). A state is decided once every other action is
+    one or the other: ``DOMINANT`` (b positive, the dominated actions negative) if any is
+    dominated, else ``TIED``. Otherwise it stays ``UNDECIDED``, or ``BUDGET`` when
+    ``budget_spent``.
+
+    Parameters
+    ----------
+    returns : Tensor
+        ``[n, n_actions, k]`` discounted returns of k rollouts per (state, action).
+    rule : {"relative", "statistical"}
+        Which margin τ (see the module docstring for the rules themselves).
+    epsilon : float
+        ε of the relative rule.
+    delta : float
+        Error probability per state, in (0, 1).
+    resolution : float
+        Gaps below ``resolution·|Q*|`` count as ties (≥ 0).
+    n_rounds : int
+        Rounds the union bound covers (the most rounds a state can take).
+    budget_spent : bool
+        No more rollouts will come: undecided states become ``BUDGET``.
+    paired : bool
+        Rollout k of every action shares its noise (common random numbers): the gaps'
+        standard errors come from the per-trial differences, which is valid only then.
+
+    Returns
+    -------
+    Decision
+    """
+    if returns.ndim != 3 or returns.shape[1] < 2 or returns.shape[2] < 1:
+        raise ValueError(
+            f"returns must have shape [n, n_actions >= 2, k >= 1], got {tuple(returns.shape)}"
+        )
+    if not 0.0 < delta < 1.0:
+        raise ValueError(f"delta must be in (0, 1), got {delta}")
+    if resolution < 0:
+        raise ValueError(f"resolution must be >= 0, got {resolution}")
+    if rule not in DOMINANCE_RULES:
+        raise ValueError(f"unknown dominance rule {rule!r}; allowed: {DOMINANCE_RULES}")
+    n, n_actions, k = returns.shape
+    q = returns.mean(dim=2)
+    q_best, best = q.max(dim=1, keepdim=True)
+    gap = q_best - q  # [n, A], 0 at the best action
+    if k < 2:
+        se = torch.full_like(q, math.inf)
+    elif paired:
+        diff = returns.gather(1, best[:, :, None].expand(n, 1, k)) - returns
+        se = diff.std(dim=2) / math.sqrt(k)
+    else:
+        var = returns.var(dim=2) / k
+        se = (var + var.gather(1, best)).sqrt()
+    c = confidence_quantile(k, delta, n_rounds * (n_actions - 1))
+    # inf · 0 would be NaN: a zero standard error gives a zero half-width whatever c is
+    half = torch.where(se > 0, c * se, torch.zeros_like(se))
+    scale = q_best.abs()
+    tau = epsilon * scale if rule == "relative" else torch.zeros_like(scale)
+    tie = torch.maximum(tau, resolution * scale)
+    others = torch.ones_like(q, dtype=torch.bool).scatter(1, best, False)
+    dominated = others & (gap - half > tau)
+    close = others & (gap + half <= tie) & ~dominated
+    resolved = (dominated | close | ~others).all(dim=1)
+    any_dominated = dominated.any(dim=1)
+    status = torch.full((n,), UNDECIDED, dtype=torch.long, device=returns.device)
+    status[resolved & any_dominated] = DOMINANT
+    status[resolved & ~any_dominated] = TIED
+    if budget_spent:
+        status[status == UNDECIDED] = BUDGET
+    decided = (status == DOMINANT)[:, None]
+    positive = decided & ~others
+    negative = decided & dominated
+    return Decision(status, positive, negative)
+
+
+def sets_from_masks(states: Tensor, positive: Tensor, negative: Tensor) -> list[TrainingSet]:
+    """One :class:`TrainingSet` per action from boolean ``[n, n_actions]`` label masks.
+
+    Parameters
+    ----------
+    states : Tensor
+        ``[n, d]`` raw states.
+    positive, negative : Tensor
+        Which (state, action) pairs are positive and negative examples.
+
+    Returns
+    -------
+    list of TrainingSet
+    """
+    sets = []
+    for a in range(positive.shape[1]):
+        pos, neg = positive[:, a], negative[:, a]
+        keep = pos | neg
+        labels = torch.where(pos[keep], 1.0, -1.0).to(states.dtype)
+        sets.append(TrainingSet(states[keep], labels))
+    return sets
+
+
 def training_sets(
     states: Tensor,
     q: Tensor,
@@ -140,13 +308,7 @@ def training_sets(
     positive, negative = dominance_masks(
         q, rule=rule, epsilon=epsilon, q_std=q_std, n_rollouts=n_rollouts, z=z
     )
-    sets = []
-    for a in range(q.shape[1]):
-        pos, neg = positive[:, a], negative[:, a]
-        keep = pos | neg
-        labels = torch.where(pos[keep], 1.0, -1.0).to(states.dtype)
-        sets.append(TrainingSet(states[keep], labels))
-    return sets
+    return sets_from_masks(states, positive, negative)
 
 
 def training_summary(sets: Sequence[TrainingSet]) -> list[tuple[int, int]]:

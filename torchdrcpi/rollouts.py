@@ -5,17 +5,33 @@ All n × |A| × K trajectories advance as one batch of the episode engine
 on every live trajectory in a single call per step. :func:`estimate_q_many` runs the
 probe sets of several improvement attempts in the same batch, each with its own noise
 stream, so every attempt gets exactly the numbers it would get alone.
+
+Two additions beyond the paper's fixed K:
+
+*Common random numbers across actions* (``crn=True``): rollout k of every action from one
+state reads the same noise row, so the gaps between actions, which dominance compares, are
+estimated from paired samples. Different states and different trials keep independent
+noise.
+
+*Adaptive allocation* (:func:`estimate_q_adaptive_many`): rollouts run in rounds over all
+still undecided states of all attempts in one batch; after each round
+:func:`torchdrcpi.dominance.sequential_decision` retires the states whose labels are
+decided (one action confidently better, or every action tied) and the rest get another
+round, up to K rollouts. A round draws its noise from a stream of its own (per attempt and
+round) indexed by (state, action, trial) — or (state, trial) with CRN — whichever states
+are still live, so a trajectory's noise never depends on the batching.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from torchdrcpi.domains import Domain
+from torchdrcpi.dominance import UNDECIDED, Decision, sequential_decision
 from torchdrcpi.episodes import NoiseStreams, simulate
 from torchdrcpi.policies import Policy
 
@@ -34,12 +50,19 @@ class QEstimate:
         n · |A| · K.
     simulation_steps : int
         Transitions actually simulated (terminated trajectories stop counting).
+    counts : Tensor or None
+        ``[n]`` rollouts per action of each state (adaptive allocation; None: all K).
+    decision : Decision or None
+        The labels adaptive allocation decided (None with fixed K: the dominance rule of
+        the run decides from ``q``).
     """
 
     q: Tensor
     std: Tensor
     rollouts: int
     simulation_steps: int
+    counts: Tensor | None = None
+    decision: Decision | None = None
 
 
 def _check_counts(n_rollouts: int, horizon: int) -> None:
@@ -87,6 +110,8 @@ def estimate_q_many(
     n_rollouts: int,
     horizon: int,
     generators: Sequence[torch.Generator | None],
+    *,
+    crn: bool = False,
 ) -> list[QEstimate]:
     """:func:`estimate_q` for several probe sets at once, one noise stream each.
 
@@ -99,6 +124,9 @@ def estimate_q_many(
     generators : sequence of torch.Generator or None
         One noise source per probe set; set ``j`` gets the same numbers as
         ``estimate_q(..., states[j], ..., generators[j])`` would.
+    crn : bool
+        Common random numbers across actions: trajectory (state, action, trial) reads
+        noise row (state, trial) of its set's stream.
 
     Returns
     -------
@@ -106,12 +134,7 @@ def estimate_q_many(
         One per probe set, in order.
     """
     _check_counts(n_rollouts, horizon)
-    if len(states) == 0 or len(states) != len(generators):
-        raise ValueError("need one generator per probe set, and at least one probe set")
-    for s in states:
-        if not isinstance(s, Tensor) or s.ndim != 2 or s.shape[1] != domain.state_dim:
-            got = tuple(s.shape) if isinstance(s, Tensor) else type(s).__name__
-            raise ValueError(f"states must have shape [n, {domain.state_dim}], got {got}")
+    _check_sets(domain, states, generators)
     A, K = domain.n_actions, int(n_rollouts)
     device = domain.device
     sizes = [int(s.shape[0]) * A * K for s in states]
@@ -120,7 +143,17 @@ def estimate_q_many(
     first = torch.cat(
         [torch.arange(A, device=device).repeat_interleave(K).repeat(s.shape[0]) for s in states]
     )
-    noise = NoiseStreams(list(generators), sizes, torch.arange(sum(sizes), device=device))
+    if crn:
+        rows, row_sizes, offset = [], [], 0
+        for s in states:
+            n = int(s.shape[0])
+            idx = torch.arange(n * A * K, device=device)
+            rows.append(offset + (idx // (A * K)) * K + idx % K)  # (state, trial)
+            row_sizes.append(n * K)
+            offset += n * K
+        noise = NoiseStreams(list(generators), row_sizes, torch.cat(rows))
+    else:
+        noise = NoiseStreams(list(generators), sizes, torch.arange(sum(sizes), device=device))
     ep = simulate(domain, policy, start, first_actions=first, max_steps=int(horizon), noise=noise)
     out, offset = [], 0
     for s, size in zip(states, sizes, strict=True):
@@ -130,3 +163,153 @@ def estimate_q_many(
         out.append(QEstimate(returns.mean(dim=2), std, size, steps))
         offset += size
     return out
+
+
+def _check_sets(domain: Domain, states: Sequence[Tensor], generators: Sequence) -> None:
+    if len(states) == 0 or len(states) != len(generators):
+        raise ValueError("need one generator per probe set, and at least one probe set")
+    for s in states:
+        if not isinstance(s, Tensor) or s.ndim != 2 or s.shape[1] != domain.state_dim:
+            got = tuple(s.shape) if isinstance(s, Tensor) else type(s).__name__
+            raise ValueError(f"states must have shape [n, {domain.state_dim}], got {got}")
+
+
+def estimate_q_adaptive_many(
+    domain: Domain,
+    policy: Policy,
+    states: Sequence[Tensor],
+    max_rollouts: int,
+    horizon: int,
+    generators: Callable[[int, int], torch.Generator | None],
+    *,
+    round_size: int = 10,
+    crn: bool = False,
+    rule: str = "relative",
+    epsilon: float = 0.2,
+    delta: float = 0.05,
+    resolution: float = 0.01,
+) -> list[QEstimate]:
+    """Q̂ with adaptive allocation: rollouts in rounds until each state's labels are decided.
+
+    Round r simulates ``round_size`` more rollouts of every action from every live state of
+    every probe set, all in one batch; then :func:`~torchdrcpi.dominance.sequential_decision`
+    retires the decided states. A state gets at most ``max_rollouts`` rollouts per action
+    (rounded up to whole rounds).
+
+    Parameters
+    ----------
+    domain, policy, horizon :
+        As for :func:`estimate_q`.
+    states : sequence of Tensor
+        One ``[n_j, d]`` probe set per attempt.
+    max_rollouts : int
+        K_max, the per-(state, action) budget.
+    generators : callable
+        ``generators(j, r)`` is the noise source of probe set ``j`` in round ``r`` (from 0);
+        it is called once per set and round that has live states.
+    round_size : int
+        Rollouts per (state, action) and round.
+    crn : bool
+        Common random numbers across actions (and paired confidence bounds).
+    rule, epsilon, delta, resolution :
+        The decision rule's parameters (:func:`~torchdrcpi.dominance.sequential_decision`).
+
+    Returns
+    -------
+    list of QEstimate
+        One per probe set; ``q``/``std`` from each state's own rollouts, ``counts`` and
+        ``decision`` filled in.
+    """
+    _check_counts(max_rollouts, horizon)
+    _check_counts(round_size, horizon)
+    _check_sets(domain, states, list(range(len(states))))
+    A, R = domain.n_actions, int(round_size)
+    n_rounds = -(-int(max_rollouts) // R)
+    device, dtype = domain.device, domain.dtype
+    sizes = [int(s.shape[0]) for s in states]
+    tables = [torch.zeros(n, A, n_rounds * R, dtype=dtype, device=device) for n in sizes]
+    counts = [torch.zeros(n, dtype=torch.long, device=device) for n in sizes]
+    live = [torch.ones(n, dtype=torch.bool, device=device) for n in sizes]
+    empty = torch.zeros(0, dtype=torch.long, device=device)
+    decisions = [_merge(None, empty, None, n, A, device) for n in sizes]
+    steps = [0] * len(states)
+    for r in range(n_rounds):
+        sets = [j for j in range(len(states)) if bool(live[j].any())]
+        if not sets:
+            break
+        gens, row_sizes, rows, start, first, owners = [], [], [], [], [], []
+        offset = 0
+        for j in sets:
+            idx = live[j].nonzero().squeeze(1)  # live states of set j
+            m = int(idx.shape[0])
+            # (state, action, trial) in the round, as for fixed K; noise rows by original state
+            st = idx.repeat_interleave(A * R)
+            act = torch.arange(A, device=device).repeat_interleave(R).repeat(m)
+            tr = torch.arange(R, device=device).repeat(A * m)
+            if crn:
+                rows.append(offset + st * R + tr)
+                row_sizes.append(sizes[j] * R)
+            else:
+                rows.append(offset + (st * A + act) * R + tr)
+                row_sizes.append(sizes[j] * A * R)
+            offset += row_sizes[-1]
+            gens.append(generators(j, r))
+            start.append(states[j].index_select(0, st))
+            first.append(act)
+            owners.append((j, idx, m))
+        noise = NoiseStreams(gens, row_sizes, torch.cat(rows))
+        ep = simulate(
+            domain,
+            policy,
+            torch.cat(start),
+            first_actions=torch.cat(first),
+            max_steps=int(horizon),
+            noise=noise,
+        )
+        pos = 0
+        for j, idx, m in owners:
+            size = m * A * R
+            ret = ep.returns[pos : pos + size].view(m, A, R)
+            steps[j] += int(ep.lengths[pos : pos + size].sum())
+            pos += size
+            tables[j][idx, :, r * R : (r + 1) * R] = ret
+            counts[j][idx] += R
+            k = (r + 1) * R
+            d = sequential_decision(
+                tables[j][idx, :, :k],
+                rule=rule,
+                epsilon=epsilon,
+                delta=delta,
+                resolution=resolution,
+                n_rounds=n_rounds,
+                budget_spent=r + 1 == n_rounds,
+                paired=crn,
+            )
+            decisions[j] = _merge(decisions[j], idx, d, sizes[j], A, device)
+            live[j][idx] = d.live
+    out = []
+    for j in range(len(sizes)):
+        k = counts[j]
+        mask = torch.arange(n_rounds * R, device=device)[None, :] < k[:, None]  # [n, K]
+        tab = tables[j]
+        kk = k.clamp_min(1).to(dtype)[:, None]
+        q = (tab * mask[:, None, :]).sum(2) / kk
+        var = ((tab - q[..., None]).square() * mask[:, None, :]).sum(2) / (kk - 1).clamp_min(1)
+        out.append(
+            QEstimate(q, var.sqrt(), int(k.sum()) * A, steps[j], counts=k, decision=decisions[j])
+        )
+    return out
+
+
+def _merge(previous: Decision | None, idx: Tensor, d: Decision | None, n: int, A: int, device):
+    """Write one round's decisions for the states ``idx`` into the set's running decision."""
+    if previous is None:
+        status = torch.full((n,), UNDECIDED, dtype=torch.long, device=device)
+        positive = torch.zeros(n, A, dtype=torch.bool, device=device)
+        negative = torch.zeros(n, A, dtype=torch.bool, device=device)
+    else:
+        status = previous.status.clone()
+        positive, negative = previous.positive.clone(), previous.negative.clone()
+    if d is not None:
+        status[idx], positive[idx], negative[idx] = d.status, d.positive, d.negative
+    return Decision(status, positive, negative)
