@@ -138,7 +138,7 @@ class Decision:
         ``TIED`` (2, no action is worse than the best by more than the margin: no data) or
         ``BUDGET`` (3, undecided with the budget spent: no data).
     positive, negative : Tensor
-        Boolean ``[n, n_actions]`` label masks, non-empty only for ``DOMINANT`` states.
+        Boolean ``[n, n_actions]`` label masks, empty for ``TIED`` and ``UNDECIDED`` states.
     """
 
     status: Tensor
@@ -182,6 +182,8 @@ def sequential_decision(
     n_rounds: int = 1,
     budget_spent: bool = False,
     paired: bool = False,
+    budget_labels: bool = True,
+    z: float = 2.0,
 ) -> Decision:
     """Decide each state's training labels from its rollout returns, or ask for more.
 
@@ -192,8 +194,9 @@ def sequential_decision(
     the statistical one), an action is *dominated* when g_a − c·se_a > τ and *close* when
     g_a + c·se_a ≤ max(τ, resolution·|Q*|). A state is decided once every other action is
     one or the other: ``DOMINANT`` (b positive, the dominated actions negative) if any is
-    dominated, else ``TIED``. Otherwise it stays ``UNDECIDED``, or ``BUDGET`` when
-    ``budget_spent``.
+    dominated, else ``TIED``. Otherwise it stays ``UNDECIDED``, or becomes ``BUDGET`` when
+    ``budget_spent``: then (``budget_labels``) the point estimates decide its labels by
+    :func:`dominance_masks`, as they would with a fixed K.
 
     Parameters
     ----------
@@ -214,6 +217,10 @@ def sequential_decision(
     paired : bool
         Rollout k of every action shares its noise (common random numbers): the gaps'
         standard errors come from the per-trial differences, which is valid only then.
+    budget_labels : bool
+        Label ``BUDGET`` states from their point estimates (True) or give them no data.
+    z : float
+        The statistical rule's z for ``BUDGET`` states.
 
     Returns
     -------
@@ -255,11 +262,19 @@ def sequential_decision(
     status = torch.full((n,), UNDECIDED, dtype=torch.long, device=returns.device)
     status[resolved & any_dominated] = DOMINANT
     status[resolved & ~any_dominated] = TIED
-    if budget_spent:
-        status[status == UNDECIDED] = BUDGET
     decided = (status == DOMINANT)[:, None]
     positive = decided & ~others
     negative = decided & dominated
+    if budget_spent:
+        # Out of budget: the point estimates decide, exactly as with a fixed K
+        spent = status == UNDECIDED
+        status[spent] = BUDGET
+        if budget_labels and bool(spent.any()):
+            std = returns.std(dim=2) if k > 1 else torch.zeros_like(q)
+            pos, neg = dominance_masks(
+                q[spent], rule=rule, epsilon=epsilon, q_std=std[spent], n_rollouts=max(k, 2), z=z
+            )
+            positive[spent], negative[spent] = pos, neg
     return Decision(status, positive, negative)
 
 
