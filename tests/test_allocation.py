@@ -1,14 +1,23 @@
 """Adaptive rollout allocation, common random numbers across actions, recovery attempts."""
 
+from dataclasses import dataclass
+
 import pytest
 import torch
 
 import torchdrcpi
 from torchdrcpi import domains
+from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import BUDGET, DOMINANT, TIED, UNDECIDED, sequential_decision
-from torchdrcpi.episodes import simulate
+from torchdrcpi.episodes import NoiseStreams, simulate
 from torchdrcpi.policies import RandomGridPolicy
 from torchdrcpi.rollouts import estimate_q_adaptive_many, estimate_q_many
+
+
+@dataclass(frozen=True)
+class _CounterParams:
+    noise_std: float = 0.5
+    gamma: float = 1.0
 
 
 def _table(rows):
@@ -36,7 +45,11 @@ def test_decision_rule_on_hand_made_tables():
     assert d.live.tolist() == [False, False, False, True]
     spent = sequential_decision(returns, delta=0.05, n_rounds=5, budget_spent=True)
     assert spent.status.tolist() == [DOMINANT, TIED, TIED, BUDGET]
-    assert not spent.positive[3].any() and not spent.negative[3].any()
+    # out of budget, the point estimates decide as with a fixed K: a0 +, a1 a2 −
+    assert spent.positive[3].tolist() == [True, False, False]
+    assert spent.negative[3].tolist() == [False, True, True]
+    silent = sequential_decision(returns, n_rounds=5, budget_spent=True, budget_labels=False)
+    assert not silent.positive[3].any() and not silent.negative[3].any()
 
 
 def test_decision_rule_margin_and_close_actions():
@@ -74,76 +87,137 @@ def test_decision_rule_rejects_bad_input():
         sequential_decision(torch.zeros(1, 2, 3), delta=1.5)
 
 
-def _noise_of_first_step(domain, states, crn):
-    """Per-trajectory noise of the forced first step: read back from the next state."""
-    A, K = domain.n_actions, 3
-    est_noise = []
-    for a in range(A):  # recompute what estimate_q_many feeds each trajectory
-        pass
-    return est_noise
+class _Counter(Domain):
+    """x ↦ x; the reward is the (noisy) control itself, so a return reads its noise."""
+
+    name = "counter"
+    state_names = ("x",)
+    action_names = ("a", "b", "c")
+    termination_is_success = True
+    params_class = _CounterParams
+
+    def __init__(self, params=None, *, device=None, dtype=None, **overrides):
+        super().__init__(params, device=device, dtype=dtype, **overrides)
+        self.actions = self.tensor([0.0, 0.0, 1.0])  # a and b: the same control
+        self.state_low = self.tensor([-1.0])
+        self.state_high = self.tensor([1.0])
+
+    def _transition(self, states, controls):
+        zero = torch.zeros_like(controls, dtype=torch.bool)
+        return states, controls, zero
 
 
-def test_crn_shares_noise_across_actions_and_not_across_states():
-    # A walk whose step is the (noisy) control itself and reward the position: the return
-    # of a one-step rollout is s + u_a + σ ε, so return − s − u_a is the noise it read.
-    mc = domains.make("mountain_car", noise_std=0.3)
-    pi = RandomGridPolicy(mc, seed=0, resolution=4)
-    states = torch.tensor([[-0.5, 0.0], [-0.3, 0.01]], dtype=torch.float64)
-    K = 4
-    gens = lambda: [torch.Generator().manual_seed(7)]  # noqa: E731
-
-    def first_step_noise(crn):
-        # Rebuild the rows estimate_q_many uses by simulating the rollouts one step and
-        # inverting the velocity update: ẋ' = ẋ + 0.001 (u + σ ε) − 0.0025 cos 3x.
-        n, A = states.shape[0], mc.n_actions
-        from torchdrcpi.episodes import NoiseStreams
-
-        start = states.repeat_interleave(A * K, 0)
-        first = torch.arange(A).repeat_interleave(K).repeat(n)
-        idx = torch.arange(n * A * K)
-        if crn:
-            rows, size = (idx // (A * K)) * K + idx % K, n * K
-        else:
-            rows, size = idx, n * A * K
-        noise = NoiseStreams(gens(), [size], rows)
-        from torchdrcpi.episodes import _advance  # noqa: F401  (engine internals not needed)
-
-        # one-step episodes: read the next states through a recording policy is overkill;
-        # compare one-step returns instead (reward 0 away from the goal), so use velocity
-        del noise
-        return rows.view(n, A, K)
-
-    rows = first_step_noise(True)
-    assert torch.equal(rows[:, 0], rows[:, 1]) and torch.equal(rows[:, 1], rows[:, 2])
-    assert not set(rows[0].flatten().tolist()) & set(rows[1].flatten().tolist())
-    # And the real estimator: with CRN and a policy that ignores the state, two actions
-    # with the same control value would give identical returns; check it on the table.
-    est = estimate_q_many(mc, pi, [states], K, 30, gens(), crn=True)[0]
-    assert est.q.shape == (2, 3)
-
-
-def test_crn_rollouts_see_identical_noise_per_trial():
-    # Mountain car with a constant policy: identical first actions would give identical
-    # trajectories; so with CRN the rollouts of action a from state s equal those of a
-    # duplicate of s (same trial, same noise), and differ across trials.
-    mc = domains.make("mountain_car")
-    pi = RandomGridPolicy(mc, seed=1, resolution=5)
-    s = torch.tensor([[-0.5, 0.02]], dtype=torch.float64)
-    K, A = 5, mc.n_actions
-    both = estimate_q_adaptive_many(
-        mc, pi, [s], K, 60, lambda j, r: torch.Generator().manual_seed(3 + r), round_size=K,
+def test_crn_gives_identical_noise_across_actions_and_independent_across_states():
+    dom = _Counter()
+    states = torch.zeros(2, 1, dtype=torch.float64)  # two copies of the same state
+    pi = lambda s: torch.zeros(s.shape[0], dtype=torch.long)  # noqa: E731
+    est = estimate_q_many(dom, pi, [states], 3, 1, [torch.Generator().manual_seed(0)], crn=True)
+    q = est[0].q
+    assert torch.equal(q[:, 0], q[:, 1])  # same control, same noise: same returns
+    torch.testing.assert_close(q[:, 2], q[:, 0] + 1.0, rtol=0, atol=1e-12)
+    assert q[0, 0] != q[1, 0]  # the other state has its own noise
+    ind = estimate_q_many(dom, pi, [states], 3, 1, [torch.Generator().manual_seed(0)])[0].q
+    assert not torch.equal(ind[:, 0], ind[:, 1])  # without CRN: independent noise
+    # adaptive rounds with CRN share the noise the same way, round after round
+    ad = estimate_q_adaptive_many(
+        dom,
+        pi,
+        [states],
+        6,
+        1,
+        lambda j, r: torch.Generator().manual_seed(r),
+        round_size=3,
         crn=True,
+        rule="statistical",
     )[0]
-    assert both.counts.tolist() == [K]
-    # Per-trial noise: run the three actions' rollouts by hand, each action on noise rows
-    # 0..K−1 of one stream of K rows: the engine must give exactly the same returns.
-    from torchdrcpi.episodes import NoiseStreams
+    assert torch.equal(ad.q[:, 0], ad.q[:, 1])
 
-    ref = []
-    for a in range(A):
-        noise = NoiseStreams([torch.Generator().manual_seed(3)], [K], torch.arange(K))
-        ep = simulate(
-            mc, pi, s.repeat(K, 1), first_actions=torch.full((K,), a), max_steps=60, noise=noise
-        )
-        ref.append(ep.returns)
-    torch.testing.assert_close(both.q[0], torch.stack(ref).mean(1), rtol=0, atol=1e-15)
+
+def _reference_adaptive(dom, pi, states, k_max, horizon, seed, R, crn, rule):
+    """One state at a time, the rounds written out: what the batched rounds must equal."""
+    n, A = states.shape[0], dom.n_actions
+    n_rounds = -(-k_max // R)
+    out = []
+    for i in range(n):
+        table = []
+        for r in range(n_rounds):
+            act = torch.arange(A).repeat_interleave(R)
+            tr = torch.arange(R).repeat(A)
+            rows = i * R + tr if crn else (i * A + act) * R + tr
+            size = n * R if crn else n * A * R
+            noise = NoiseStreams([torch.Generator().manual_seed(seed + r)], [size], rows)
+            ep = simulate(
+                dom,
+                pi,
+                states[i : i + 1].repeat(A * R, 1),
+                first_actions=act,
+                max_steps=horizon,
+                noise=noise,
+            )
+            table.append(ep.returns.view(A, R))
+            d = sequential_decision(
+                torch.cat(table, 1)[None],
+                rule=rule,
+                n_rounds=n_rounds,
+                budget_spent=r + 1 == n_rounds,
+                paired=crn,
+            )
+            if not bool(d.live[0]):
+                break
+        out.append((torch.cat(table, 1).mean(1), (r + 1) * R, int(d.status[0])))
+    return out
+
+
+@pytest.mark.parametrize("crn", [False, True])
+def test_batched_adaptive_rounds_equal_a_per_state_reference(crn):
+    dom = domains.make("pendulum")
+    pi = RandomGridPolicy(dom, seed=4, resolution=5)
+    sets = [dom.sample_uniform(n, torch.Generator().manual_seed(n)) for n in (6, 4)]
+    kw = {"round_size": 4, "crn": crn, "rule": "statistical"}
+    together = estimate_q_adaptive_many(
+        dom, pi, sets, 12, 25, lambda j, r: torch.Generator().manual_seed(100 * j + r), **kw
+    )
+    statuses = set()
+    for j, s in enumerate(sets):
+        ref = _reference_adaptive(dom, pi, s, 12, 25, 100 * j, 4, crn, "statistical")
+        est = together[j]
+        for i, (q, k, status) in enumerate(ref):
+            torch.testing.assert_close(est.q[i], q, rtol=0, atol=1e-12)
+            assert int(est.counts[i]) == k and int(est.decision.status[i]) == status
+            statuses.add(status)
+        assert est.rollouts == int(est.counts.sum()) * dom.n_actions
+    assert len(statuses) >= 2  # the instance exercises stopping at different rounds
+
+
+def test_recovery_attempts_probe_uniformly_after_failed_directed_ones():
+    kw = {"K": 4, "U": 30, "M": 10, "L": 2, "evaluation_episodes": 10, "evaluation_steps": 200}
+    kw |= {"max_iterations": 3, "progress": False, "seed": 1}
+    r = torchdrcpi.fit("pendulum", recovery_attempts=1, **kw)
+    later = [h for h in r.history if h.iteration > 1]
+    assert later, "the run must reach a directed iteration"
+    for h in r.history:
+        if h.iteration == 1:
+            assert h.probe_kind == "uniform"
+        elif h.attempt == 2:  # the last attempt of a directed iteration
+            assert h.probe_kind == "uniform-recovery" and len(h.probe_states) == 30
+        else:
+            assert h.probe_kind in ("directed", "uniform-fallback")
+    plain = torchdrcpi.fit("pendulum", **kw)
+    assert all(h.probe_kind != "uniform-recovery" for h in plain.history)
+    with pytest.raises(ValueError, match="recovery_attempts"):
+        torchdrcpi.fit("pendulum", recovery_attempts=3, **kw)
+
+
+def test_adaptive_crn_recovery_batched_equals_sequential():
+    kw = {"K": 8, "U": 30, "M": 10, "L": 2, "evaluation_episodes": 10, "evaluation_steps": 200}
+    kw |= {"max_iterations": 2, "progress": False, "seed": 3, "rollouts": "adaptive"}
+    kw |= {"crn": True, "round_size": 4, "recovery_attempts": 1}
+    a, b = (torchdrcpi.fit("mountain_car", batch_attempts=x, **kw) for x in (True, False))
+    assert (a.attempts, a.rollouts, a.simulation_steps) == (
+        b.attempts,
+        b.rollouts,
+        b.simulation_steps,
+    )
+    assert a.evaluation == b.evaluation
+    for ra, rb in zip(a.history, b.history, strict=True):
+        assert ra.training_sizes == rb.training_sizes and ra.probe_kind == rb.probe_kind
