@@ -13,9 +13,7 @@ Usage::
     python benchmarks/rollout_efficiency.py --records docs/results/rollout_efficiency.jsonl \\
         --report
 
-``--dqn`` adds stable-baselines3's DQN (rl-zoo hyperparameters for MountainCar-v0) on
-gymnasium's MountainCar-v0, counting environment steps until its greedy policy reaches the
-goal in ≥ 90% of 100 evaluation episodes.
+"Simulation steps" are rollout transitions (the generative-model work), as in Table I.
 """
 
 from __future__ import annotations
@@ -30,7 +28,6 @@ import torch
 
 import torchdrcpi
 from torchdrcpi import domains
-from torchdrcpi.evaluation import evaluate
 
 VARIANTS = {
     "paper": {},
@@ -93,7 +90,8 @@ def report(path: str) -> str:
         "Success | Min success | Noise-free success |",
         "|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for (d, var), v in sorted(rows.items(), key=lambda kv: (kv[0][0], list(VARIANTS).index(kv[0][1]) if kv[0][1] in VARIANTS else 99)):
+    order = list(VARIANTS)
+    for (d, var), v in sorted(rows.items(), key=lambda kv: (kv[0][0], order.index(kv[0][1]))):
         v = sorted(v, key=lambda r: r["seed"])
         seeds = [r["seed"] for r in v]
         steps = sum(r["simulation_steps"] for r in v) / len(v)
@@ -123,16 +121,10 @@ def main(argv=None) -> None:
     p.add_argument("--variants", nargs="+", default=["paper", "adaptive+crn"])
     p.add_argument("--records", default="rollout_efficiency.jsonl")
     p.add_argument("--report", action="store_true", help="print the table of the records")
-    p.add_argument("--dqn", action="store_true", help="run the stable-baselines3 DQN baseline")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     if a.report:
         print(report(a.records))
-        return
-    if a.dqn:
-        from benchmarks.dqn_mountain_car import main as dqn_main
-
-        dqn_main()
         return
     done = set()
     if os.path.exists(a.records):
@@ -147,8 +139,11 @@ def main(argv=None) -> None:
                 rec = run(d, s, var, VARIANTS[var])
                 with open(a.records, "a") as f:
                     f.write(json.dumps(rec) + "\n")
-                print(json.dumps({k: v for k, v in rec.items() if k != "probe_kinds"}),
-                      file=sys.stderr, flush=True)
+                print(
+                    json.dumps({k: v for k, v in rec.items() if k != "probe_kinds"}),
+                    file=sys.stderr,
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
