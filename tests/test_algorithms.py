@@ -188,3 +188,17 @@ def test_directed_attempts_probe_m_states_and_totals_add_up():
         r.evaluation_steps for r in result.history
     )
     assert result.simulation_steps == sum(r.simulation_steps for r in result.history)
+
+
+def test_library_departures_and_the_paper_recipe():
+    lib = resolve_config("mountain_car", "drcpi", "rbf", {})
+    assert (lib.rollouts, lib.crn, lib.recovery_attempts) == ("adaptive", True, 1)
+    paper = resolve_config("mountain_car", "drcpi", "rbf", {"recipe": "paper"})
+    assert (paper.rollouts, paper.crn, paper.recovery_attempts) == ("fixed", False, 0)
+    acro = resolve_config("acrobot", "drcpi", "rbf", {"recipe": "paper"})
+    assert (acro.dominance, acro.acceptance, acro.n_uniform) == ("relative", "return", 800)
+    # RCPI and the pendulum keep the paper's rollouts
+    assert resolve_config("mountain_car", "rcpi", "rbf", {}).rollouts == "fixed"
+    assert resolve_config("pendulum", "drcpi", "rbf", {}).rollouts == "fixed"
+    with pytest.raises(ValueError, match="recipe"):
+        resolve_config("pendulum", "drcpi", "rbf", {"recipe": "mine"})

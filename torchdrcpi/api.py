@@ -24,22 +24,56 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.threads import thread_policy
 
-# Paper defaults that differ per domain (SPEC §5), plus one documented deviation: on the
-# acrobot the paper's relative dominance gets a few dozen examples from 800 probe states (every
-# Q̂ ≈ −43), and the runs reach 61–64% success over 10 seeds; the statistical rule with
-# success-first acceptance reaches 95–98% (docs/results.md). The paper's recipe stays one
-# keyword away: dominance="relative", acceptance="return".
-DOMAIN_DEFAULTS: dict[str, dict[str, Any]] = {
+# The paper's parameters that differ per domain.
+PAPER_DOMAIN_PARAMS: dict[str, dict[str, Any]] = {
     "pendulum": {"degree": 2},
     "mountain_car": {"degree": 4},
-    "acrobot": {
-        "degree": 4,
-        "n_uniform": 800,
-        "n_directed": 100,
-        "dominance": "statistical",
-        "acceptance": "success",
-    },
+    "acrobot": {"degree": 4, "n_uniform": 800, "n_directed": 100},
 }
+
+# Where the library's defaults depart from the paper, each measured (docs/results.md,
+# docs/beyond_the_paper.md); ``recipe="paper"`` drops them all.
+# - acrobot: the paper's relative dominance gets a few dozen examples from 800 probe states
+#   (every Q̂ ≈ −43) and reaches 61–64% success over 10 seeds; the statistical rule with
+#   success-first acceptance reaches 95–98%.
+# - DRCPI on mountain car and the acrobot: adaptive allocation with common random numbers
+#   and one recovery attempt per directed iteration: no stuck seeds, far more noise-free
+#   success on mountain car, 0.4–0.6× the simulation steps. On the pendulum the paper's
+#   DRCPI is already at 100% on every seed, so it keeps the paper's rollouts.
+LIBRARY_DEPARTURES: dict[str, dict[str, Any]] = {
+    "acrobot": {"dominance": "statistical", "acceptance": "success"},
+}
+DRCPI_DEPARTURES: dict[str, dict[str, Any]] = {
+    "mountain_car": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+    "acrobot": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+}
+RECIPES = ("library", "paper")
+
+
+def domain_defaults(domain_name: str, algorithm: str, recipe: str = "library") -> dict:
+    """The defaults ``fit`` uses for a domain: the paper's, plus the library's departures.
+
+    Parameters
+    ----------
+    domain_name : str
+    algorithm : {"rcpi", "drcpi"}
+    recipe : {"library", "paper"}
+        ``"paper"`` gives the paper's parameters only.
+
+    Returns
+    -------
+    dict
+        :class:`~torchdrcpi.algorithms.Config` field values.
+    """
+    if recipe not in RECIPES:
+        raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
+    out = dict(PAPER_DOMAIN_PARAMS.get(domain_name, {}))
+    if recipe == "library":
+        out.update(LIBRARY_DEPARTURES.get(domain_name, {}))
+        if algorithm == "drcpi":
+            out.update(DRCPI_DEPARTURES.get(domain_name, {}))
+    return out
+
 
 # The paper's letters, accepted as aliases of the descriptive names.
 PAPER_ALIASES = {
@@ -133,18 +167,32 @@ class FitResult:
 
 
 def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) -> Config:
-    """Paper defaults for ``domain_name``, overridden by ``params`` (aliases allowed)."""
+    """The defaults for ``domain_name`` (:func:`domain_defaults`), overridden by ``params``.
+
+    Parameters
+    ----------
+    domain_name, algorithm, kernel : str
+    params : dict
+        :class:`~torchdrcpi.algorithms.Config` fields or the paper's letters, and
+        optionally ``recipe`` (``"library"`` or ``"paper"``).
+
+    Returns
+    -------
+    Config
+    """
+    params = dict(params)
+    recipe = params.pop("recipe", "library")
     fields = set(config_fields()) - {"algorithm", "kernel"}
     given: dict[str, Any] = {}
     for key, value in params.items():
         name = PAPER_ALIASES.get(key, key)
         if name not in fields:
-            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES)))
+            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES) | {"recipe"}))
             raise ValueError(f"unknown parameter {key!r}; allowed: {allowed}")
         if name in given:
             raise ValueError(f"parameter {name!r} given twice (as {key!r} and its alias)")
         given[name] = value
-    merged = {**DOMAIN_DEFAULTS.get(domain_name, {}), **given}
+    merged = {**domain_defaults(domain_name, algorithm, recipe), **given}
     return Config(algorithm=algorithm, kernel=kernel, **merged)
 
 
@@ -227,7 +275,9 @@ def fit(
         Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
         ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
         ``n_directed``, ``dominance``, ``acceptance``, ``max_iterations``, ...) or the paper's
-        letters ``L, K, H, U, M, beta, r, d``.
+        letters ``L, K, H, U, M, beta, r, d``; and ``recipe="paper"`` for the paper's
+        method exactly, without the library's measured departures (see
+        :func:`domain_defaults`).
 
     Returns
     -------
