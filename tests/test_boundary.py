@@ -1,4 +1,4 @@
-"""Boundary geometry against closed forms and brute force (SPEC §4)."""
+"""Boundary geometry against closed forms and brute force ."""
 
 import math
 from types import SimpleNamespace
@@ -178,7 +178,7 @@ def test_autograd_normals_of_a_fitted_classifier_equal_the_closed_forms(name, de
     for a in range(2):
         est = clf.estimators_[a]
         sv, c = est.support_vectors_, est.dual_coef_
-        if name == "rbf":  # SPEC §4: 2β Σ_j y_j α_j (x_j − x) k(x_j, x)
+        if name == "rbf":  # 2β Σ_j y_j α_j (x_j − x) k(x_j, x)
             diff = sv[None, :, :] - pts[:, None, :]
             k = torch.exp(-1.0 * (diff**2).sum(-1))
             expected = 2.0 * ((c * k)[..., None] * diff).sum(1)

@@ -1,6 +1,6 @@
 """The domains' physics against external references.
 
-- ``derivatives`` against values computed by hand (plain ``math``, the SPEC §6 formulas
+- ``derivatives`` against values computed by hand (plain ``math``, the paper's formulas
   re-typed here, plus a few worked-out numbers);
 - the RK4 step against a tight ``scipy.integrate.solve_ivp`` integration;
 - mountain car and acrobot, noise off, against gymnasium's environments;
@@ -241,7 +241,7 @@ def test_acrobot_goal_and_rewards():
 
 
 def test_pendulum_probe_box_holds_recoverable_fast_states():
-    """SPEC §6: the θ̇ range must hold every recoverable state. A simple bang-bang
+    """The θ̇ range must hold every recoverable state. A simple bang-bang
     controller u = ±50 N by the sign of θ + k θ̇ already recovers states faster than 6 rad/s
     (noise off); all of them must lie inside the probe box."""
     wide = domains.make("pendulum", noise_std=0.0, theta_dot_max=12.0)

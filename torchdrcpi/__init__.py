@@ -1,8 +1,8 @@
 """torchdrcpi: classification-based rollout policy iteration with directed exploration.
 
 >>> import torchdrcpi
->>> result = torchdrcpi.fit(domain="mountain_car")  # doctest: +SKIP
->>> print(result.summary())  # doctest: +SKIP
+>>> result = torchdrcpi.fit(domain="mountain_car")  # prints its summary  # doctest: +SKIP
+>>> result.policy.save("mountain_car.pt")  # doctest: +SKIP
 """
 
 from torchdrcpi import domains

@@ -89,7 +89,7 @@ class Config:
     max_iterations : int
         Guard on the number of policy improvements.
     evaluation_episodes, evaluation_steps : int
-        Episodes from D and their length for perf(π) and success (3000 steps, SPEC §6).
+        Episodes from D and their length for perf(π) and success (3000 steps).
     svm_tol : float
         Stopping tolerance of the dual solver.
     initial_resolution : int

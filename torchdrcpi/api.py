@@ -23,10 +23,10 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.threads import thread_policy
 
-# Paper defaults that differ per domain (SPEC §5), plus one documented deviation: on the
+# Paper defaults that differ per domain, plus one documented deviation: on the
 # acrobot the paper's relative dominance gets a few dozen examples from 800 probe states (every
 # Q̂ ≈ −43), and the runs reach 61–64% success over 10 seeds; the statistical rule with
-# success-first acceptance reaches 95–98% (docs/results.md). The paper's recipe stays one
+# success-first acceptance reaches 95–98% (docs/acrobot.md). The paper's recipe stays one
 # keyword away: dominance="relative", acceptance="return".
 DOMAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "pendulum": {"degree": 2},
@@ -122,10 +122,63 @@ class FitResult:
         )
 
     def plot(self, path=None, **kwargs):
-        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`."""
+        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Also write the figure there.
+        **kwargs
+            Passed to :func:`~torchdrcpi.plotting.plot_iterations`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
         from torchdrcpi.plotting import plot_iterations
 
         return plot_iterations(self, path, **kwargs)
+
+    def plot_learning_curve(self, path=None, **kwargs):
+        """Return and success of the current policy per iteration and vs rollouts.
+
+        See :func:`torchdrcpi.plotting.plot_learning_curve`.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Also write the figure there.
+        **kwargs
+            Passed to :func:`~torchdrcpi.plotting.plot_learning_curve`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from torchdrcpi.plotting import plot_learning_curve
+
+        return plot_learning_curve(self, path, **kwargs)
+
+    def plot_trajectory(self, path=None, **kwargs):
+        """The learned policy acting from D: state over time and the phase portrait.
+
+        See :func:`torchdrcpi.plotting.plot_trajectory`.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Also write the figure there.
+        **kwargs
+            Passed to :func:`~torchdrcpi.plotting.plot_trajectory` (``episodes``,
+            ``max_steps``, ``seed``, ``noise``).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from torchdrcpi.plotting import plot_trajectory
+
+        return plot_trajectory(self.policy, self.domain, path, **kwargs)
 
     def __repr__(self) -> str:
         return f"FitResult(\n{self.summary()}\n)"
@@ -157,6 +210,7 @@ def fit(
     dtype: torch.dtype | str | None = None,
     progress: bool | Callable[[AttemptRecord], None] = True,
     threads: int | None = None,
+    domain_params: dict[str, Any] | None = None,
     **params: Any,
 ) -> FitResult:
     """Learn a policy with DRCPI (default) or RCPI, with the paper's parameters.
@@ -179,6 +233,10 @@ def fit(
         torch intra-op threads during the run on a CPU device; default 1 (see
         :func:`torchdrcpi.threads.thread_policy`: one thread is as fast on a quiet machine
         and does not collapse on a busy one). The caller's setting is restored afterwards.
+    domain_params : dict, optional
+        Parameters of the simulator, for a domain given by name: fields of its parameter
+        dataclass (e.g. ``{"noise_std": 0.0}``, ``{"variant": "book"}``; see
+        :func:`torchdrcpi.domains.make`).
     **params :
         Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
         ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
@@ -188,12 +246,14 @@ def fit(
     Returns
     -------
     FitResult
+        The final policy, its evaluation and the run's history; with ``progress=True``
+        its summary has already been printed.
 
     Examples
     --------
     >>> import torchdrcpi
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
-    >>> print(result.summary())  # doctest: +SKIP
+    >>> result.evaluation.success_rate  # doctest: +SKIP
     """
     if isinstance(dtype, str):
         if dtype not in DTYPES:
@@ -201,9 +261,16 @@ def fit(
                 f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}"
             )
         dtype = DTYPES[dtype]
+    if domain_params is not None and not isinstance(domain_params, dict):
+        raise TypeError(f"domain_params must be a dict, got {type(domain_params).__name__}")
     if isinstance(domain, str):
-        domain_obj = domains.make(domain, device=device, dtype=dtype)
+        domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
     elif isinstance(domain, Domain):
+        if domain_params:
+            raise ValueError(
+                "domain_params apply to a domain given by name; this one has its own "
+                "(build it with the parameters you want)"
+            )
         if device is not None or dtype is not None:
             raise ValueError("device/dtype apply to a domain given by name; this one has its own")
         domain_obj = domain

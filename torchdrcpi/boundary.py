@@ -1,4 +1,4 @@
-"""Boundary geometry of the SVM policy and directed probe states (SPEC §4).
+"""Boundary geometry of the SVM policy and directed probe states.
 
 Everything here lives in the scaled space [−1, 1]^d where the classifiers were trained.
 

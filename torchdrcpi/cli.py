@@ -18,6 +18,9 @@ def _build_parser() -> argparse.ArgumentParser:
             f"(DRCPI) with kernel SVM policies. Domains: {', '.join(names)}."
         ),
     )
+    from torchdrcpi import __version__
+
+    parser.add_argument("--version", action="version", version=f"torchdrcpi {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p_domains = sub.add_parser("domains", help="list the domains and their parameters")
@@ -40,6 +43,14 @@ def _build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         help="override a parameter (e.g. --set K=20 --set dominance=statistical); repeatable",
+    )
+    p_fit.add_argument(
+        "--domain-param",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="set a parameter of the simulator (e.g. --domain-param noise_std=0.0); "
+        "see `torchdrcpi domains`; repeatable",
     )
     p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
     p_fit.set_defaults(handler=_cmd_fit)
@@ -111,6 +122,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from torchdrcpi.api import fit
 
     params = _parse_set(args.set)
+    domain_params = _parse_set(args.domain_param) or None
     result = fit(
         args.domain,
         algorithm=args.algorithm,
@@ -119,20 +131,36 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         device=args.device,
         dtype=args.dtype,
         progress=not args.quiet,
+        domain_params=domain_params,
         **params,
     )
     if args.quiet:
         print(result.summary())
+    _warn_if_poor(result)
     if args.plot:
         result.plot(args.plot)
         print(f"figure written to {args.plot}")
     if args.save:
-        if not hasattr(result.policy, "save"):
-            print("no attempt improved on the random initial policy: nothing to save")
-            return 1
         result.policy.save(args.save)
         print(f"policy written to {args.save}")
     return 0
+
+
+POOR_SUCCESS = 0.5
+
+
+def _warn_if_poor(result) -> None:
+    """A warning on stderr when the final policy succeeds in under half of its episodes."""
+    rate = result.evaluation.success_rate
+    if rate >= POOR_SUCCESS:
+        return
+    what = "the random initial policy" if result.iterations == 0 else "the final policy"
+    print(
+        f"torchdrcpi: warning: {what} succeeds in only {100 * rate:.0f}% of "
+        f"{result.evaluation.episodes} episodes; try another --seed, more rollouts "
+        "(--set K=...), or the domain's defaults",
+        file=sys.stderr,
+    )
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
@@ -171,7 +199,19 @@ def _cmd_table(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``torchdrcpi`` console script."""
+    """Entry point of the ``torchdrcpi`` console script.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after the program name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 1 when runs failed (``table``), 2 on a usage or
+        parameter error.
+    """
     parser = _build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

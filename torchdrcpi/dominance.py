@@ -1,4 +1,4 @@
-"""Dominance: from a table of Q̂ estimates to one training set per action (SPEC §2).
+"""Dominance: from a table of Q̂ estimates to one training set per action.
 
 A probed state produces training data only where the rollouts separate the actions:
 dominating actions become positive examples of their own classifier, dominated actions
@@ -7,9 +7,9 @@ negative examples of theirs, and every other action learns nothing from that sta
 Two rules decide "dominated":
 
 ``"relative"`` (the paper's)
-    ΔQ(s, a) = (Q* − Q̂(s, a)) / |Q*| with Q* = max_a Q̂(s, a). The state gives data only
+    ΔQ(s, a) = (Q* − Q̂(s, a)) / ``|Q*|`` with Q* = max_a Q̂(s, a). The state gives data only
     when max_a ΔQ(s, a) > ε and Q* ≠ 0; then actions with ΔQ(s, a) > ε are dominated.
-    Dividing by |Q*| (the paper writes Q*) keeps the sign right for negative rewards.
+    Dividing by ``|Q*|`` (the paper writes Q*) keeps the sign right for negative rewards.
 ``"statistical"``
     An action is dominated when its mean return is more than ``z`` standard errors of the
     difference below the best action's, using the spread of the K rollouts behind each

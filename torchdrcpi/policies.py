@@ -1,13 +1,14 @@
 """Policies: callables from raw states ``[N, d]`` to action indices ``[N]``.
 
-* :class:`RandomGridPolicy` — the seeded random deterministic initial policy π0 (SPEC §5):
-  a random action per cell of a regular grid over the scaled box [−1, 1]^d **[choice]**.
+* :class:`RandomGridPolicy` — the seeded random deterministic initial policy π0: a random
+  action per cell of a regular grid over the scaled box [−1, 1]^d **[choice]**.
 * :class:`SVMPolicy` — the classifier policy: states are scaled to [−1, 1]^d by the domain,
   then the one-vs-rest SVM picks argmax_a f_a(s) **[choice: ties and "no positive" resolved
   by the largest decision value]**.
 
-Both work for any ``N`` on the domain's device and dtype. :meth:`SVMPolicy.save` writes plain
-tensors and JSON-able values only; :func:`load_policy` reads them back with
+Both work for any ``N`` on the domain's device and dtype, and ``policy.act(state)`` maps one
+state to an action index. :meth:`SVMPolicy.save` and :meth:`RandomGridPolicy.save` write
+plain tensors and JSON-able values only; :func:`load_policy` reads either back with
 ``torch.load(weights_only=True)``, so loading a file never runs code.
 """
 
@@ -60,8 +61,35 @@ def _check_shape(states: Tensor, domain: Domain) -> None:
         raise ValueError(f"states are on {states.device}, the policy's domain on {domain.device}")
 
 
+def _act_one(policy: Callable[[Tensor], Tensor], domain: Domain, observation: Any) -> int:
+    """The action index ``policy`` takes in one state given as a sequence or array."""
+    state = torch.as_tensor(observation, dtype=domain.dtype, device=domain.device)
+    if state.ndim != 1 or state.shape[0] != domain.state_dim:
+        raise ValueError(
+            f"a state of domain {domain.name!r} has {domain.state_dim} values "
+            f"({', '.join(domain.state_names)}), got shape {tuple(state.shape)}"
+        )
+    if not bool(torch.isfinite(state).all()):
+        raise ValueError(f"the state contains NaN or infinite values: {observation!r}")
+    with torch.no_grad():
+        return int(policy(state[None, :])[0])
+
+
+def _domain_json(domain: Domain) -> str:
+    try:
+        return json.dumps(dataclasses.asdict(domain.params))
+    except TypeError as exc:
+        raise ValueError(
+            f"the parameters of domain {domain.name!r} must be JSON-serialisable "
+            f"(numbers, strings, lists) to be saved: {exc}"
+        ) from exc
+
+
+RANDOM_GRID_KIND = "random_grid"
+
+
 class RandomGridPolicy:
-    """A random action per cell of a ``resolution``^d grid over the scaled state box.
+    """A random action per cell of a ``resolution ** d`` grid over the scaled state box.
 
     Parameters
     ----------
@@ -86,6 +114,80 @@ class RandomGridPolicy:
     def __call__(self, states: Tensor) -> Tensor:
         _check_shape(states, self.domain)
         return self._act(states)
+
+    def act(self, observation: Any) -> int:
+        """The action index in one state.
+
+        Parameters
+        ----------
+        observation : sequence of float or numpy.ndarray
+            One state of the domain, ``[d]``, in the domain's order (:attr:`Domain.state_names`).
+
+        Returns
+        -------
+        int
+            An index into ``domain.actions``.
+        """
+        return _act_one(self, self.domain, observation)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the policy to ``path`` (its table of actions, plain tensors and JSON).
+
+        :func:`load_policy` reads it back; the loaded policy takes the same actions.
+
+        Parameters
+        ----------
+        path : path-like
+            The file to write.
+        """
+        payload = {
+            "format": POLICY_FORMAT,
+            "version": POLICY_FORMAT_VERSION,
+            "kind": RANDOM_GRID_KIND,
+            "domain": self.domain.name,
+            "domain_params": _domain_json(self.domain),
+            "dtype": str(self.domain.dtype).removeprefix("torch."),
+            "resolution": self.resolution,
+            "table": self.table.cpu(),
+        }
+        torch.save(payload, path)
+
+    @classmethod
+    def from_table(cls, domain: Domain, table: Tensor, resolution: int) -> RandomGridPolicy:
+        """A policy with a given table of actions (as :meth:`save` writes it).
+
+        Parameters
+        ----------
+        domain : Domain
+            Gives the state box, the number of actions, device and dtype.
+        table : Tensor
+            ``[resolution ** d]`` integer actions, one per grid cell.
+        resolution : int
+            Cells per dimension.
+
+        Returns
+        -------
+        RandomGridPolicy
+        """
+        resolution = int(resolution)
+        table = torch.as_tensor(table)
+        if (
+            resolution < 1
+            or table.ndim != 1
+            or table.shape[0] != resolution**domain.state_dim
+            or table.dtype.is_floating_point
+            or (table.numel() and not 0 <= int(table.min()) <= int(table.max()) < domain.n_actions)
+        ):
+            raise ValueError(
+                f"a table of {resolution}^{domain.state_dim} action indices in "
+                f"[0, {domain.n_actions}) is needed, got shape {tuple(table.shape)}"
+            )
+        policy = cls.__new__(cls)
+        policy.domain = domain
+        policy.resolution = resolution
+        policy.table = table.long().to(domain.device)
+        policy._strides = (resolution ** torch.arange(domain.state_dim)).to(domain.device)
+        return policy
 
     def _act(self, states: Tensor) -> Tensor:
         z = self.domain.scale(states)
@@ -141,8 +243,29 @@ class SVMPolicy:
             self._kernel_actor = _KernelActor([self])
         return self._kernel_actor
 
+    def act(self, observation: Any) -> int:
+        """The action index in one state.
+
+        Parameters
+        ----------
+        observation : sequence of float or numpy.ndarray
+            One state of the domain, ``[d]``, in the domain's order (:attr:`Domain.state_names`).
+
+        Returns
+        -------
+        int
+            An index into ``domain.actions``.
+        """
+        return _act_one(self, self.domain, observation)
+
     def save(self, path: str | os.PathLike) -> None:
-        """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`)."""
+        """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`).
+
+        Parameters
+        ----------
+        path : path-like
+            The file to write.
+        """
         params = dataclasses.asdict(self.domain.params)
         try:
             params_json = json.dumps(params)
@@ -334,10 +457,37 @@ class PolicySet:
         return act
 
 
+def _load_random_grid(
+    payload: dict, path: str | os.PathLike, domain: Domain | None, device: Any
+) -> RandomGridPolicy:
+    try:
+        if domain is None:
+            name = payload["domain"]
+            if name not in domains_module.available():
+                raise ValueError(
+                    f"the policy was trained on domain {name!r}, which is not registered; "
+                    "pass domain=... to load_policy"
+                )
+            domain = domains_module.make(
+                name,
+                device=device,
+                dtype=getattr(torch, payload["dtype"]),
+                **json.loads(payload["domain_params"]),
+            )
+        elif payload["domain"] != domain.name:
+            raise ValueError(
+                f"the policy was made for domain {payload['domain']!r}, "
+                f"not for the given {domain.name!r}"
+            )
+        return RandomGridPolicy.from_table(domain, payload["table"], payload["resolution"])
+    except (KeyError, TypeError, AttributeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{os.fspath(path)!r} is a corrupt policy file: {exc!r}") from exc
+
+
 def load_policy(
     path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
-) -> SVMPolicy:
-    """Load a policy written by :meth:`SVMPolicy.save`.
+) -> SVMPolicy | RandomGridPolicy:
+    """Load a policy written by :meth:`SVMPolicy.save` or :meth:`RandomGridPolicy.save`.
 
     Parameters
     ----------
@@ -348,6 +498,11 @@ def load_policy(
         name and parameters stored in the file.
     device : optional
         Where to rebuild a registered domain (default: the CPU).
+
+    Returns
+    -------
+    SVMPolicy or RandomGridPolicy
+        The policy the file holds, on ``domain``.
 
     Raises
     ------
@@ -367,6 +522,8 @@ def load_policy(
             f"{os.fspath(path)!r} has policy format version {payload.get('version')!r}; "
             f"this torchdrcpi reads version {POLICY_FORMAT_VERSION}"
         )
+    if payload.get("kind") == RANDOM_GRID_KIND:
+        return _load_random_grid(payload, path, domain, device)
     try:
         if domain is None:
             name = payload["domain"]

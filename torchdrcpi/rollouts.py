@@ -1,6 +1,6 @@
 """Batched Monte-Carlo estimation of Q̂π(s, a).
 
-All n × |A| × K trajectories advance as one batch of the episode engine
+All n × ``|A|`` × K trajectories advance as one batch of the episode engine
 (:func:`torchdrcpi.episodes.simulate`): the first action is forced, then the policy acts
 on every live trajectory in a single call per step. :func:`estimate_q_many` runs the
 probe sets of several improvement attempts in the same batch, each with its own noise
@@ -31,7 +31,7 @@ class QEstimate:
     std : Tensor
         ``[n, n_actions]`` sample standard deviation of those K returns (0 when K = 1).
     rollouts : int
-        n · |A| · K.
+        n · ``|A|`` · K.
     simulation_steps : int
         Transitions actually simulated (terminated trajectories stop counting).
     """

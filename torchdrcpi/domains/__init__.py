@@ -1,11 +1,11 @@
-"""Batched torch simulators of the paper's three domains (SPEC §6).
+"""Batched torch simulators of the paper's three domains, and a registry of domain names.
 
 >>> from torchdrcpi import domains
 >>> env = domains.make("acrobot", noise_std=0.0)
 >>> s = env.sample_initial(4, torch.Generator().manual_seed(0))  # doctest: +SKIP
 >>> s2, r, done = env.step(s, torch.zeros(4, dtype=torch.long))  # doctest: +SKIP
 
-See :class:`Domain` for writing your own.
+See :class:`Domain` for writing your own, and :func:`register` to use it by name.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ __all__ = [
     "PendulumParams",
     "available",
     "make",
+    "register",
 ]
 
 _REGISTRY: dict[str, type[Domain]] = {
@@ -39,9 +40,59 @@ _REGISTRY: dict[str, type[Domain]] = {
 }
 
 
+_BUILTIN = frozenset(_REGISTRY)
+
+
 def available() -> list[str]:
-    """Names accepted by :func:`make`."""
+    """Names accepted by :func:`make`: the built-in domains, then the registered ones.
+
+    Returns
+    -------
+    list of str
+    """
     return list(_REGISTRY)
+
+
+def register(name: str, cls: type[Domain], *, overwrite: bool = False) -> None:
+    """Make a domain class available by name.
+
+    After ``register("walk", Walk)`` the name works wherever a built-in one does:
+    :func:`make`, :func:`torchdrcpi.fit`, :func:`torchdrcpi.load_policy` (a saved policy
+    stores its domain's name and parameters) and the command line of a script that
+    registers the class before calling :func:`torchdrcpi.cli.main`.
+
+    Parameters
+    ----------
+    name : str
+        The name; it should equal ``cls.name``, which is what saved policies record.
+    cls : type
+        A subclass of :class:`Domain` whose constructor accepts the keyword arguments
+        ``device``, ``dtype`` and the fields of its ``params_class``.
+    overwrite : bool
+        Replace a class already registered under ``name`` (never a built-in domain).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a non-empty string, differs from ``cls.name``, is a built-in
+        domain, or is already registered and ``overwrite`` is false.
+    TypeError
+        If ``cls`` is not a subclass of :class:`Domain`.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a domain name must be a non-empty string, got {name!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Domain)):
+        raise TypeError(f"cls must be a subclass of torchdrcpi.domains.Domain, got {cls!r}")
+    if getattr(cls, "name", None) != name:
+        raise ValueError(
+            f"register the class under its own name: {cls.__name__}.name is "
+            f"{getattr(cls, 'name', None)!r}, not {name!r}"
+        )
+    if name in _BUILTIN:
+        raise ValueError(f"{name!r} is a built-in domain and cannot be replaced")
+    if name in _REGISTRY and not overwrite and _REGISTRY[name] is not cls:
+        raise ValueError(f"domain {name!r} is already registered; pass overwrite=True")
+    _REGISTRY[name] = cls
 
 
 def make(
@@ -70,6 +121,10 @@ def make(
     ValueError
         Unknown name, unknown parameter or invalid parameter value; the message names
         what is allowed.
+
+    Returns
+    -------
+    Domain
     """
     try:
         cls = _REGISTRY[name]

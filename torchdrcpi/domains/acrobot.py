@@ -1,4 +1,4 @@
-"""Acrobot (SPEC §6; Sutton 1996, Sutton & Barto), integrated with RK4.
+"""Acrobot (Sutton 1996, Sutton & Barto), integrated with RK4.
 
 State ``(θ, θ̇, ψ, ψ̇)``: shoulder angle (θ = 0 hangs down), its velocity, elbow angle
 relative to link 1, its velocity. Torques -1, 0, +1 on the elbow plus Gaussian noise.

@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  The acrobot of SPEC §6: two links in the x-y plane hanging from a pivot at the
+  The acrobot of the paper: two links in the x-y plane hanging from a pivot at the
   origin, y pointing up. Both joints rotate about z; at zero angles both links hang
   straight down (-y). Joint "shoulder" is θ (unactuated), joint "elbow" is ψ
   (actuated, relative to link 1). Frames: link1_com / link2_com at the centres of

@@ -1,7 +1,7 @@
 """The domain protocol: a batched, pure, generative-model simulator.
 
 A *domain* is a small MDP simulator that can be reset to any state (a generative
-model, SPEC §1). Every method is batched over a leading dimension ``N``: states are
+model). Every method is batched over a leading dimension ``N``: states are
 ``[N, d]`` tensors, actions ``[N]`` integer indices into :attr:`Domain.actions`.
 All randomness comes from an explicit :class:`torch.Generator`.
 

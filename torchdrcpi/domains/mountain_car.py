@@ -1,4 +1,4 @@
-"""Mountain car (SPEC §6; Moore 1990, Sutton & Barto), discrete-time.
+"""Mountain car (Moore 1990, Sutton & Barto), discrete-time.
 
 State ``(x, ẋ)``. Controls -1, 0, +1 plus Gaussian noise. With the noise off the
 update is exactly gymnasium's ``MountainCarEnv.step``::

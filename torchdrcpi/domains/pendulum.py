@@ -1,4 +1,4 @@
-"""Inverted pendulum on a cart (SPEC §6; Wang, Tanaka & Griffin 1996, as in LSPI).
+"""Inverted pendulum on a cart (Wang, Tanaka & Griffin 1996, as in LSPI).
 
 State ``(θ, θ̇)``: angle from the upright and its velocity. The cart is not part of
 the state. Controls -50, 0, +50 N plus Gaussian noise. Reward 1 while
@@ -41,7 +41,7 @@ class PendulumParams:
     theta_dot_max : float
         Probe box in θ̇ is ``[-theta_dot_max, theta_dot_max]`` **[choice]**: wide enough
         to hold every recoverable state. Measured (noise off, bang-bang controllers from a
-        grid of states): states up to |θ̇| ≈ 6.7–6.9 rad/s can still be brought upright,
+        grid of states): states up to ``|θ̇|`` ≈ 6.7–6.9 rad/s can still be brought upright,
         so the default 8 leaves a margin (6 would cut some of them off).
     initial_range : float
         D: θ, θ̇ ~ U[-initial_range, initial_range] **[choice]**.

@@ -1,0 +1,77 @@
+"""Sphinx configuration of the torchdrcpi docs site.
+
+Build: ``python -m sphinx -W --keep-going -b html docs docs/_build/html``.
+
+The tutorials (``notebooks/*.ipynb``, linked into ``docs/tutorials/``) are committed with
+their outputs and rendered as they are (``nb_execution_mode = "off"``). Set
+``TORCHDRCPI_DOCS_EXECUTE=1`` to re-execute them during the build instead (myst-nb
+``force`` mode); ``tests/test_notebooks.py`` executes them in the slow test suite.
+No extension reaches the network: intersphinx is not loaded.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import torchdrcpi  # noqa: E402
+
+project = "torchdrcpi"
+author = "the torchdrcpi developers"
+copyright = "2026, the torchdrcpi developers"
+release = version = torchdrcpi.__version__
+
+extensions = [
+    "myst_nb",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+    "sphinx_copybutton",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
+exclude_patterns = ["_build", "results/*.md", "**.ipynb_checkpoints", "Thumbs.db", ".DS_Store"]
+root_doc = "index"
+
+# --- MyST / myst-nb ----------------------------------------------------------------------
+myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+nb_execution_mode = "force" if os.environ.get("TORCHDRCPI_DOCS_EXECUTE") == "1" else "off"
+nb_execution_timeout = 600
+nb_execution_raise_on_error = True
+nb_merge_streams = True
+
+# --- autodoc / napoleon (numpy-style docstrings) ------------------------------------------
+autodoc_default_options = {"members": True, "member-order": "bysource", "show-inheritance": True}
+autodoc_typehints = "description"
+autodoc_typehints_description_target = "documented_params"
+autodoc_class_signature = "separated"
+autosummary_generate = False
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
+napoleon_use_ivar = True
+napoleon_use_rtype = False
+napoleon_preprocess_types = False
+add_module_names = False
+python_display_short_literal_types = True
+
+# --- HTML ------------------------------------------------------------------------------------
+html_theme = "pydata_sphinx_theme"
+html_title = f"torchdrcpi {release}"
+html_static_path: list[str] = []
+html_theme_options = {
+    "navigation_with_keys": False,
+    "show_toc_level": 2,
+    "navbar_align": "left",
+    # no external icons, fonts or analytics: the site works offline
+}
+html_sidebars = {"**": ["sidebar-nav-bs"]}
+html_show_sourcelink = False
+suppress_warnings = ["mystnb.unknown_mime_type"]
