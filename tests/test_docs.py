@@ -1,29 +1,280 @@
+"""The docs: the README's two commands, the Sphinx site (built with -W), docstrings of every
+public name, docs that stand on their own, and the built site in a headless browser."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import os
+import re
+import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_api_reference_is_up_to_date():
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "docs" / "gen_api.py"), "--check"],
-        capture_output=True,
-        text=True,
-    )
-    assert out.returncode == 0, out.stderr
-
-
-def test_readme_has_exactly_the_two_commands_ci_runs():
+def _readme_commands() -> list[str]:
     readme = (ROOT / "README.md").read_text()
     blocks = readme.split("```bash")[1:]
-    commands = [
+    return [
         line.strip()
         for block in blocks
         for line in block.split("```")[0].splitlines()
         if line.strip() and not line.strip().startswith("#")
     ]
+
+
+def test_readme_has_the_two_fresh_machine_commands_and_ci_runs_the_second():
+    commands = _readme_commands()
     assert len(commands) == 2
+    install_and_run, install_and_test = commands
+    assert install_and_run.startswith("python -m pip install ")
+    assert "torchdrcpi fit mountain_car --plot " in install_and_run
+    assert install_and_test.startswith("python -m pip install ")
+    assert install_and_test.endswith("python -m pytest")
     ci = (ROOT / ".ci" / "run").read_text()
-    for command in commands:
-        assert command in ci
+    assert install_and_test in ci.splitlines()[-3] or any(
+        line.startswith(install_and_test) for line in ci.splitlines()
+    )
+    # every extra the two commands name exists in pyproject
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    for extras in re.findall(r"\.\[([a-z,]+)\]", install_and_test):
+        for extra in extras.split(","):
+            assert re.search(rf"^{extra} = \[", pyproject, re.M), extra
+
+
+@pytest.mark.slow
+def test_readme_first_command_runs(tmp_path):
+    """The first command after its install step (the install is what CI's own does)."""
+    command = _readme_commands()[0].split("&&", 1)[1].strip()
+    argv = shlex.split(command)
+    assert argv[0] == "torchdrcpi"
+    exe = shutil.which("torchdrcpi")
+    argv = [exe, *argv[1:]] if exe else [sys.executable, "-m", "torchdrcpi", *argv[1:]]
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count("final policy on") == 1
+    png = tmp_path / argv[argv.index("--plot") + 1]
+    assert png.stat().st_size > 10_000
+
+
+def test_docs_stand_on_their_own():
+    """No references to documents outside the repository (the spec, shared/)."""
+    paths = [ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *(ROOT / "notebooks").glob("*")]
+    paths += [p for p in (ROOT / "torchdrcpi").rglob("*.py") if "svm" not in p.parts]
+    for path in paths:
+        text = path.read_text(encoding="utf-8")
+        assert "SPEC" not in text, path
+        assert "shared/" not in text, path
+
+
+PUBLIC_MODULES = [
+    "torchdrcpi",
+    "torchdrcpi.domains",
+    "torchdrcpi.domains.base",
+    "torchdrcpi.domains.pendulum",
+    "torchdrcpi.domains.mountain_car",
+    "torchdrcpi.domains.acrobot",
+    "torchdrcpi.dominance",
+    "torchdrcpi.policies",
+    "torchdrcpi.boundary",
+    "torchdrcpi.rollouts",
+    "torchdrcpi.evaluation",
+    "torchdrcpi.episodes",
+    "torchdrcpi.algorithms",
+    "torchdrcpi.api",
+    "torchdrcpi.experiments",
+    "torchdrcpi.plotting",
+    "torchdrcpi.threads",
+    "torchdrcpi.gym",
+    "torchdrcpi.cli",
+]
+
+
+def _public_names(module) -> list[str]:
+    names = getattr(module, "__all__", None)
+    if names is None:
+        names = [
+            n
+            for n, v in vars(module).items()
+            if not n.startswith("_")
+            and getattr(v, "__module__", None) == module.__name__
+            and (inspect.isfunction(v) or inspect.isclass(v))
+        ]
+    return list(names)
+
+
+def _check_function(qualname: str, fn, problems: list[str]) -> None:
+    from numpydoc.docscrape import FunctionDoc
+
+    if not inspect.getdoc(fn):
+        problems.append(f"{qualname}: no docstring")
+        return
+    sig = inspect.signature(fn)
+    doc = FunctionDoc(fn)
+    documented = set()
+    for section in ("Parameters", "Other Parameters"):
+        for p in doc[section]:
+            documented |= {n.strip().lstrip("*") for n in p.name.split(",")}
+    params = [p.name for p in sig.parameters.values() if p.name not in ("self", "cls")]
+    missing = [p for p in params if p not in documented]
+    if missing:
+        problems.append(f"{qualname}: Parameters lacks {missing}")
+    ret = sig.return_annotation
+    if ret not in (None, "None", inspect.Signature.empty) and not (doc["Returns"] or doc["Yields"]):
+        problems.append(f"{qualname}: no Returns section")
+
+
+def test_every_public_name_has_numpy_style_parameters_and_returns():
+    """Every public function and method (torchdrcpi.svm aside: it is being rewritten) documents
+    each parameter, and its return value unless it returns None."""
+    pytest.importorskip("numpydoc")
+    problems: list[str] = []
+    for name in PUBLIC_MODULES:
+        module = importlib.import_module(name)
+        for n in _public_names(module):
+            obj = getattr(module, n)
+            if getattr(obj, "__module__", "").startswith("torchdrcpi.svm"):
+                continue
+            if inspect.isfunction(obj):
+                _check_function(f"{name}.{n}", obj, problems)
+            elif inspect.isclass(obj):
+                if not inspect.getdoc(obj):
+                    problems.append(f"{name}.{n}: no docstring")
+                for k, member in vars(obj).items():
+                    if k.startswith("_") and k != "_transition":
+                        continue
+                    if isinstance(member, (staticmethod, classmethod)):
+                        member = member.__func__
+                    if inspect.isfunction(member):
+                        _check_function(f"{name}.{n}.{k}", member, problems)
+                    elif isinstance(member, property) and not inspect.getdoc(member):
+                        problems.append(f"{name}.{n}.{k}: no docstring")
+    assert not sorted(set(problems)), "\n".join(sorted(set(problems)))
+
+
+@pytest.fixture(scope="session")
+def built_site(tmp_path_factory) -> Path:
+    """The site, built once with warnings as errors, notebooks rendered from their outputs."""
+    pytest.importorskip("sphinx")
+    pytest.importorskip("myst_nb")
+    out = tmp_path_factory.mktemp("site") / "html"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    env.pop("TORCHDRCPI_DOCS_EXECUTE", None)
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html"]
+    run = subprocess.run(
+        [*cmd, str(ROOT / "docs"), str(out), "-d", str(out.parent / "doctrees")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-8000:]
+    return out
+
+
+@pytest.mark.slow
+def test_site_builds_warning_free_with_api_and_tutorials(built_site):
+    api = (built_site / "api" / "torchdrcpi.html").read_text()
+    assert 'id="torchdrcpi.fit"' in api
+    assert (
+        'id="torchdrcpi.domains.base.check_common_params"'
+        in (built_site / "api" / "domains.html").read_text()
+    )
+    for page in ("getting_started", "custom_domains", "gymnasium", "results", "citing"):
+        assert (built_site / f"{page}.html").exists(), page
+    tutorials = sorted((built_site / "tutorials").glob("*.html"))
+    assert len(tutorials) == len(list((ROOT / "notebooks").glob("*.ipynb")))
+    for page in tutorials:
+        html = page.read_text()
+        assert "<img" in html, f"{page.name} shows no figure: commit the notebook with outputs"
+
+
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.mark.slow
+def test_site_in_a_headless_browser(built_site):
+    """Index, API anchor, a tutorial's images, search, console errors, internal links."""
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    chromium = _chromium()
+    if chromium is None:
+        pytest.skip("no system Chromium (apt-get install -y chromium); not downloading one")
+    import functools
+    import http.server
+    import threading
+
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(built_site))
+    handler.log_message = lambda *a, **k: None  # type: ignore[attr-defined]
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    base = f"http://127.0.0.1:{server.server_address[1]}"
+    errors: list[str] = []
+    try:
+        with sync_api.sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page()
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+
+            page.goto(f"{base}/index.html")
+            assert "torchdrcpi" in page.title()
+            page.goto(f"{base}/api/torchdrcpi.html")
+            assert page.locator('[id="torchdrcpi.fit"]').count() == 1
+
+            page.goto(f"{base}/tutorials/quickstart.html")
+            page.wait_for_load_state("load")
+            images = page.locator("img")
+            assert images.count() >= 1
+            widths = page.eval_on_selector_all(
+                "img", "els => els.map(e => e.complete ? e.naturalWidth : 0)"
+            )
+            assert widths and all(w > 0 for w in widths), widths
+
+            page.goto(f"{base}/search.html?q=fit")
+            page.wait_for_selector("#search-results li", timeout=30_000)
+            assert page.locator("#search-results li").count() >= 1
+
+            # every internal link of every page resolves
+            broken = []
+            for html in sorted(built_site.rglob("*.html")):
+                rel = html.relative_to(built_site).as_posix()
+                page.goto(f"{base}/{rel}")
+                hrefs = page.eval_on_selector_all("a[href]", "els => els.map(e => e.href)")
+                for href in set(hrefs):
+                    if not href.startswith(base):
+                        continue
+                    target = href.split("#")[0].split("?")[0][len(base) + 1 :] or "index.html"
+                    path = built_site / target
+                    if path.is_dir():
+                        path = path / "index.html"
+                    if not path.exists():
+                        broken.append(f"{rel} -> {href}")
+            assert not broken, broken
+            browser.close()
+    finally:
+        server.shutdown()
+    assert not errors, errors

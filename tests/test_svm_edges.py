@@ -62,7 +62,7 @@ def test_poly_feature_map_is_exact(d, degree):
     torch.testing.assert_close(F @ F.T, polynomial_kernel(X, X, 1.0, 1.0, degree))
 
 
-# --------------------------------------------------------------------------- gradients of the boundary
+# ------------------------------------------------------------------ gradients of the boundary
 
 
 def test_rbf_gradient_matches_closed_form():

@@ -303,8 +303,9 @@ def simulate(
             returns, lengths, alive = returns[keep], lengths[keep], alive[keep]
             if finished is not None:
                 # the new layout needs a new recording; its first step runs eagerly
+                eps = eps[keep] if eps.numel() else eps  # noise-free: eps is empty
                 step = _make_step(
-                    act, advance, trace, (s, eps[keep], alive, returns, lengths, disc), domain
+                    act, advance, trace, (s, eps, alive, returns, lengths, disc), domain
                 )
         out_returns[ids] = returns
         out_lengths[ids] = lengths
