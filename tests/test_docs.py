@@ -148,7 +148,8 @@ def test_every_public_name_has_numpy_style_parameters_and_returns():
                 if not inspect.getdoc(obj):
                     problems.append(f"{name}.{n}: no docstring")
                 for k, member in vars(obj).items():
-                    if k.startswith("_") and k != "_transition":
+                    # private names are skipped, except the protocol's _transition on Domain
+                    if k.startswith("_") and not (k == "_transition" and n == "Domain"):
                         continue
                     if isinstance(member, (staticmethod, classmethod)):
                         member = member.__func__

@@ -106,7 +106,14 @@ class FitResult:
     stopped_by: str
 
     def summary(self) -> str:
-        """A few readable lines: what ran, what it cost, how good the policy is."""
+        """A few readable lines: what ran, what it cost, how good the policy is.
+
+        ``fit`` prints them already when ``progress=True``; ``print(result)`` shows them too.
+
+        Returns
+        -------
+        str
+        """
         c, e = self.config, self.evaluation
         return "\n".join(
             [
@@ -185,7 +192,28 @@ class FitResult:
 
 
 def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) -> Config:
-    """Paper defaults for ``domain_name``, overridden by ``params`` (aliases allowed)."""
+    """Paper defaults for ``domain_name``, overridden by ``params`` (aliases allowed).
+
+    Parameters
+    ----------
+    domain_name : str
+        Selects the per-domain defaults (:data:`DOMAIN_DEFAULTS`).
+    algorithm : {"drcpi", "rcpi"}
+        The algorithm.
+    kernel : {"rbf", "poly"}
+        The SVM kernel.
+    params : dict
+        :class:`~torchdrcpi.algorithms.Config` fields or the paper's letters.
+
+    Returns
+    -------
+    Config
+
+    Raises
+    ------
+    ValueError
+        For an unknown parameter or one given twice (by name and by alias).
+    """
     fields = set(config_fields()) - {"algorithm", "kernel"}
     given: dict[str, Any] = {}
     for key, value in params.items():

@@ -136,7 +136,22 @@ class _Expansion:
 
 
 def normals(classifier: OneVsRestSVC, action: int, points: Tensor) -> Tensor:
-    """∇f_a at ``points`` ``[n, d]`` (scaled space) by autograd, in the points' dtype."""
+    """∇f_a at ``points`` ``[n, d]`` (scaled space) by autograd, in the points' dtype.
+
+    Parameters
+    ----------
+    classifier : OneVsRestSVC
+        Fitted on scaled states.
+    action : int
+        Whose binary classifier f_a.
+    points : Tensor
+        ``[n, d]`` points in the scaled space.
+
+    Returns
+    -------
+    Tensor
+        ``[n, d]`` gradients (not normalised).
+    """
     x = points.detach().clone().requires_grad_(True)
     f = classifier.estimators_[action].decision_function(x)
     (g,) = torch.autograd.grad(f.sum(), x)
@@ -190,7 +205,12 @@ def project_support_vectors(
         Slack on the [−1, 1] box test.
     derivatives : {"closed_form", "autograd"}
         How the residual and its Jacobian get ∇f and the Hessian inside the solves (see
-        :class:`_Expansion`); the normals of the result always come from autograd.
+        ``_Expansion``); the normals of the result always come from autograd.
+
+    Returns
+    -------
+    BoundaryProjections
+        The valid projections, with the counts of discarded solves.
     """
     rows_a, rows_x, rows_u, rows_g = [], [], [], []
     attempted = not_converged = outside = 0
@@ -245,7 +265,17 @@ def project_support_vectors(
 def split_budget(weights: Tensor, budget: int) -> Tensor:
     """Integer split of ``budget`` proportional to ``weights`` (largest remainder).
 
-    Returns a ``[m]`` long tensor summing to ``budget``; zero weights everywhere split evenly.
+    Parameters
+    ----------
+    weights : Tensor
+        ``[m]`` non-negative weights.
+    budget : int
+        The total to split.
+
+    Returns
+    -------
+    Tensor
+        ``[m]`` long tensor summing to ``budget``; zero weights everywhere split evenly.
     """
     if budget < 0:
         raise ValueError(f"budget must be >= 0, got {budget}")
@@ -285,6 +315,14 @@ def sample_directed(
     out_of_box : {"clip", "redraw"}
         Samples outside [−1, 1]^d are clipped onto the box, or redrawn (up to
         ``max_redraws`` times, then clipped) **[choice]**.
+    max_redraws : int
+        Redraw rounds at most with ``out_of_box="redraw"``.
+
+    Returns
+    -------
+    Tensor
+        ``[budget, d]`` probe states u_i + d_ij g_i, split over the projections in
+        proportion to their spreads σ_i (:func:`split_budget`).
     """
     if out_of_box not in OUT_OF_BOX_RULES:
         raise ValueError(f"unknown out_of_box {out_of_box!r}; allowed: {OUT_OF_BOX_RULES}")

@@ -47,10 +47,12 @@ class TrainingSet:
 
     @property
     def n_positive(self) -> int:
+        """Number of positive examples (labels +1)."""
         return int((self.labels > 0).sum())
 
     @property
     def n_negative(self) -> int:
+        """Number of negative examples (labels −1)."""
         return int((self.labels < 0).sum())
 
     def __len__(self) -> int:
@@ -131,7 +133,28 @@ def training_sets(
     """One :class:`TrainingSet` per action from probed ``states`` and their Q̂ table.
 
     A state may be positive for one action, negative for another and absent from a third.
-    Parameters as in :func:`dominance_masks`.
+
+    Parameters
+    ----------
+    states : Tensor
+        ``[n, d]`` probed raw states.
+    q : Tensor
+        ``[n, n_actions]`` Q̂ estimates (mean rollout returns).
+    rule : {"relative", "statistical"}
+        The dominance rule (see the module docstring).
+    epsilon : float
+        ε of the relative rule.
+    q_std : Tensor, optional
+        ``[n, n_actions]`` standard deviations of the rollout returns (statistical rule).
+    n_rollouts : int, optional
+        K, rollouts per (state, action) (statistical rule).
+    z : float
+        Standard errors of the statistical rule.
+
+    Returns
+    -------
+    list of TrainingSet
+        One per action, in action order.
     """
     if states.ndim != 2 or states.shape[0] != q.shape[0]:
         raise ValueError(
@@ -150,5 +173,15 @@ def training_sets(
 
 
 def training_summary(sets: Sequence[TrainingSet]) -> list[tuple[int, int]]:
-    """``(n_positive, n_negative)`` per action, for the history records."""
+    """``(n_positive, n_negative)`` per action, for the history records.
+
+    Parameters
+    ----------
+    sets : sequence of TrainingSet
+        One per action.
+
+    Returns
+    -------
+    list of (int, int)
+    """
     return [(s.n_positive, s.n_negative) for s in sets]

@@ -62,11 +62,38 @@ class NoiseStreams:
 
     @classmethod
     def single(cls, generator: torch.Generator | None, n: int, device) -> NoiseStreams:
-        """One stream, one row per episode (independent noise for every episode)."""
+        """One stream, one row per episode (independent noise for every episode).
+
+        Parameters
+        ----------
+        generator : torch.Generator or None
+            The stream (the global RNG if None).
+        n : int
+            Episodes.
+        device : torch.device or str
+            Where the rows index lives.
+
+        Returns
+        -------
+        NoiseStreams
+        """
         return cls([generator], [int(n)], torch.arange(int(n), device=device))
 
     def draw(self, dtype: torch.dtype, device: torch.device) -> Tensor:
-        """One step of noise: ``[sum(sizes)]`` standard normals in ``dtype``."""
+        """One step of noise: ``[sum(sizes)]`` standard normals in ``dtype``.
+
+        Parameters
+        ----------
+        dtype : torch.dtype
+            The domain's dtype (normals are drawn in float32 and cast).
+        device : torch.device
+            Where to draw them.
+
+        Returns
+        -------
+        Tensor
+            ``[sum(sizes)]``.
+        """
         # float32 normals cast to the domain's dtype, exactly as Domain.controls draws them
         parts = [
             torch.randn(n, generator=g, dtype=torch.float32, device=device)

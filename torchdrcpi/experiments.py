@@ -49,7 +49,19 @@ RAY_INSTALL_HINT = 'pip install "torchdrcpi[ray]" (from a checkout: pip install 
 
 @dataclass(frozen=True)
 class Job:
-    """One run of a sweep."""
+    """One run of a sweep.
+
+    Parameters
+    ----------
+    domain : str
+        Registered domain name.
+    kernel : {"rbf", "poly"}
+        SVM kernel.
+    algorithm : {"rcpi", "drcpi"}
+        The algorithm.
+    seed : int
+        The run's seed.
+    """
 
     domain: str
     kernel: str
@@ -58,13 +70,31 @@ class Job:
 
     @property
     def key(self) -> tuple[str, str, str, int]:
+        """``(domain, kernel, algorithm, seed)``: identifies the run in a records file."""
         return (self.domain, self.kernel, self.algorithm, self.seed)
 
 
 def make_jobs(
     domain_names: Sequence[str], kernels: Sequence[str], runs: int, seed: int = 0
 ) -> list[Job]:
-    """All (domain, kernel, algorithm, seed) jobs, seeds ``seed .. seed + runs − 1``."""
+    """All (domain, kernel, algorithm, seed) jobs, seeds ``seed .. seed + runs − 1``.
+
+    Parameters
+    ----------
+    domain_names : sequence of str
+        Registered domain names.
+    kernels : sequence of str
+        ``"rbf"`` and/or ``"poly"``.
+    runs : int
+        Seeds per (domain, kernel, algorithm).
+    seed : int
+        The first seed.
+
+    Returns
+    -------
+    list of Job
+        RCPI and DRCPI for every domain, kernel and seed.
+    """
     for name in domain_names:
         if name not in domains.available():
             raise ValueError(f"unknown domain {name!r}; available: {domains.available()}")
@@ -96,7 +126,21 @@ def _base_record(job: Job, params: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
-    """Run one job single-threaded and return its JSON-able record (never raises)."""
+    """Run one job single-threaded and return its JSON-able record (never raises).
+
+    Parameters
+    ----------
+    job : Job
+        The run.
+    params : dict
+        :func:`torchdrcpi.fit` keyword parameters.
+
+    Returns
+    -------
+    dict
+        ``status`` ``"ok"`` with the run's metrics and learning curve, or ``"error"`` with
+        the error message.
+    """
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     record = _base_record(job, params)
@@ -136,7 +180,18 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """The records of a (possibly interrupted) sweep; a torn last line is ignored."""
+    """The records of a (possibly interrupted) sweep; a torn last line is ignored.
+
+    Parameters
+    ----------
+    path : path-like
+        A JSON-lines records file (missing: no records).
+
+    Returns
+    -------
+    list of dict
+        One record per line, in file order.
+    """
     if not os.path.exists(path):
         return []
     records = []
@@ -430,7 +485,15 @@ def _first_line(exc: BaseException) -> str:
 
 
 def check_params(jobs: Sequence[Job], params: dict[str, Any]) -> None:
-    """Raise ``ValueError`` before anything runs if ``params`` are invalid for any job."""
+    """Raise ``ValueError`` before anything runs if ``params`` are invalid for any job.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The runs to check.
+    params : dict
+        :func:`torchdrcpi.fit` keyword parameters shared by every run.
+    """
     rest = {k: v for k, v in params.items() if k not in ("dtype", "device")}
     if "dtype" in params and params["dtype"] not in DTYPES:
         raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {params['dtype']!r}")
@@ -478,6 +541,16 @@ def aggregate(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
 
     Rows carry ``runs`` (successful runs) and ``failed`` (runs that crashed); metrics are
     over successful runs only.
+
+    Parameters
+    ----------
+    records : iterable of dict
+        Run records, as :func:`sweep` returns them.
+
+    Returns
+    -------
+    list of dict
+        One row per group, with ``<metric>_mean`` and ``<metric>_std`` entries.
     """
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     failed: dict[tuple[str, str, str], int] = {}
@@ -505,7 +578,20 @@ def aggregate(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def to_json(rows: list[dict[str, Any]], config: dict[str, Any]) -> str:
-    """``{"config": ..., "rows": [...]}``; NaN (a group with no successful run) as null."""
+    """``{"config": ..., "rows": [...]}``; NaN (a group with no successful run) as null.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`aggregate` rows.
+    config : dict
+        What was run (as :func:`table` returns it).
+
+    Returns
+    -------
+    str
+        Indented JSON.
+    """
 
     def clean(v):
         return None if isinstance(v, float) and math.isnan(v) else v
@@ -517,7 +603,18 @@ def to_json(rows: list[dict[str, Any]], config: dict[str, Any]) -> str:
 
 
 def to_markdown(rows: list[dict[str, Any]]) -> str:
-    """Table I's layout: per domain and kernel, RCPI and DRCPI with mean ± std over runs."""
+    """Table I's layout: per domain and kernel, RCPI and DRCPI with mean ± std over runs.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`aggregate` rows.
+
+    Returns
+    -------
+    str
+        A markdown table, one line per row.
+    """
     cols = [
         ("Simulation steps", "simulation_steps", "{:,.0f}"),
         ("Rollouts", "rollouts", "{:,.0f}"),

@@ -1,7 +1,9 @@
 """Figures: policy maps with support vectors and probe states (the paper's Figures 1–2),
-policy slices for the 4-D acrobot, and learning curves from a Table I sweep.
+policy slices for the 4-D acrobot, a run's learning curve, trajectories of a policy acting,
+and learning curves from a Table I sweep.
 
-Every function returns its :class:`matplotlib.figure.Figure` and, given ``path``, writes it.
+Every figure function returns its :class:`matplotlib.figure.Figure` and, given ``path``,
+writes it.
 Nothing here is imported by the algorithms; matplotlib is loaded on first use.
 """
 
@@ -81,6 +83,11 @@ def policy_map(
         Grid points per axis.
     legend : bool
         Add a legend with the action names.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes drawn on.
     """
     plt = _plt()
     from matplotlib.colors import ListedColormap
@@ -148,6 +155,23 @@ def _overlay(
             )
 
 
+def _perf(evaluation) -> str:
+    if evaluation is None:
+        return "no evaluation"
+    return f"return {evaluation.mean_return:.4g}, success {100 * evaluation.success_rate:.0f}%"
+
+
+def _slice_note(domain: Domain, fixed: Sequence[float] | None, dims=(0, 1)) -> str:
+    """``"; slice ψ = 0.00, ψ̇ = 0.00"`` for a domain of more than two variables."""
+    if domain.state_dim <= 2:
+        return ""
+    lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
+    base = ((lo + hi) / 2).tolist() if fixed is None else [float(v) for v in fixed]
+    names = domain.state_names or [f"s[{k}]" for k in range(domain.state_dim)]
+    parts = [f"{names[k]} = {base[k]:.2f}" for k in range(domain.state_dim) if k not in dims]
+    return "; slice " + ", ".join(parts)
+
+
 def plot_iterations(
     result: FitResult,
     path: str | os.PathLike | None = None,
@@ -159,9 +183,30 @@ def plot_iterations(
     """Figures 1–2: per iteration, the policy map, its support vectors and the probe states
     that trained it (uniform at iteration 1, directed later for DRCPI).
 
-    For a domain with more than two state variables the maps are slices over the first two
-    at ``fixed`` (default: the centre of the box, e.g. ψ = ψ̇ = 0 for the acrobot) and the
-    probe states are projected on them.
+    Each panel's title gives the iteration, the kind and number of probes, the support
+    vectors, and the policy's return and success (its acceptance evaluation; the final
+    panel, the final evaluation). For a domain with more than two state variables the maps
+    are slices over the first two at ``fixed`` (default: the centre of the box, e.g.
+    ψ = ψ̇ = 0 for the acrobot), the titles say which slice, and the probe states are
+    projected on them.
+
+    Parameters
+    ----------
+    result : FitResult
+        The run to draw.
+    path : path-like, optional
+        Also write the figure there.
+    max_panels : int
+        Draw at most this many accepted iterations.
+    fixed : sequence of float, optional
+        Raw values of all state variables for the slice (those of the two axes are
+        ignored); default the centre of the state box.
+    resolution : int
+        Grid points per axis of each map.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     plt = _plt()
     accepted = [r for r in result.history if r.accepted][:max_panels]
@@ -170,6 +215,7 @@ def plot_iterations(
     last = [r for r in result.history if r.iteration == result.iterations + 1]
     tail = [last[0]] if last and last[0].probe_kind == "directed" and not last[0].accepted else []
     domain = result.domain
+    slice_note = _slice_note(domain, fixed)
     panels = max(1, len(accepted) + len(tail))
     cols = min(panels, 4)
     rows = math.ceil(panels / cols)
@@ -178,13 +224,16 @@ def plot_iterations(
         ax.axis("off")
     if not accepted:
         policy_map(result.policy, domain, ax=axes[0, 0], fixed=fixed, resolution=resolution)
-        axes[0, 0].set_title("initial policy (no attempt improved)")
+        axes[0, 0].set_title(
+            f"initial policy (no attempt improved)\n{_perf(result.evaluation)}{slice_note}",
+            fontsize=8,
+        )
     for ax, r in zip(axes.flat, accepted, strict=False):
         policy_map(r.candidate, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
         _overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
         ax.set_title(
             f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
-            f"SVs {sum(r.support_vectors)}",
+            f"SVs {sum(r.support_vectors)}\n{_perf(r.evaluation)}{slice_note}",
             fontsize=8,
         )
     for r in tail:
@@ -192,7 +241,8 @@ def plot_iterations(
         policy_map(result.policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
         _overlay(ax, domain, result.policy, r.probe_states, (0, 1))
         ax.set_title(
-            f"final policy and the next {len(r.probe_states)} directed probes (not improving)",
+            f"final policy and the next {len(r.probe_states)} directed probes (not improving)"
+            f"\nfinal evaluation: {_perf(result.evaluation)}{slice_note}",
             fontsize=8,
         )
     handles = _action_handles(domain)
@@ -225,7 +275,28 @@ def plot_policy_slices(
     resolution: int = 150,
 ) -> Figure:
     """Slices of a 4-D policy over its first two variables (acrobot: θ, θ̇) at given values
-    of the last two (ψ, ψ̇); ``probes`` are projected on every slice."""
+    of the last two (ψ, ψ̇); ``probes`` are projected on every slice.
+
+    Parameters
+    ----------
+    policy : callable
+        Raw states ``[N, 4]`` → action indices.
+    domain : Domain
+        A 4-D domain.
+    slices : iterable of (float, float)
+        Values of the third and fourth state variables, one slice each; each panel's title
+        says which.
+    path : path-like, optional
+        Also write the figure there.
+    probes : Tensor, optional
+        ``[n, 4]`` raw states to project on every slice.
+    resolution : int
+        Grid points per axis.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     plt = _plt()
     slices = [tuple(s) for s in slices]
     if domain.state_dim != 4:
@@ -241,18 +312,252 @@ def plot_policy_slices(
     return _finish(fig, path)
 
 
+def plot_learning_curve(
+    result: FitResult,
+    path: str | os.PathLike | None = None,
+) -> Figure:
+    """Return and success of the current policy over one run, per iteration and vs rollouts.
+
+    Iteration 0 is the random initial policy π0; iteration k the policy accepted at
+    iteration k, as its acceptance evaluation measured it. The final policy's evaluation
+    on fresh episodes is the separate marker at the end.
+
+    Parameters
+    ----------
+    result : FitResult
+        The run to draw.
+    path : path-like, optional
+        Also write the figure there.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = _plt()
+    xs_it, xs_ro, rets, succ = [0], [0], [], []
+    rets.append(result.initial_evaluation.mean_return)
+    succ.append(result.initial_evaluation.success_rate)
+    spent = 0
+    for r in result.history:
+        spent += r.rollouts
+        if r.accepted and r.evaluation is not None:
+            xs_it.append(r.iteration)
+            xs_ro.append(spent)
+            rets.append(r.evaluation.mean_return)
+            succ.append(r.evaluation.success_rate)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    ax_r, ax_s, ax_c = axes
+    final = result.evaluation
+    for ax, ys, name, fin in (
+        (ax_r, rets, "return of the current policy", final.mean_return),
+        (ax_s, [100 * y for y in succ], "success rate (%)", 100 * final.success_rate),
+    ):
+        ax.plot(xs_it, ys, "o-", color="tab:red", label="accepted policy (acceptance episodes)")
+        ax.plot(
+            [xs_it[-1]], [fin], "D", color="k", markersize=7, label="final policy, fresh episodes"
+        )
+        ax.set_xlabel("iteration (0 = random π0)")
+        ax.set_ylabel(name)
+        ax.set_xticks(xs_it)
+        ax.grid(alpha=0.3)
+    ax_s.set_ylim(-3, 103)
+    ax_r.legend(fontsize=7, loc="best")
+    ax_c.step(
+        [*xs_ro, max(result.rollouts, xs_ro[-1])],
+        [100 * y for y in (*succ, succ[-1])],
+        where="post",
+        color="tab:red",
+    )
+    ax_c.plot(xs_ro, [100 * y for y in succ], "o", color="tab:red")
+    ax_c.axvline(result.rollouts, color="gray", linestyle=":", label="rollouts spent in total")
+    ax_c.set_xlabel("cumulative rollouts")
+    ax_c.set_ylabel("success rate (%)")
+    ax_c.set_ylim(-3, 103)
+    ax_c.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+    ax_c.grid(alpha=0.3)
+    ax_c.legend(fontsize=7, loc="lower right")
+    c = result.config
+    fig.suptitle(
+        f"{c.algorithm.upper()} on {result.domain.name} ({c.kernel}), seed {result.seed}: "
+        f"{result.iterations} iterations, {result.attempts} attempts"
+    )
+    fig.tight_layout()
+    return _finish(fig, path)
+
+
+def simulate_trajectories(
+    policy: Callable[[Tensor], Tensor],
+    domain: Domain,
+    *,
+    episodes: int = 3,
+    max_steps: int = 500,
+    seed: int = 0,
+    noise: bool = True,
+    states: Tensor | None = None,
+) -> list[Tensor]:
+    """States visited by ``policy`` from D, episode by episode.
+
+    Parameters
+    ----------
+    policy : callable
+        Raw states ``[N, d]`` → action indices.
+    domain : Domain
+        The simulator.
+    episodes : int
+        Episodes to run (ignored when ``states`` is given).
+    max_steps : int
+        Steps per episode at most.
+    seed : int
+        Seeds the initial states and the noise.
+    noise : bool
+        Apply the domain's control noise (as during learning); ``False`` steps the noise-free
+        dynamics.
+    states : Tensor, optional
+        ``[E, d]`` start states instead of draws from D.
+
+    Returns
+    -------
+    list of Tensor
+        One ``[T_e + 1, d]`` float64 CPU tensor per episode, the start state included; an
+        episode ends at termination or after ``max_steps`` steps.
+    """
+    g = torch.Generator(device=domain.device).manual_seed(int(seed))
+    s = domain.sample_initial(int(episodes), g) if states is None else states
+    rows = [[x] for x in s.detach().cpu().double()]
+    alive = torch.ones(s.shape[0], dtype=torch.bool)
+    with torch.no_grad():
+        for _ in range(int(max_steps)):
+            a = policy(s).long()
+            if noise:
+                s, _, done = domain.step(s, a, g, validate=False)
+            else:
+                s, _, done = domain.transition(s, domain.actions.index_select(0, a))
+            cpu = s.detach().cpu().double()
+            for k in torch.nonzero(alive).flatten().tolist():
+                rows[k].append(cpu[k])
+            alive &= ~done.cpu()
+            if not bool(alive.any()):
+                break
+    return [torch.stack(r) for r in rows]
+
+
+def plot_trajectory(
+    policy: Callable[[Tensor], Tensor],
+    domain: Domain,
+    path: str | os.PathLike | None = None,
+    *,
+    episodes: int = 3,
+    max_steps: int = 500,
+    seed: int = 0,
+    noise: bool = True,
+    dims: tuple[int, int] = (0, 1),
+) -> Figure:
+    """The policy acting: every state variable over time, and the phase portrait.
+
+    The phase portrait (domains of two or more variables) draws the trajectories over the
+    policy map of ``dims`` (for a domain of more than two variables, the map is the slice
+    through the centre of the box, as its title says; the trajectories are projected on it).
+
+    Parameters
+    ----------
+    policy : callable
+        Raw states ``[N, d]`` → action indices.
+    domain : Domain
+        The simulator.
+    path : path-like, optional
+        Also write the figure there.
+    episodes, max_steps, seed, noise
+        As for :func:`simulate_trajectories`.
+    dims : (int, int)
+        The two state variables of the phase portrait.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = _plt()
+    trajectories = simulate_trajectories(
+        policy, domain, episodes=episodes, max_steps=max_steps, seed=seed, noise=noise
+    )
+    d = domain.state_dim
+    names = domain.state_names or [f"s[{k}]" for k in range(d)]
+    phase = d >= 2  # a 1-D domain has no phase portrait
+    ncols = d + 1 if phase else d
+    fig = plt.figure(figsize=(max(4.0 * ncols, 6.0), 3.6))
+    grid = fig.add_gridspec(1, ncols, width_ratios=[1] * d + ([1.3] if phase else []))
+    colors = [plt.get_cmap("Dark2")(k % 8) for k in range(len(trajectories))]
+    for k in range(d):
+        ax = fig.add_subplot(grid[0, k])
+        for e, traj in enumerate(trajectories):
+            ax.plot(traj[:, k].numpy(), color=colors[e], linewidth=1)
+        ax.set_xlabel("step")
+        ax.set_ylabel(names[k])
+        ax.grid(alpha=0.3)
+    if phase:
+        ax = fig.add_subplot(grid[0, d])
+        policy_map(policy, domain, ax=ax, dims=dims, resolution=120, legend=True)
+        for e, traj in enumerate(trajectories):
+            xs, ys = traj[:, dims[0]].numpy(), traj[:, dims[1]].numpy()
+            ax.plot(xs, ys, color=colors[e], linewidth=1.2)
+            ax.plot(xs[:1], ys[:1], "o", color=colors[e], markersize=4)
+            ax.plot(xs[-1:], ys[-1:], "x", color=colors[e], markersize=6)
+        note = _slice_note(domain, None, dims)
+        ax.set_title(f"phase portrait (o start, x end){note}", fontsize=8)
+    lengths = ", ".join(str(len(t) - 1) for t in trajectories)
+    fig.suptitle(
+        f"{domain.name}: {len(trajectories)} episodes from D "
+        f"({'with' if noise else 'without'} control noise), steps {lengths}"
+    )
+    fig.tight_layout()
+    return _finish(fig, path)
+
+
+def _curve_on_grid(points: list[list[float]], grid, column: int):
+    """Step-curve values (``where="post"``) of ``points`` at the x values of ``grid``."""
+    import numpy as np
+
+    xs = np.array([p[0] for p in points], dtype=float)
+    ys = np.array([p[column] for p in points], dtype=float)
+    idx = np.searchsorted(xs, grid, side="right") - 1
+    return ys[np.clip(idx, 0, len(ys) - 1)]
+
+
 def plot_learning_curves(
     records: Iterable[dict[str, Any]],
     path: str | os.PathLike | None = None,
     *,
     domain: str | None = None,
     kernel: str | None = None,
+    band: tuple[float, float] = (0.25, 0.75),
+    show_runs: bool = True,
 ) -> Figure:
     """Return and success of the current policy vs cumulative rollouts, RCPI vs DRCPI.
 
     ``records`` are the per-run records of :func:`torchdrcpi.experiments.sweep`; each run
-    is a step curve (the policy changes only when an attempt is accepted).
+    is a step curve (the policy changes only when an attempt is accepted). Per algorithm the
+    figure draws the median over runs and a band between two quantiles (default the
+    interquartile range), on the rollout counts where any run changed; a run that has
+    stopped keeps its final value. Individual runs are drawn faintly.
+
+    Parameters
+    ----------
+    records : iterable of dict
+        Sweep records; failed runs are skipped.
+    path : path-like, optional
+        Also write the figure there.
+    domain, kernel : str, optional
+        Keep only the runs of this domain / kernel.
+    band : (float, float)
+        Lower and upper quantile of the band.
+    show_runs : bool
+        Draw every run as a thin line as well.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
+    import numpy as np
+
     plt = _plt()
     runs = [
         r
@@ -263,19 +568,35 @@ def plot_learning_curves(
     ]
     if not runs:
         raise ValueError("no successful runs match the requested domain/kernel")
+    if not 0.0 <= band[0] <= band[1] <= 1.0:
+        raise ValueError(f"band must be two quantiles 0 <= low <= high <= 1, got {band!r}")
     fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(10, 3.8))
     colors = {"rcpi": "tab:blue", "drcpi": "tab:red"}
-    labelled = set()
+    by_alg: dict[str, list[list[list[float]]]] = {}
     for r in runs:
         pts = [[0, *r["initial"]], *r["curve"]]
-        total = r["rollouts"]
-        pts.append([max(total, pts[-1][0]), pts[-1][1], pts[-1][2]])
-        x = [p[0] for p in pts]
-        label = None if r["algorithm"] in labelled else r["algorithm"].upper()
-        labelled.add(r["algorithm"])
-        color = colors.get(r["algorithm"], "gray")
-        ax_r.step(x, [p[1] for p in pts], where="post", color=color, alpha=0.6, label=label)
-        ax_s.step(x, [p[2] for p in pts], where="post", color=color, alpha=0.6, label=label)
+        pts.append([max(r["rollouts"], pts[-1][0]), pts[-1][1], pts[-1][2]])
+        by_alg.setdefault(r["algorithm"], []).append(pts)
+    for alg, curves in by_alg.items():
+        color = colors.get(alg, "gray")
+        grid = np.unique(np.concatenate([[p[0] for p in c] for c in curves]))
+        for ax, column in ((ax_r, 1), (ax_s, 2)):
+            if show_runs:
+                for c in curves:
+                    xs = [p[0] for p in c]
+                    ax.step(xs, [p[column] for p in c], where="post", color=color, alpha=0.15)
+            values = np.stack([_curve_on_grid(c, grid, column) for c in curves])
+            lo, med, hi = np.quantile(values, [band[0], 0.5, band[1]], axis=0)
+            ax.fill_between(grid, lo, hi, step="post", color=color, alpha=0.25, linewidth=0)
+            ax.step(
+                grid,
+                med,
+                where="post",
+                color=color,
+                linewidth=2,
+                label=f"{alg.upper()} median of {len(curves)} "
+                f"({100 * band[0]:.0f}–{100 * band[1]:.0f}% band)",
+            )
     for ax, name in ((ax_r, "return of the current policy"), (ax_s, "success rate")):
         ax.set_xlabel("cumulative rollouts")
         ax.set_ylabel(name)

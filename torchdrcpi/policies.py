@@ -228,7 +228,18 @@ class SVMPolicy:
         return [int(e.support_vectors_.shape[0]) for e in self.classifier.estimators_]
 
     def decision_function(self, states: Tensor) -> Tensor:
-        """``[N, n_actions]`` decision values at raw ``states`` (differentiable)."""
+        """``[N, n_actions]`` decision values at raw ``states`` (differentiable).
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` raw states on the domain's device.
+
+        Returns
+        -------
+        Tensor
+            ``[N, n_actions]``; the policy takes the argmax of each row.
+        """
         _check_shape(states, self.domain)
         return self.classifier.decision_function(self.domain.scale(states))
 

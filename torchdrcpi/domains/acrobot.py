@@ -175,12 +175,33 @@ class Acrobot(ContinuousDomain):
         return -p.l1 * torch.cos(theta) - p.l2 * torch.cos(theta + psi)
 
     def tip_height(self, states: Tensor) -> Tensor:
-        """``[N]`` closed-form height of the tip above the pivot,
-        ``−l1 cos θ − l2 cos(θ + ψ)``; the goal is ``tip_height > l1``."""
+        """Closed-form height of the tip above the pivot, ``−l1 cos θ − l2 cos(θ + ψ)``.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, 4]`` states ``(θ, θ̇, ψ, ψ̇)``.
+
+        Returns
+        -------
+        Tensor
+            ``[N]``; the goal is ``tip_height > l1``.
+        """
         return self._tip_height(states[:, 0], states[:, 2])
 
     def is_goal(self, states: Tensor) -> Tensor:
-        """``[N]`` bool: the tip is higher than the pivot by one link length."""
+        """Whether the tip is higher than the pivot by one link length.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, 4]`` states ``(θ, θ̇, ψ, ψ̇)``.
+
+        Returns
+        -------
+        Tensor
+            ``[N]`` bool.
+        """
         return self.tip_height(states) > self.params.l1
 
     @functools.cached_property

@@ -68,6 +68,16 @@ def check_common_params(params: Any) -> None:
     Checks, when the field exists: ``noise_std >= 0``, ``0 < gamma <= 1``,
     ``dt > 0``, ``substeps`` an integer ``>= 1``, and that every float field is finite.
     Parameter dataclasses call it from ``__post_init__``.
+
+    Parameters
+    ----------
+    params : dataclass instance
+        The parameters to check.
+
+    Raises
+    ------
+    ValueError
+        Naming the field and the rule it breaks.
     """
     for f in dataclasses.fields(params):
         v = getattr(params, f.name)
@@ -88,7 +98,15 @@ def check_common_params(params: Any) -> None:
 
 
 def check_positive(params: Any, *names: str) -> None:
-    """Raise ``ValueError`` unless every named field of ``params`` is ``> 0``."""
+    """Raise ``ValueError`` unless every named field of ``params`` is ``> 0``.
+
+    Parameters
+    ----------
+    params : dataclass instance
+        The parameters to check.
+    *names : str
+        Fields that must be positive.
+    """
     for name in names:
         v = getattr(params, name)
         if not v > 0:
@@ -111,6 +129,11 @@ def rk4(derivs, y: tuple[Tensor, ...], u: Tensor, dt: float, substeps: int = 1):
         Length of the control step.
     substeps : int
         Number of equal RK4 sub-steps of ``dt / substeps``.
+
+    Returns
+    -------
+    tuple of Tensor
+        The state columns after ``dt``.
     """
     h = dt / substeps
     for _ in range(substeps):
@@ -209,7 +232,17 @@ class Domain:
 
     # ----------------------------------------------------------------- helpers
     def tensor(self, values: Sequence[float] | float) -> Tensor:
-        """A tensor of ``values`` on the domain's device, in its dtype."""
+        """A tensor of ``values`` on the domain's device, in its dtype.
+
+        Parameters
+        ----------
+        values : float or sequence of float
+            The values.
+
+        Returns
+        -------
+        Tensor
+        """
         return torch.tensor(values, dtype=self.dtype, device=self.device)
 
     @property
@@ -244,8 +277,20 @@ class Domain:
             )
 
     def check_states(self, states: Tensor) -> None:
-        """Raise ``TypeError``/``ValueError`` unless ``states`` is a finite ``[N, d]``
-        tensor of the domain's dtype on its device."""
+        """Raise unless ``states`` is a finite ``[N, d]`` tensor of the domain's dtype and device.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype, on its device.
+
+        Raises
+        ------
+        TypeError
+            Not a tensor, or another dtype.
+        ValueError
+            Another device or shape, or NaN/infinite values.
+        """
         if not isinstance(states, Tensor):
             raise TypeError(f"states must be a torch.Tensor, got {type(states).__name__}")
         if states.dtype != self.dtype:
@@ -261,7 +306,22 @@ class Domain:
             raise ValueError("states contain NaN or infinite values")
 
     def check_actions(self, actions: Tensor, n: int | None = None) -> None:
-        """Raise unless ``actions`` is an integer ``[n]`` tensor of valid indices."""
+        """Raise unless ``actions`` is an integer ``[n]`` tensor of valid indices.
+
+        Parameters
+        ----------
+        actions : Tensor
+            Action indices.
+        n : int, optional
+            The number of actions expected (any if None).
+
+        Raises
+        ------
+        TypeError
+            Not an integer tensor.
+        ValueError
+            Another device or shape, or an index outside ``[0, n_actions)``.
+        """
         if not isinstance(actions, Tensor):
             raise TypeError(f"actions must be a torch.Tensor, got {type(actions).__name__}")
         if actions.dtype == torch.bool or actions.dtype.is_floating_point or actions.is_complex():
@@ -288,6 +348,18 @@ class Domain:
         torch's float64 CPU sampler is scalar code, ~5x slower, and the noise is the
         bulk of a cheap step's cost. A side effect: float32 and float64 domains draw
         the same noise from the same seed. With ``noise_std == 0`` nothing is drawn.
+
+        Parameters
+        ----------
+        actions : Tensor
+            ``[N]`` integer action indices.
+        generator : torch.Generator, optional
+            The random source (the global RNG if None), on the domain's device type.
+
+        Returns
+        -------
+        Tensor
+            ``[N]`` control values in the domain's dtype.
         """
         # index_select is faster than advanced indexing; it takes int32/int64 indices only
         u = self.actions.index_select(
@@ -338,7 +410,20 @@ class Domain:
         return self._transition(states, self.controls(actions, generator))
 
     def transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Deterministic step on given (continuous) control values ``[N]``."""
+        """Deterministic step on given (continuous) control values, with input checks.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype, on its device.
+        controls : Tensor
+            ``[N]`` control values (e.g. ``domain.actions[a]``, with or without noise).
+
+        Returns
+        -------
+        next_states, rewards, terminated : Tensor
+            As for :meth:`step`.
+        """
         self.check_states(states)
         if not isinstance(controls, Tensor) or controls.shape != states.shape[:1]:
             raise ValueError(f"controls must be a tensor of shape [{states.shape[0]}]")
@@ -347,9 +432,27 @@ class Domain:
         return self._transition(states, controls)
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Return ``(next_states, rewards, terminated)`` for noisy ``controls`` ``[N]``.
+        """The dynamics: ``(next_states, rewards, terminated)`` for noisy ``controls``.
 
-        Must be pure and batched; subclasses implement it.
+        Subclasses implement it (see the custom-domain guide). It must be pure and batched: no
+        state kept between calls, no randomness of its own (the noise is already in
+        ``controls``), each row independent, any ``N``, dtype and device kept.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype, on its device.
+        controls : Tensor
+            ``[N]`` noisy control values, ``actions[a] + noise_std * ξ``.
+
+        Returns
+        -------
+        next_states : Tensor
+            ``[N, d]``.
+        rewards : Tensor
+            ``[N]`` in the domain's dtype.
+        terminated : Tensor
+            ``[N]`` bool, True where this step ended the episode.
         """
         raise NotImplementedError
 
@@ -366,22 +469,68 @@ class Domain:
         return low + (high - low) * u
 
     def sample_uniform(self, n: int, generator: torch.Generator | None = None) -> Tensor:
-        """``[n, d]`` states uniform over the box ``[state_low, state_high]``."""
+        """``[n, d]`` states uniform over the box ``[state_low, state_high]``.
+
+        Parameters
+        ----------
+        n : int
+            Number of states.
+        generator : torch.Generator, optional
+            The random source (the global RNG if None), on the domain's device type.
+
+        Returns
+        -------
+        Tensor
+        """
         return self._uniform(self.state_low, self.state_high, n, generator)
 
     def sample_initial(self, n: int, generator: torch.Generator | None = None) -> Tensor:
-        """``[n, d]`` states from the initial distribution D (uniform on its box)."""
+        """``[n, d]`` states from the initial distribution D (uniform on its box).
+
+        Parameters
+        ----------
+        n : int
+            Number of states.
+        generator : torch.Generator, optional
+            The random source (the global RNG if None), on the domain's device type.
+
+        Returns
+        -------
+        Tensor
+        """
         low = self.state_low if self.initial_low is None else self.initial_low
         high = self.state_high if self.initial_high is None else self.initial_high
         return self._uniform(low, high, n, generator)
 
     # ---------------------------------------------------------------- scaling
     def scale(self, states: Tensor) -> Tensor:
-        """Map the state box affinely onto ``[-1, 1]^d`` (states outside map outside)."""
+        """Map the state box affinely onto ``[-1, 1]^d`` (states outside map outside).
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype, on its device.
+
+        Returns
+        -------
+        Tensor
+            ``[N, d]`` scaled states, the space the SVMs see.
+        """
         return 2.0 * (states - self.state_low) / (self.state_high - self.state_low) - 1.0
 
     def unscale(self, z: Tensor) -> Tensor:
-        """Inverse of :meth:`scale`."""
+        """Inverse of :meth:`scale`.
+
+        Parameters
+        ----------
+        z : Tensor
+            ``[N, d]`` scaled states.
+
+        Returns
+        -------
+        Tensor
+            ``[N, d]`` raw states.
+        """
         return self.state_low + 0.5 * (z + 1.0) * (self.state_high - self.state_low)
 
 
@@ -397,11 +546,36 @@ class ContinuousDomain(Domain):
         raise NotImplementedError
 
     def derivatives(self, states: Tensor, controls: Tensor) -> Tensor:
-        """Continuous-time right-hand side ``ds/dt`` ``[N, d]`` at ``states`` ``[N, d]``
-        under ``controls`` ``[N]``."""
+        """Continuous-time right-hand side ``ds/dt`` at ``states`` under ``controls``.
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype, on its device.
+        controls : Tensor
+            ``[N]`` control values.
+
+        Returns
+        -------
+        Tensor
+            ``[N, d]``.
+        """
         return torch.stack(self._derivs(states.unbind(1), controls), dim=1)
 
     def integrate(self, states: Tensor, controls: Tensor) -> tuple[Tensor, ...]:
-        """State columns after one control step ``dt`` (``substeps`` RK4 steps)."""
+        """State columns after one control step ``dt`` (``substeps`` RK4 steps).
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` states in the domain's dtype, on its device.
+        controls : Tensor
+            ``[N]`` control values, held over the step.
+
+        Returns
+        -------
+        tuple of Tensor
+            ``d`` columns ``[N]`` of the integrated state (before bounds and wrapping).
+        """
         p = self.params
         return rk4(self._derivs, states.unbind(1), controls, p.dt, p.substeps)
