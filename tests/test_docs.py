@@ -38,9 +38,8 @@ def test_readme_has_the_two_fresh_machine_commands_and_ci_runs_the_second():
     assert install_and_test.startswith("python -m pip install ")
     assert install_and_test.endswith("python -m pytest")
     ci = (ROOT / ".ci" / "run").read_text()
-    assert install_and_test in ci.splitlines()[-3] or any(
-        line.startswith(install_and_test) for line in ci.splitlines()
-    )
+    # .ci/run runs the second command as it stands (followed only by "|| exit $?")
+    assert any(line.strip().startswith(install_and_test) for line in ci.splitlines())
     # every extra the two commands name exists in pyproject
     pyproject = (ROOT / "pyproject.toml").read_text()
     for extras in re.findall(r"\.\[([a-z,]+)\]", install_and_test):
@@ -279,3 +278,19 @@ def test_site_in_a_headless_browser(built_site):
     finally:
         server.shutdown()
     assert not errors, errors
+
+
+def test_notebooks_are_committed_with_their_outputs():
+    """Figures visible on GitHub: every code cell ran, no errors, every notebook has a figure."""
+    nbformat = pytest.importorskip("nbformat")
+    notebooks = sorted((ROOT / "notebooks").glob("*.ipynb"))
+    assert len(notebooks) >= 6
+    linked = {p.name for p in (ROOT / "docs" / "tutorials").glob("*.ipynb")}
+    assert linked == {p.name for p in notebooks}, "link every notebook into docs/tutorials/"
+    for path in notebooks:
+        nb = nbformat.read(path, as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert all(c.get("execution_count") for c in code), f"{path.name}: unexecuted cells"
+        outputs = [o for c in code for o in c.get("outputs", [])]
+        assert not [o for o in outputs if o.get("output_type") == "error"], path.name
+        assert any("image/png" in o.get("data", {}) for o in outputs), f"{path.name}: no figure"

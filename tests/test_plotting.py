@@ -75,7 +75,7 @@ def test_learning_curves_from_a_sweep(tmp_path):
     records = experiments.sweep(jobs, params=tiny, progress=False)
     path = tmp_path / "curves.png"
     fig = plotting.plot_learning_curves(records, path, domain="pendulum")
-    labels = {t.get_text() for t in fig.axes[0].get_legend().get_texts()}
+    labels = {t.get_text().split()[0] for t in fig.axes[0].get_legend().get_texts()}
     assert labels == {"RCPI", "DRCPI"}
     assert _distinct_colors(path) > 10
     with pytest.raises(ValueError, match="no successful runs"):
