@@ -226,8 +226,11 @@ def test_site_in_a_headless_browser(built_site):
     import http.server
     import threading
 
-    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(built_site))
-    handler.log_message = lambda *a, **k: None  # type: ignore[attr-defined]
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):  # no request log on stderr
+            pass
+
+    handler = functools.partial(Quiet, directory=str(built_site))
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
@@ -239,6 +242,10 @@ def test_site_in_a_headless_browser(built_site):
             page = browser.new_page()
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on(
+                "response",
+                lambda r: errors.append(f"HTTP {r.status} {r.url}") if r.status >= 400 else None,
+            )
 
             page.goto(f"{base}/index.html")
             assert "torchdrcpi" in page.title()
@@ -260,7 +267,13 @@ def test_site_in_a_headless_browser(built_site):
 
             # every internal link of every page resolves
             broken = []
-            for html in sorted(built_site.rglob("*.html")):
+            pages = [
+                p
+                for p in sorted(built_site.rglob("*.html"))
+                if not p.relative_to(built_site).parts[0].startswith("_")  # theme templates
+            ]
+            assert len(pages) > 20
+            for html in pages:
                 rel = html.relative_to(built_site).as_posix()
                 page.goto(f"{base}/{rel}")
                 hrefs = page.eval_on_selector_all("a[href]", "els => els.map(e => e.href)")
