@@ -45,15 +45,21 @@ from torchdrcpi.boundary import (
     sample_directed,
 )
 from torchdrcpi.domains import Domain
-from torchdrcpi.dominance import DOMINANCE_RULES, training_sets, training_summary
-from torchdrcpi.evaluation import Evaluation, evaluate_many
+from torchdrcpi.dominance import (
+    DOMINANCE_RULES,
+    sets_from_masks,
+    training_sets,
+    training_summary,
+)
+from torchdrcpi.evaluation import Evaluation, _evaluate_blocks, evaluate_many
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
-from torchdrcpi.rollouts import QEstimate, estimate_q_many
+from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
 
 ALGORITHMS = ("rcpi", "drcpi")
 KERNELS = ("rbf", "poly")
 ACCEPTANCE_RULES = ("return", "success")
+ROLLOUT_RULES = ("fixed", "adaptive")
 
 
 @dataclass(frozen=True)
@@ -96,12 +102,35 @@ class Config:
         Grid cells per dimension of the random initial policy π0.
     out_of_box : {"clip", "redraw"}
         What happens to directed samples outside the state box.
-    batch_attempts : bool
-        Run the L attempts of an iteration as one batch (their rollouts, then all their
-        candidates evaluated together) and accept the first improving one in attempt order;
-        ``False`` runs them one by one and stops at the accepted one. Both give the same
-        policies, histories and counts; the batch spends extra work on the attempts after
-        the accepted one (reported as speculative work) to save sequential evaluation loops.
+    batch_attempts : bool or "auto"
+        ``True`` runs the L attempts of an iteration as one batch (their rollouts, then all
+        their candidates evaluated together) and accepts the first improving one in
+        attempt order; ``False`` runs them one by one and stops at the accepted one. Both
+        give the same policies, histories and counts; the batch spends extra work on the
+        attempts after the accepted one (reported as speculative work) to save sequential
+        evaluation loops. ``"auto"`` (default) batches an iteration when the probes of all
+        its attempts together are no more than one uniform attempt's (L·M ≤ U: the
+        directed iterations of DRCPI) and runs it one by one otherwise.
+    rollouts : {"fixed", "adaptive"}
+        ``"fixed"`` (the paper's): K rollouts per (state, action). ``"adaptive"``: rollouts in
+        rounds of ``round_size``; a state leaves the pool once its labels are decided at
+        confidence 1 − ``confidence_delta`` (one action better than the others by the
+        dominance margin, or all within it) or its K (``n_rollouts``) are spent; undecided
+        states give no data (see :func:`torchdrcpi.dominance.sequential_decision`).
+    crn : bool
+        Common random numbers across actions: rollout k of every action from a state shares
+        its noise sequence (and adaptive allocation then uses paired bounds).
+    round_size : int
+        Rollouts per (state, action) in one adaptive round.
+    confidence_delta : float
+        δ of adaptive allocation, per state, union bound over rounds and actions.
+    tie_resolution : float
+        Adaptive allocation counts gaps below ``tie_resolution·|Q*|`` as ties.
+    recovery_attempts : int
+        DRCPI after π0: the last ``recovery_attempts`` of the L attempts of an iteration probe
+        U uniform states instead of M directed ones. They only run once the directed attempts
+        before them failed, so they cost nothing while directed probes keep improving the
+        policy; 0 is the paper's DRCPI.
     """
 
     algorithm: str = "drcpi"
@@ -125,7 +154,13 @@ class Config:
     svm_tol: float = 1e-3
     initial_resolution: int = 10
     out_of_box: str = "clip"
-    batch_attempts: bool = True
+    batch_attempts: bool | str = "auto"
+    rollouts: str = "fixed"
+    crn: bool = False
+    round_size: int = 10
+    confidence_delta: float = 0.05
+    tie_resolution: float = 0.01
+    recovery_attempts: int = 0
 
     def __post_init__(self) -> None:
         choices = {
@@ -134,6 +169,7 @@ class Config:
             "dominance": DOMINANCE_RULES,
             "acceptance": ACCEPTANCE_RULES,
             "out_of_box": OUT_OF_BOX_RULES,
+            "rollouts": ROLLOUT_RULES,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -149,6 +185,7 @@ class Config:
             "evaluation_episodes",
             "evaluation_steps",
             "initial_resolution",
+            "round_size",
         )
         for name in positive_ints:
             value = getattr(self, name)
@@ -161,6 +198,7 @@ class Config:
             "epsilon": ">= 0",
             "dominance_z": ">= 0",
             "coef0": "finite",
+            "tie_resolution": ">= 0",
         }
         for name, rule in bounds.items():
             value = getattr(self, name)
@@ -169,8 +207,22 @@ class Config:
             ok = ok and (value > 0 if rule == "> 0" else value >= 0 if rule == ">= 0" else True)
             if not ok:
                 raise ValueError(f"{name} must be a finite number {rule}, got {value!r}")
-        if not isinstance(self.batch_attempts, bool):
-            raise ValueError(f"batch_attempts must be True or False, got {self.batch_attempts!r}")
+        if not (isinstance(self.batch_attempts, bool) or self.batch_attempts == "auto"):
+            raise ValueError(
+                f"batch_attempts must be True, False or 'auto', got {self.batch_attempts!r}"
+            )
+        if not isinstance(self.crn, bool):
+            raise ValueError(f"crn must be True or False, got {self.crn!r}")
+        d = self.confidence_delta
+        if isinstance(d, bool) or not isinstance(d, int | float | np.number) or not 0 < d < 1:
+            raise ValueError(f"confidence_delta must be in (0, 1), got {d!r}")
+        r = self.recovery_attempts
+        if (
+            isinstance(r, bool)
+            or not isinstance(r, int | np.integer)
+            or not 0 <= r <= self.attempts
+        ):
+            raise ValueError(f"recovery_attempts must be an integer in [0, attempts], got {r!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
@@ -179,8 +231,9 @@ class Config:
 class AttemptRecord:
     """What one improvement attempt did.
 
-    ``probe_kind`` is ``"uniform"``, ``"directed"`` or ``"uniform-fallback"`` (DRCPI found no
-    valid projection and probed uniformly). ``training_sizes`` holds (positives, negatives)
+    ``probe_kind`` is ``"uniform"``, ``"directed"``, ``"uniform-fallback"`` (DRCPI found no
+    valid projection and probed uniformly) or ``"uniform-recovery"`` (a DRCPI recovery
+    attempt, :attr:`Config.recovery_attempts`). ``training_sizes`` holds (positives, negatives)
     per action; ``support_vectors`` the support-vector count per action of the candidate;
     ``evaluation`` is None when the probes gave no training data at all. ``iteration``
     counts from 1, as ``attempt`` does. ``seconds`` is the attempt's wall time; in a batched
@@ -243,7 +296,7 @@ class RunOutcome:
     stopped_by : str
         ``"no improvement"`` or ``"max_iterations"``.
     speculative : SpeculativeWork
-        Extra work of batched iterations (zero with ``batch_attempts=False``).
+        Extra work of batched iterations (zero when no iteration was batched).
     """
 
     policy: Policy
@@ -368,6 +421,17 @@ class _Run:
             self.domain, policies, c.evaluation_episodes, c.evaluation_steps, generators
         )
 
+    def evaluate_blocks(self, policies, generators, stop_when):
+        c = self.config
+        return _evaluate_blocks(
+            self.domain,
+            policies,
+            c.evaluation_episodes,
+            c.evaluation_steps,
+            generators,
+            stop_when,
+        )
+
     def score(self, evaluation: Evaluation) -> tuple:
         return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
 
@@ -377,6 +441,11 @@ class _Run:
     ) -> _Attempt:
         """S: uniform (RCPI; DRCPI's first iteration) or directed around π_k's boundaries."""
         c, dom = self.config, self.domain
+        if boundary is not None and attempt > c.attempts - c.recovery_attempts:
+            # recovery: a directed iteration's last attempts probe uniformly (only reached
+            # when the directed attempts before them failed)
+            gen = self.streams.generator("probes", iteration, attempt)
+            return _Attempt(attempt, "uniform-recovery", dom.sample_uniform(c.n_uniform, gen))
         if boundary is not None and len(boundary) > 0:
             gen = self.streams.generator("directed", iteration, attempt, cpu=True)
             z = sample_directed(boundary, c.n_directed, gen, out_of_box=c.out_of_box)
@@ -389,25 +458,50 @@ class _Run:
     def rollouts(self, policy: Policy, attempts: list[_Attempt], iteration: int) -> None:
         """Q̂ for the probes of ``attempts``, in one batch, each on its own noise stream."""
         c = self.config
-        gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
-        estimates = estimate_q_many(
-            self.domain, policy, [a.states for a in attempts], c.n_rollouts, c.horizon, gens
-        )
+        states = [a.states for a in attempts]
+        if c.rollouts == "adaptive":
+            # one stream per attempt and round, keyed apart from fixed-K streams by the round
+            def gens(j: int, r: int) -> torch.Generator:
+                return self.streams.generator("simulation", iteration, attempts[j].number, r + 1)
+
+            estimates = estimate_q_adaptive_many(
+                self.domain,
+                policy,
+                states,
+                c.n_rollouts,
+                c.horizon,
+                gens,
+                round_size=c.round_size,
+                crn=c.crn,
+                rule=c.dominance,
+                epsilon=c.epsilon,
+                delta=c.confidence_delta,
+                resolution=c.tie_resolution,
+            )
+        else:
+            gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
+            estimates = estimate_q_many(
+                self.domain, policy, states, c.n_rollouts, c.horizon, gens, crn=c.crn
+            )
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est
 
     def improve(self, attempt: _Attempt) -> None:
         """Training sets by dominance, then the one-vs-rest SVM candidate π'."""
         c, dom, est = self.config, self.domain, attempt.estimate
-        sets = training_sets(
-            attempt.states,
-            est.q,
-            rule=c.dominance,
-            epsilon=c.epsilon,
-            q_std=est.std,
-            n_rollouts=c.n_rollouts,
-            z=c.dominance_z,
-        )
+        if est.decision is not None:  # adaptive allocation decided the labels
+            d = est.decision
+            sets = sets_from_masks(attempt.states, d.positive, d.negative)
+        else:
+            sets = training_sets(
+                attempt.states,
+                est.q,
+                rule=c.dominance,
+                epsilon=c.epsilon,
+                q_std=est.std,
+                n_rollouts=c.n_rollouts,
+                z=c.dominance_z,
+            )
         attempt.sizes = training_summary(sets)
         if any(len(s) for s in sets):
             clf = OneVsRestSVC(
@@ -458,12 +552,24 @@ def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
     return None
 
 
-def _iteration_sequential(run, policy, best, iteration, report):
+def _batched(config: Config, boundary: BoundaryProjections | None) -> bool:
+    """Whether an iteration runs its attempts as one batch (see ``Config.batch_attempts``)."""
+    if config.batch_attempts != "auto":
+        return bool(config.batch_attempts)
+    directed = boundary is not None and len(boundary) > 0
+    # L directed probe sets cost no more rollouts than one uniform set: speculating on the
+    # later attempts is cheap, and it saves an evaluation loop per attempt. (A recovery
+    # attempt probes a uniform set.)
+    r = config.recovery_attempts
+    probes = (config.attempts - r) * config.n_directed + r * config.n_uniform
+    return directed and probes <= config.n_uniform
+
+
+def _iteration_sequential(run, policy, best, iteration, boundary, report):
     """The L attempts one by one, stopping at the first improving one.
 
     Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
     """
-    boundary = _boundary(run, policy)
     if best is None:  # π0's perf, before the first attempt
         best = run.evaluate([policy], [run.acceptance_generator()])[0]
     records: list[AttemptRecord] = []
@@ -486,14 +592,13 @@ def _iteration_sequential(run, policy, best, iteration, report):
     return records, best, best, None, SpeculativeWork()
 
 
-def _iteration_batched(run, policy, best, iteration, report):
+def _iteration_batched(run, policy, best, iteration, boundary, report):
     """The L attempts as one batch; the first improving one in attempt order is accepted.
 
     π0's perf (first iteration) and π_k's final evaluation (in case no attempt improves)
     ride in the same evaluation loop as the candidates.
     """
     t0 = time.perf_counter()
-    boundary = _boundary(run, policy)
     attempts = [
         run.probes(policy, iteration, number, boundary)
         for number in range(1, run.config.attempts + 1)
@@ -502,19 +607,25 @@ def _iteration_batched(run, policy, best, iteration, report):
     for a in attempts:
         run.improve(a)
     shared = run.acceptance_generator()  # one generator object = the same episodes for all
-    members = ([policy] if best is None else []) + [a.candidate for a in attempts if a.candidate]
-    evaluations = run.evaluate(
-        members + [policy], [shared] * len(members) + [run.final_generator()]
+    first = 1 if best is None else 0  # π0's perf rides along in the first iteration
+    candidates = [a.candidate for a in attempts if a.candidate]
+    members = ([policy] if best is None else []) + candidates + [policy]
+    gens = [shared] * (len(members) - 1) + [run.final_generator()]
+    evaluations, transitions = run.evaluate_blocks(
+        members, gens, _stop_rule(run, best, first, len(candidates))
     )
     final = evaluations.pop()
     if best is None:
         best = evaluations.pop(0)
     by_attempt = iter(evaluations)
     results = [(a, next(by_attempt) if a.candidate else None) for a in attempts]
-    accepted_at = next(
-        (i for i, (_, e) in enumerate(results) if e is not None and run.score(e) > run.score(best)),
-        None,
-    )
+    accepted_at = None
+    for i, (a, e) in enumerate(results):
+        if a.candidate is not None and e is None:  # stopped: a candidate before it is better
+            raise RuntimeError("internal error: an attempt needed for acceptance was stopped")
+        if e is not None and run.score(e) > run.score(best):
+            accepted_at = i
+            break
     ran = len(results) if accepted_at is None else accepted_at + 1
     seconds = (time.perf_counter() - t0) / len(results)
     records = []
@@ -523,15 +634,40 @@ def _iteration_batched(run, policy, best, iteration, report):
         records.append(rec)
         report(rec)
     extra = SpeculativeWork()
-    for a, e in results[ran:]:
+    for a, _ in results[ran:]:
         extra.attempts += 1
         extra.rollouts += a.estimate.rollouts
         extra.simulation_steps += a.estimate.simulation_steps
-        extra.evaluation_steps += e.steps if e else 0
+    # every evaluation transition that the sequential definition would not have spent
+    needed = sum(r.evaluation_steps for r in records) + (0 if first == 0 else best.steps)
+    needed += final.steps if accepted_at is None else 0
+    extra.evaluation_steps = transitions - needed
     if accepted_at is not None:
-        extra.evaluation_steps += final.steps
         return records, best, results[accepted_at][1], None, extra
     return records, best, best, final, extra
+
+
+def _stop_rule(run: _Run, best: Evaluation | None, first: int, n_candidates: int):
+    """When to stop evaluating candidates of a batched iteration early (return acceptance).
+
+    Once some candidate's mean return is sure to beat perf(π_k) (its lowest reachable value
+    above π_k's highest), the first accepted attempt is at or before it: the candidates
+    after it and π_k's final evaluation cannot matter any more. Members are
+    ``[π0 (first iteration only)] + candidates + [π_k final]``.
+    """
+    if run.config.acceptance != "return":
+        return None
+    final = first + n_candidates
+
+    def rule(bounds: list[tuple[float, float]]) -> list[int]:
+        best_high = bounds[0][1] if best is None else best.mean_return
+        margin = 1e-9 * (1.0 + abs(best_high))  # far above the rounding of a mean
+        for m in range(first, final):
+            if bounds[m][0] > best_high + margin:
+                return [*range(m + 1, final), final]
+        return []
+
+    return rule
 
 
 def policy_iteration(
@@ -559,7 +695,6 @@ def policy_iteration(
     """
     report = _reporter(progress)
     run = _Run(domain, config, seed)
-    iterate = _iteration_batched if config.batch_attempts else _iteration_sequential
     policy: Policy = RandomGridPolicy(
         domain, run.streams.seed_of("initial_policy"), config.initial_resolution
     )
@@ -577,7 +712,11 @@ def policy_iteration(
                 stacklevel=2,
             )
             break
-        records, before, best, final, extra = iterate(run, policy, best, iteration + 1, report)
+        boundary = _boundary(run, policy)
+        iterate = _iteration_batched if _batched(config, boundary) else _iteration_sequential
+        records, before, best, final, extra = iterate(
+            run, policy, best, iteration + 1, boundary, report
+        )
         initial = before if initial is None else initial  # π0's perf, from the first one
         history += records
         for name in ("attempts", "rollouts", "simulation_steps", "evaluation_steps"):

@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import domains
+from torchdrcpi._limits import check_memory
 from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
@@ -23,22 +24,56 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.threads import thread_policy
 
-# Paper defaults that differ per domain, plus one documented deviation: on the
-# acrobot the paper's relative dominance gets a few dozen examples from 800 probe states (every
-# Q̂ ≈ −43), and the runs reach 61–64% success over 10 seeds; the statistical rule with
-# success-first acceptance reaches 95–98% (docs/acrobot.md). The paper's recipe stays one
-# keyword away: dominance="relative", acceptance="return".
-DOMAIN_DEFAULTS: dict[str, dict[str, Any]] = {
+# The paper's parameters that differ per domain.
+PAPER_DOMAIN_PARAMS: dict[str, dict[str, Any]] = {
     "pendulum": {"degree": 2},
     "mountain_car": {"degree": 4},
-    "acrobot": {
-        "degree": 4,
-        "n_uniform": 800,
-        "n_directed": 100,
-        "dominance": "statistical",
-        "acceptance": "success",
-    },
+    "acrobot": {"degree": 4, "n_uniform": 800, "n_directed": 100},
 }
+
+# Where the library's defaults depart from the paper, each measured (docs/results.md,
+# docs/beyond_the_paper.md); ``recipe="paper"`` drops them all.
+# - acrobot: the paper's relative dominance gets a few dozen examples from 800 probe states
+#   (every Q̂ ≈ −43) and reaches 61–64% success over 10 seeds; the statistical rule with
+#   success-first acceptance reaches 95–98%.
+# - DRCPI on mountain car and the acrobot: adaptive allocation with common random numbers
+#   and one recovery attempt per directed iteration: no stuck seeds, far more noise-free
+#   success on mountain car, 0.4–0.6× the simulation steps. On the pendulum the paper's
+#   DRCPI is already at 100% on every seed, so it keeps the paper's rollouts.
+LIBRARY_DEPARTURES: dict[str, dict[str, Any]] = {
+    "acrobot": {"dominance": "statistical", "acceptance": "success"},
+}
+DRCPI_DEPARTURES: dict[str, dict[str, Any]] = {
+    "mountain_car": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+    "acrobot": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+}
+RECIPES = ("library", "paper")
+
+
+def domain_defaults(domain_name: str, algorithm: str, recipe: str = "library") -> dict:
+    """The defaults ``fit`` uses for a domain: the paper's, plus the library's departures.
+
+    Parameters
+    ----------
+    domain_name : str
+    algorithm : {"rcpi", "drcpi"}
+    recipe : {"library", "paper"}
+        ``"paper"`` gives the paper's parameters only.
+
+    Returns
+    -------
+    dict
+        :class:`~torchdrcpi.algorithms.Config` field values.
+    """
+    if recipe not in RECIPES:
+        raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
+    out = dict(PAPER_DOMAIN_PARAMS.get(domain_name, {}))
+    if recipe == "library":
+        out.update(LIBRARY_DEPARTURES.get(domain_name, {}))
+        if algorithm == "drcpi":
+            out.update(DRCPI_DEPARTURES.get(domain_name, {}))
+    return out
+
 
 # The paper's letters, accepted as aliases of the descriptive names.
 PAPER_ALIASES = {
@@ -77,7 +112,7 @@ class FitResult:
         Transitions spent evaluating candidates (and π0) during the run.
     speculative : SpeculativeWork
         Work done by batched iterations beyond the sequential definition's cost (the
-        attempts after an accepted one); zero with ``batch_attempts=False``.
+        attempts after an accepted one); zero when no iteration was batched.
     wall_time_s : float
         Wall time of the whole run, final evaluation included.
     evaluation : Evaluation
@@ -192,18 +227,19 @@ class FitResult:
 
 
 def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) -> Config:
-    """Paper defaults for ``domain_name``, overridden by ``params`` (aliases allowed).
+    """The defaults for ``domain_name`` (:func:`domain_defaults`), overridden by ``params``.
 
     Parameters
     ----------
     domain_name : str
-        Selects the per-domain defaults (:data:`DOMAIN_DEFAULTS`).
+        Selects the per-domain defaults.
     algorithm : {"drcpi", "rcpi"}
         The algorithm.
     kernel : {"rbf", "poly"}
         The SVM kernel.
     params : dict
-        :class:`~torchdrcpi.algorithms.Config` fields or the paper's letters.
+        :class:`~torchdrcpi.algorithms.Config` fields or the paper's letters, and
+        optionally ``recipe`` (``"library"`` or ``"paper"``).
 
     Returns
     -------
@@ -214,18 +250,67 @@ def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) 
     ValueError
         For an unknown parameter or one given twice (by name and by alias).
     """
+    params = dict(params)
+    recipe = params.pop("recipe", "library")
     fields = set(config_fields()) - {"algorithm", "kernel"}
     given: dict[str, Any] = {}
     for key, value in params.items():
         name = PAPER_ALIASES.get(key, key)
         if name not in fields:
-            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES)))
+            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES) | {"recipe"}))
             raise ValueError(f"unknown parameter {key!r}; allowed: {allowed}")
         if name in given:
             raise ValueError(f"parameter {name!r} given twice (as {key!r} and its alias)")
         given[name] = value
-    merged = {**DOMAIN_DEFAULTS.get(domain_name, {}), **given}
+    merged = {**domain_defaults(domain_name, algorithm, recipe), **given}
     return Config(algorithm=algorithm, kernel=kernel, **merged)
+
+
+def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
+    """Bytes of the largest allocations a run of ``config`` on ``domain`` makes.
+
+    An estimate from the sizes alone (the batched rollouts, the evaluation batch, the SVM
+    Gram matrices, the grid of π0), used to refuse work that cannot fit before it starts.
+
+    Parameters
+    ----------
+    domain : Domain
+    config : Config
+
+    Returns
+    -------
+    dict of str to int
+        Bytes by what they are for; the items are not all alive at once.
+    """
+    item = torch.empty((), dtype=domain.dtype).element_size()
+    d, A = domain.state_dim, domain.n_actions
+    # A trajectory row: its state, the RK4 stages and temporaries, return, length, flags,
+    # noise and indices.
+    row = item * (10 * d + 4) + 40
+    n_probes = config.n_uniform
+    if config.algorithm == "drcpi":
+        n_probes = max(config.n_uniform, config.n_directed)
+    batch = config.attempts if config.batch_attempts is not False else 1
+    return {
+        "rollouts": n_probes * A * config.n_rollouts * batch * row,
+        "evaluation": config.evaluation_episodes * (batch + 1) * row,
+        "SVM Gram matrices": A * n_probes * n_probes * max(item, 8),
+        "initial policy grid": config.initial_resolution**d * 8,
+    }
+
+
+def check_progress(progress: Any) -> None:
+    """Raise ``TypeError`` unless ``progress`` is True, False or a callable.
+
+    Parameters
+    ----------
+    progress : object
+        The ``progress`` argument of :func:`fit`.
+    """
+    if not (isinstance(progress, bool) or callable(progress)):
+        raise TypeError(
+            f"progress must be True, False or a callable taking an AttemptRecord, got {progress!r}"
+        )
 
 
 def fit(
@@ -250,10 +335,12 @@ def fit(
     algorithm : {"drcpi", "rcpi"}
     kernel : {"rbf", "poly"}
     seed : int
-        Makes the run reproducible: π0, noise, probes and evaluation all derive from it.
+        Makes the run reproducible: π0, noise, probes and evaluation all derive from it
+        (any non-negative integer; streams come from :class:`numpy.random.SeedSequence`).
     device, dtype :
         For a domain given by name (default CPU, float64; ``dtype`` also as ``"float32"`` /
-        ``"float64"``). A domain object carries its own.
+        ``"float64"``). A domain object carries its own. A device this machine does not
+        have is refused with the list of those it has.
     progress : bool or callable
         Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
         callable.
@@ -269,7 +356,9 @@ def fit(
         Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
         ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
         ``n_directed``, ``dominance``, ``acceptance``, ``max_iterations``, ...) or the paper's
-        letters ``L, K, H, U, M, beta, r, d``.
+        letters ``L, K, H, U, M, beta, r, d``; and ``recipe="paper"`` for the paper's
+        method exactly, without the library's measured departures (see
+        :func:`domain_defaults`).
 
     Returns
     -------
@@ -277,18 +366,28 @@ def fit(
         The final policy, its evaluation and the run's history; with ``progress=True``
         its summary has already been printed.
 
+    Raises
+    ------
+    TypeError, ValueError
+        Before any work: a bad domain, device, dtype, seed, ``progress``, ``threads`` or
+        parameter, or sizes whose memory estimate (:func:`estimate_memory`) exceeds the
+        memory available on the device. During the run: a ``ValueError`` from the SVM
+        solver (e.g. an overflowing kernel), with the message naming it.
+
     Examples
     --------
     >>> import torchdrcpi
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
     >>> result.evaluation.success_rate  # doctest: +SKIP
     """
-    if isinstance(dtype, str):
-        if dtype not in DTYPES:
+    if isinstance(dtype, str) or dtype is None:
+        if dtype is not None and dtype not in DTYPES:
             raise ValueError(
                 f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}"
             )
-        dtype = DTYPES[dtype]
+        dtype = None if dtype is None else DTYPES[dtype]
+    elif dtype not in DTYPES.values():
+        raise ValueError(f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}")
     if domain_params is not None and not isinstance(domain_params, dict):
         raise TypeError(f"domain_params must be a dict, got {type(domain_params).__name__}")
     if isinstance(domain, str):
@@ -307,7 +406,9 @@ def fit(
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
+    check_progress(progress)
     config = resolve_config(domain_obj.name, algorithm, kernel, params)
+    check_memory(estimate_memory(domain_obj, config), domain_obj.device)
 
     t0 = time.perf_counter()
     with thread_policy(domain_obj.device, threads):

@@ -63,8 +63,11 @@ class PendulumParams:
     def __post_init__(self) -> None:
         check_common_params(self)
         check_positive(self, "m", "M", "l", "force", "theta_max", "theta_dot_max")
-        if not self.initial_range >= 0.0:
-            raise ValueError(f"initial_range must be >= 0, got {self.initial_range!r}")
+        if not 0.0 <= self.initial_range < self.theta_max:
+            raise ValueError(
+                f"initial_range must be in [0, theta_max = {self.theta_max!r}) so that "
+                f"episodes start upright, got {self.initial_range!r}"
+            )
 
 
 class Pendulum(ContinuousDomain):
@@ -74,6 +77,7 @@ class Pendulum(ContinuousDomain):
     state_names = ("theta", "theta_dot")
     termination_is_success = False  # terminating = falling over
     traceable = True  # _transition has no value-dependent branch
+    reward_range = (0.0, 1.0)  # 1 while upright, 0 on the falling step
     params_class = PendulumParams
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
@@ -92,10 +96,14 @@ class Pendulum(ContinuousDomain):
         alpha = 1.0 / (p.m + p.M)
         sin, cos = torch.sin(theta), torch.cos(theta)
         # θ̈ = (g sin θ − α m l θ̇² sin(2θ)/2 − α cos θ · u) / (4l/3 − α m l cos² θ),
-        # with sin(2θ)/2 = sin θ cos θ
-        num = p.g * sin - (alpha * p.m * p.l) * theta_dot**2 * sin * cos - alpha * cos * u
-        den = (4.0 * p.l / 3.0) - (alpha * p.m * p.l) * cos**2
-        return theta_dot, num / den
+        # with sin(2θ)/2 = sin θ cos θ, evaluated as
+        # (sin θ · (g − α m l θ̇² cos θ) − α u cos θ) / (4l/3 − α m l cos² θ):
+        # ten tensor operations instead of fifteen (the step's cost is per operation)
+        aml = alpha * p.m * p.l
+        num = (theta_dot * theta_dot).mul_(cos).mul_(-aml).add_(p.g).mul_(sin)
+        num.addcmul_(u, cos, value=-alpha)
+        den = (cos * cos).mul_(-aml).add_(4.0 * p.l / 3.0)
+        return theta_dot, num.div_(den)
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         theta, theta_dot = self.integrate(states, controls)
