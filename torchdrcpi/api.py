@@ -141,7 +141,14 @@ class FitResult:
     stopped_by: str
 
     def summary(self) -> str:
-        """A few readable lines: what ran, what it cost, how good the policy is."""
+        """A few readable lines: what ran, what it cost, how good the policy is.
+
+        ``fit`` prints them already when ``progress=True``; ``print(result)`` shows them too.
+
+        Returns
+        -------
+        str
+        """
         c, e = self.config, self.evaluation
         return "\n".join(
             [
@@ -157,10 +164,63 @@ class FitResult:
         )
 
     def plot(self, path=None, **kwargs):
-        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`."""
+        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Also write the figure there.
+        **kwargs
+            Passed to :func:`~torchdrcpi.plotting.plot_iterations`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
         from torchdrcpi.plotting import plot_iterations
 
         return plot_iterations(self, path, **kwargs)
+
+    def plot_learning_curve(self, path=None, **kwargs):
+        """Return and success of the current policy per iteration and vs rollouts.
+
+        See :func:`torchdrcpi.plotting.plot_learning_curve`.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Also write the figure there.
+        **kwargs
+            Passed to :func:`~torchdrcpi.plotting.plot_learning_curve`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from torchdrcpi.plotting import plot_learning_curve
+
+        return plot_learning_curve(self, path, **kwargs)
+
+    def plot_trajectory(self, path=None, **kwargs):
+        """The learned policy acting from D: state over time and the phase portrait.
+
+        See :func:`torchdrcpi.plotting.plot_trajectory`.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Also write the figure there.
+        **kwargs
+            Passed to :func:`~torchdrcpi.plotting.plot_trajectory` (``episodes``,
+            ``max_steps``, ``seed``, ``noise``).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from torchdrcpi.plotting import plot_trajectory
+
+        return plot_trajectory(self.policy, self.domain, path, **kwargs)
 
     def __repr__(self) -> str:
         return f"FitResult(\n{self.summary()}\n)"
@@ -171,7 +231,12 @@ def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) 
 
     Parameters
     ----------
-    domain_name, algorithm, kernel : str
+    domain_name : str
+        Selects the per-domain defaults.
+    algorithm : {"drcpi", "rcpi"}
+        The algorithm.
+    kernel : {"rbf", "poly"}
+        The SVM kernel.
     params : dict
         :class:`~torchdrcpi.algorithms.Config` fields or the paper's letters, and
         optionally ``recipe`` (``"library"`` or ``"paper"``).
@@ -179,6 +244,11 @@ def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) 
     Returns
     -------
     Config
+
+    Raises
+    ------
+    ValueError
+        For an unknown parameter or one given twice (by name and by alias).
     """
     params = dict(params)
     recipe = params.pop("recipe", "library")
@@ -230,7 +300,13 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
 
 
 def check_progress(progress: Any) -> None:
-    """Raise ``TypeError`` unless ``progress`` is True, False or a callable."""
+    """Raise ``TypeError`` unless ``progress`` is True, False or a callable.
+
+    Parameters
+    ----------
+    progress : object
+        The ``progress`` argument of :func:`fit`.
+    """
     if not (isinstance(progress, bool) or callable(progress)):
         raise TypeError(
             f"progress must be True, False or a callable taking an AttemptRecord, got {progress!r}"
@@ -247,6 +323,7 @@ def fit(
     dtype: torch.dtype | str | None = None,
     progress: bool | Callable[[AttemptRecord], None] = True,
     threads: int | None = None,
+    domain_params: dict[str, Any] | None = None,
     **params: Any,
 ) -> FitResult:
     """Learn a policy with DRCPI (default) or RCPI, with the paper's parameters.
@@ -271,6 +348,10 @@ def fit(
         torch intra-op threads during the run on a CPU device; default 1 (see
         :func:`torchdrcpi.threads.thread_policy`: one thread is as fast on a quiet machine
         and does not collapse on a busy one). The caller's setting is restored afterwards.
+    domain_params : dict, optional
+        Parameters of the simulator, for a domain given by name: fields of its parameter
+        dataclass (e.g. ``{"noise_std": 0.0}``, ``{"variant": "book"}``; see
+        :func:`torchdrcpi.domains.make`).
     **params :
         Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
         ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
@@ -282,6 +363,8 @@ def fit(
     Returns
     -------
     FitResult
+        The final policy, its evaluation and the run's history; with ``progress=True``
+        its summary has already been printed.
 
     Raises
     ------
@@ -295,7 +378,7 @@ def fit(
     --------
     >>> import torchdrcpi
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
-    >>> print(result.summary())  # doctest: +SKIP
+    >>> result.evaluation.success_rate  # doctest: +SKIP
     """
     if isinstance(dtype, str) or dtype is None:
         if dtype is not None and dtype not in DTYPES:
@@ -305,9 +388,16 @@ def fit(
         dtype = None if dtype is None else DTYPES[dtype]
     elif dtype not in DTYPES.values():
         raise ValueError(f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}")
+    if domain_params is not None and not isinstance(domain_params, dict):
+        raise TypeError(f"domain_params must be a dict, got {type(domain_params).__name__}")
     if isinstance(domain, str):
-        domain_obj = domains.make(domain, device=device, dtype=dtype)
+        domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
     elif isinstance(domain, Domain):
+        if domain_params:
+            raise ValueError(
+                "domain_params apply to a domain given by name; this one has its own "
+                "(build it with the parameters you want)"
+            )
         if device is not None or dtype is not None:
             raise ValueError("device/dtype apply to a domain given by name; this one has its own")
         domain_obj = domain

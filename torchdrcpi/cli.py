@@ -33,6 +33,9 @@ def _build_parser() -> argparse.ArgumentParser:
             f"(DRCPI) with kernel SVM policies. Domains: {', '.join(names)}."
         ),
     )
+    from torchdrcpi import __version__
+
+    parser.add_argument("--version", action="version", version=f"torchdrcpi {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p_domains = sub.add_parser("domains", help="list the domains and their parameters")
@@ -55,6 +58,14 @@ def _build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         help="override a parameter (e.g. --set K=20 --set dominance=statistical); repeatable",
+    )
+    p_fit.add_argument(
+        "--domain-param",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="set a parameter of the simulator (e.g. --domain-param noise_std=0.0); "
+        "see `torchdrcpi domains`; repeatable",
     )
     p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
     p_fit.set_defaults(handler=_cmd_fit)
@@ -133,6 +144,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from torchdrcpi.api import fit
 
     params = _parse_set(args.set)
+    domain_params = _parse_set(args.domain_param) or None
     # Every output is checked before the (long) training, not after it.
     if args.save:
         check_output_path(args.save, "--save")
@@ -146,23 +158,21 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         device=args.device,
         dtype=args.dtype,
         progress=not args.quiet,
+        domain_params=domain_params,
         **params,
     )
     if args.quiet:
         print(result.summary())
+    _warn_if_poor(result)
     status = 0
     # One failing output does not cost the others: each is tried, failures are reported.
     if args.save:
-        if not hasattr(result.policy, "save"):
-            print("no attempt improved on the random initial policy: nothing to save")
-            status = 1
-        else:
-            try:
-                result.policy.save(args.save)
-                print(f"policy written to {args.save}")
-            except _EXPECTED_ERRORS as exc:
-                _output_failed("the policy to", args.save, exc)
-                status = 2
+        try:  # every policy fit returns can be saved (π0 too)
+            result.policy.save(args.save)
+            print(f"policy written to {args.save}")
+        except _EXPECTED_ERRORS as exc:
+            _output_failed("the policy to", args.save, exc)
+            status = 2
     if args.plot:
         try:
             result.plot(args.plot)
@@ -171,6 +181,23 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             _output_failed("the figure to", args.plot, exc)
             status = 2
     return status
+
+
+POOR_SUCCESS = 0.5
+
+
+def _warn_if_poor(result) -> None:
+    """A warning on stderr when the final policy succeeds in under half of its episodes."""
+    rate = result.evaluation.success_rate
+    if rate >= POOR_SUCCESS:
+        return
+    what = "the random initial policy" if result.iterations == 0 else "the final policy"
+    print(
+        f"torchdrcpi: warning: {what} succeeds in only {100 * rate:.0f}% of "
+        f"{result.evaluation.episodes} episodes; try another --seed, more rollouts "
+        "(--set K=...), or the domain's defaults",
+        file=sys.stderr,
+    )
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
@@ -223,7 +250,19 @@ def _cmd_table(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``torchdrcpi`` console script."""
+    """Entry point of the ``torchdrcpi`` console script.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after the program name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 1 when runs failed (``table``), 2 on a usage or
+        parameter error.
+    """
     parser = _build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -1,4 +1,4 @@
-"""Dominance: from a table of Q̂ estimates to one training set per action (SPEC §2).
+"""Dominance: from a table of Q̂ estimates to one training set per action.
 
 A probed state produces training data only where the rollouts separate the actions:
 dominating actions become positive examples of their own classifier, dominated actions
@@ -7,9 +7,9 @@ negative examples of theirs, and every other action learns nothing from that sta
 Two rules decide "dominated":
 
 ``"relative"`` (the paper's)
-    ΔQ(s, a) = (Q* − Q̂(s, a)) / |Q*| with Q* = max_a Q̂(s, a). The state gives data only
+    ΔQ(s, a) = (Q* − Q̂(s, a)) / ``|Q*|`` with Q* = max_a Q̂(s, a). The state gives data only
     when max_a ΔQ(s, a) > ε and Q* ≠ 0; then actions with ΔQ(s, a) > ε are dominated.
-    Dividing by |Q*| (the paper writes Q*) keeps the sign right for negative rewards.
+    Dividing by ``|Q*|`` (the paper writes Q*) keeps the sign right for negative rewards.
 ``"statistical"``
     An action is dominated when its mean return is more than ``z`` standard errors of the
     difference below the best action's, using the spread of the K rollouts behind each
@@ -56,10 +56,12 @@ class TrainingSet:
 
     @property
     def n_positive(self) -> int:
+        """Number of positive examples (labels +1)."""
         return int((self.labels > 0).sum())
 
     @property
     def n_negative(self) -> int:
+        """Number of negative examples (labels −1)."""
         return int((self.labels < 0).sum())
 
     def __len__(self) -> int:
@@ -190,9 +192,9 @@ def sequential_decision(
     For the best action b (largest mean) and every other action a, the gap
     g_a = Q̂(s, b) − Q̂(s, a) gets a confidence interval g_a ± c·se_a, c the Student-t
     quantile of :func:`confidence_quantile` with a union bound over ``n_rounds`` rounds and
-    the |A| − 1 compared actions. With the margin τ (ε·|Q*| for the relative rule, 0 for
+    the ``|A| − 1`` compared actions. With the margin τ (``ε·|Q*|`` for the relative rule, 0 for
     the statistical one), an action is *dominated* when g_a − c·se_a > τ and *close* when
-    g_a + c·se_a ≤ max(τ, resolution·|Q*|). A state is decided once every other action is
+    g_a + c·se_a ≤ max(τ, resolution·``|Q*|``). A state is decided once every other action is
     one or the other: ``DOMINANT`` (b positive, the dominated actions negative) if any is
     dominated, else ``TIED``. Otherwise it stays ``UNDECIDED``, or becomes ``BUDGET`` when
     ``budget_spent``: then (``budget_labels``) the point estimates decide its labels by
@@ -314,7 +316,28 @@ def training_sets(
     """One :class:`TrainingSet` per action from probed ``states`` and their Q̂ table.
 
     A state may be positive for one action, negative for another and absent from a third.
-    Parameters as in :func:`dominance_masks`.
+
+    Parameters
+    ----------
+    states : Tensor
+        ``[n, d]`` probed raw states.
+    q : Tensor
+        ``[n, n_actions]`` Q̂ estimates (mean rollout returns).
+    rule : {"relative", "statistical"}
+        The dominance rule (see the module docstring).
+    epsilon : float
+        ε of the relative rule.
+    q_std : Tensor, optional
+        ``[n, n_actions]`` standard deviations of the rollout returns (statistical rule).
+    n_rollouts : int, optional
+        K, rollouts per (state, action) (statistical rule).
+    z : float
+        Standard errors of the statistical rule.
+
+    Returns
+    -------
+    list of TrainingSet
+        One per action, in action order.
     """
     if states.ndim != 2 or states.shape[0] != q.shape[0]:
         raise ValueError(
@@ -327,5 +350,15 @@ def training_sets(
 
 
 def training_summary(sets: Sequence[TrainingSet]) -> list[tuple[int, int]]:
-    """``(n_positive, n_negative)`` per action, for the history records."""
+    """``(n_positive, n_negative)`` per action, for the history records.
+
+    Parameters
+    ----------
+    sets : sequence of TrainingSet
+        One per action.
+
+    Returns
+    -------
+    list of (int, int)
+    """
     return [(s.n_positive, s.n_negative) for s in sets]

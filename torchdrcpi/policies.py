@@ -1,13 +1,14 @@
 """Policies: callables from raw states ``[N, d]`` to action indices ``[N]``.
 
-* :class:`RandomGridPolicy` — the seeded random deterministic initial policy π0 (SPEC §5):
-  a random action per cell of a regular grid over the scaled box [−1, 1]^d **[choice]**.
+* :class:`RandomGridPolicy` — the seeded random deterministic initial policy π0: a random
+  action per cell of a regular grid over the scaled box [−1, 1]^d **[choice]**.
 * :class:`SVMPolicy` — the classifier policy: states are scaled to [−1, 1]^d by the domain,
   then the one-vs-rest SVM picks argmax_a f_a(s) **[choice: ties and "no positive" resolved
   by the largest decision value]**.
 
-Both work for any ``N`` on the domain's device and dtype. :meth:`SVMPolicy.save` writes plain
-tensors and JSON-able values only; :func:`load_policy` reads them back with
+Both work for any ``N`` on the domain's device and dtype, and ``policy.act(state)`` maps one
+state to an action index. :meth:`SVMPolicy.save` and :meth:`RandomGridPolicy.save` write
+plain tensors and JSON-able values only; :func:`load_policy` reads either back with
 ``torch.load(weights_only=True)``, so loading a file never runs code.
 """
 
@@ -76,8 +77,35 @@ def _check_shape(states: Tensor, domain: Domain) -> None:
         raise ValueError("states contain NaN or infinite values; a policy acts on finite states")
 
 
+def _act_one(policy: Callable[[Tensor], Tensor], domain: Domain, observation: Any) -> int:
+    """The action index ``policy`` takes in one state given as a sequence or array."""
+    state = torch.as_tensor(observation, dtype=domain.dtype, device=domain.device)
+    if state.ndim != 1 or state.shape[0] != domain.state_dim:
+        raise ValueError(
+            f"a state of domain {domain.name!r} has {domain.state_dim} values "
+            f"({', '.join(domain.state_names)}), got shape {tuple(state.shape)}"
+        )
+    if not bool(torch.isfinite(state).all()):
+        raise ValueError(f"the state contains NaN or infinite values: {observation!r}")
+    with torch.no_grad():
+        return int(policy(state[None, :])[0])
+
+
+def _domain_json(domain: Domain) -> str:
+    try:
+        return json.dumps(dataclasses.asdict(domain.params))
+    except TypeError as exc:
+        raise ValueError(
+            f"the parameters of domain {domain.name!r} must be JSON-serialisable "
+            f"(numbers, strings, lists) to be saved: {exc}"
+        ) from exc
+
+
+RANDOM_GRID_KIND = "random_grid"
+
+
 class RandomGridPolicy:
-    """A random action per cell of a ``resolution``^d grid over the scaled state box.
+    """A random action per cell of a ``resolution ** d`` grid over the scaled state box.
 
     Parameters
     ----------
@@ -111,6 +139,85 @@ class RandomGridPolicy:
     def __call__(self, states: Tensor) -> Tensor:
         _check_shape(states, self.domain)
         return self._act(states)
+
+    def act(self, observation: Any) -> int:
+        """The action index in one state.
+
+        Parameters
+        ----------
+        observation : sequence of float or numpy.ndarray
+            One state of the domain, ``[d]``, in the domain's order (:attr:`Domain.state_names`).
+
+        Returns
+        -------
+        int
+            An index into ``domain.actions``.
+        """
+        return _act_one(self, self.domain, observation)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the policy to ``path`` (its table of actions, plain tensors and JSON).
+
+        :func:`load_policy` reads it back; the loaded policy takes the same actions. The
+        write is atomic and the file carries a checksum, as for :meth:`SVMPolicy.save`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; its folder must exist.
+        """
+        check_output_path(path, "policy file")
+        payload = {
+            "format": POLICY_FORMAT,
+            "version": POLICY_FORMAT_VERSION,
+            "kind": RANDOM_GRID_KIND,
+            "domain": self.domain.name,
+            "domain_params": _domain_json(self.domain),
+            "dtype": str(self.domain.dtype).removeprefix("torch."),
+            "resolution": self.resolution,
+            "table": self.table.cpu(),
+        }
+        payload["checksum"] = _checksum(payload)
+        buffer = io.BytesIO()
+        torch.save(payload, buffer)
+        atomic_write(path, buffer.getvalue(), "policy file")
+
+    @classmethod
+    def from_table(cls, domain: Domain, table: Tensor, resolution: int) -> RandomGridPolicy:
+        """A policy with a given table of actions (as :meth:`save` writes it).
+
+        Parameters
+        ----------
+        domain : Domain
+            Gives the state box, the number of actions, device and dtype.
+        table : Tensor
+            ``[resolution ** d]`` integer actions, one per grid cell.
+        resolution : int
+            Cells per dimension.
+
+        Returns
+        -------
+        RandomGridPolicy
+        """
+        resolution = int(resolution)
+        table = torch.as_tensor(table)
+        if (
+            resolution < 1
+            or table.ndim != 1
+            or table.shape[0] != resolution**domain.state_dim
+            or table.dtype.is_floating_point
+            or (table.numel() and not 0 <= int(table.min()) <= int(table.max()) < domain.n_actions)
+        ):
+            raise ValueError(
+                f"a table of {resolution}^{domain.state_dim} action indices in "
+                f"[0, {domain.n_actions}) is needed, got shape {tuple(table.shape)}"
+            )
+        policy = cls.__new__(cls)
+        policy.domain = domain
+        policy.resolution = resolution
+        policy.table = table.long().to(domain.device)
+        policy._strides = (resolution ** torch.arange(domain.state_dim)).to(domain.device)
+        return policy
 
     def _act(self, states: Tensor) -> Tensor:
         z = self.domain.scale(states)
@@ -166,7 +273,18 @@ class SVMPolicy:
         return [int(e.support_vectors_.shape[0]) for e in self.classifier.estimators_]
 
     def decision_function(self, states: Tensor) -> Tensor:
-        """``[N, n_actions]`` decision values at raw ``states`` (differentiable)."""
+        """``[N, n_actions]`` decision values at raw ``states`` (differentiable).
+
+        Parameters
+        ----------
+        states : Tensor
+            ``[N, d]`` raw states on the domain's device.
+
+        Returns
+        -------
+        Tensor
+            ``[N, n_actions]``; the policy takes the argmax of each row.
+        """
         _check_shape(states, self.domain)
         return self.classifier.decision_function(self.domain.scale(states))
 
@@ -180,6 +298,21 @@ class SVMPolicy:
         if self._kernel_actor is None:
             self._kernel_actor = _KernelActor([self])
         return self._kernel_actor
+
+    def act(self, observation: Any) -> int:
+        """The action index in one state.
+
+        Parameters
+        ----------
+        observation : sequence of float or numpy.ndarray
+            One state of the domain, ``[d]``, in the domain's order (:attr:`Domain.state_names`).
+
+        Returns
+        -------
+        int
+            An index into ``domain.actions``.
+        """
+        return _act_one(self, self.domain, observation)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the policy to ``path`` (plain tensors and JSON; see :func:`load_policy`).
@@ -576,10 +709,38 @@ def _check_against(f: _Fields, d: int, n_classes: int, domain: Domain) -> None:
         )
 
 
+def _load_random_grid(
+    payload: dict, shown: str, domain: Domain | None, device: Any
+) -> RandomGridPolicy:
+    """A :class:`RandomGridPolicy` from a file whose header :func:`_check_header` passed."""
+    name = payload["domain"]
+    try:
+        if domain is None:
+            if name not in domains_module.available():
+                raise ValueError(
+                    f"the policy in {shown!r} was made for domain {name!r}, which is not "
+                    "registered; pass domain=... to load_policy"
+                )
+            domain = domains_module.make(
+                name,
+                device=device,
+                dtype=_FLOAT_DTYPES[payload["dtype"]],
+                **json.loads(payload["domain_params"]),
+            )
+        elif name != domain.name:
+            raise ValueError(
+                f"the policy in {shown!r} was made for domain {name!r}, "
+                f"not for the given {domain.name!r}"
+            )
+        return RandomGridPolicy.from_table(domain, payload["table"], payload["resolution"])
+    except (KeyError, TypeError, AttributeError, RuntimeError) as exc:
+        raise ValueError(f"{shown!r} is a corrupt policy file: {exc!r}") from exc
+
+
 def load_policy(
     path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
-) -> SVMPolicy:
-    """Load a policy written by :meth:`SVMPolicy.save`.
+) -> SVMPolicy | RandomGridPolicy:
+    """Load a policy written by :meth:`SVMPolicy.save` or :meth:`RandomGridPolicy.save`.
 
     The file is read with ``torch.load(weights_only=True)`` (no code runs), its checksum
     verified, and every field checked (types, shapes, finiteness, ranges, agreement with
@@ -597,7 +758,8 @@ def load_policy(
 
     Returns
     -------
-    SVMPolicy
+    SVMPolicy or RandomGridPolicy
+        The policy the file holds, on ``domain``.
 
     Raises
     ------
@@ -629,6 +791,8 @@ def load_policy(
         raise ValueError(f"{shown!r} is not a readable torchdrcpi policy: {exc}") from exc
     fields = _Fields(shown)
     _check_header(payload, fields)
+    if payload.get("kind") == RANDOM_GRID_KIND:
+        return _load_random_grid(payload, shown, domain, device)
     name = payload["domain"]
     if domain is None:
         if name not in domains_module.available():
