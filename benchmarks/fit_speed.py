@@ -47,12 +47,15 @@ def timed(mod, name, phase, count=None):
         return out
     setattr(mod, name, g)
 
-ev_steps = lambda out: sum(e.steps for e in (out if isinstance(out, list) else [out]))
 q_steps = lambda out: sum(q.simulation_steps for q in (out if isinstance(out, list) else [out]))
-for name in ("evaluate", "evaluate_many"):
+def ev_steps(out):
+    if isinstance(out, tuple):  # the batched evaluation: (evaluations, transitions)
+        return out[1]
+    return sum(e.steps for e in (out if isinstance(out, list) else [out]))
+for name in ("evaluate", "evaluate_many", "_evaluate_blocks"):
     timed(A, name, "evaluation", ev_steps)
 timed(API, "evaluate", "evaluation", ev_steps)  # the older revision's final evaluation
-for name in ("estimate_q", "estimate_q_many"):
+for name in ("estimate_q", "estimate_q_many", "estimate_q_adaptive_many"):
     timed(A, name, "rollouts", q_steps)
 timed(A, "project_support_vectors", "projections")
 fit_svm = A.OneVsRestSVC.fit
@@ -95,6 +98,15 @@ def run_fit(pythonpath: Path, domain: str, params: dict, threads: int | None, se
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _parse(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        name, _, value = item.partition("=")
+        literal = value[:1].isdigit() or value in ("true", "false")
+        out[name] = json.loads(value) if literal else value
+    return out
+
+
 def _mean(runs: list[dict]) -> dict:
     """Seed-averaged record: means of times, counts and success; attempts summed."""
     n = len(runs)
@@ -116,18 +128,20 @@ def main() -> None:
     parser.add_argument("--busy", action="store_true", help="also with a competing process")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[])
     parser.add_argument(
+        "--tree-set",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="a parameter for this tree's fits only (one the older revision does not know)",
+    )
+    parser.add_argument(
         "--baseline-threads",
         type=int,
         default=1,
         help="also run the older revision with this many threads (0: skip)",
     )
     args = parser.parse_args()
-    params = {}
-    for item in args.set:
-        name, _, value = item.partition("=")
-        params[name] = (
-            json.loads(value) if value[:1].isdigit() or value in ("true", "false") else value
-        )
+    params, tree_params = _parse(args.set), _parse(args.set + args.tree_set)
     with tempfile.TemporaryDirectory() as tmp:
         old = Path(tmp) / "old"
         subprocess.run(
@@ -144,12 +158,13 @@ def main() -> None:
                     )
                 variants.append(("this tree", ROOT, None))
                 for label, path, threads in variants:
-                    runs = [run_fit(path, domain, params, threads, s) for s in args.seeds]
+                    p = tree_params if path == ROOT else params
+                    runs = [run_fit(path, domain, p, threads, s) for s in args.seeds]
                     res = _mean(runs)
                     if args.busy:
                         hog = subprocess.Popen("yes > /dev/null", shell=True)
                         try:
-                            busy = [run_fit(path, domain, params, threads, s) for s in args.seeds]
+                            busy = [run_fit(path, domain, p, threads, s) for s in args.seeds]
                             res["busy"] = _mean(busy)["wall"]
                         finally:
                             hog.kill()
@@ -167,6 +182,8 @@ def main() -> None:
         + (f" {'busy s':>7} {'busy/quiet':>10}" if args.busy else "")
     )
     print(f"seeds {args.seeds} (times and success: means over the seeds; it/att: totals)")
+    if args.set or args.tree_set:
+        print(f"parameters: {params}; this tree: {tree_params}")
     print(head)
     base = {}
     for domain, label, r in rows:
