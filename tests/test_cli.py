@@ -57,3 +57,10 @@ def test_unknown_domain_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit):
         main(["fit", "cartpole"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_set_parses_booleans_numbers_and_strings():
+    from torchdrcpi.cli import _parse_set
+
+    got = _parse_set(["crn=false", "batch_attempts=True", "K=7", "C=0.5", "rollouts=adaptive"])
+    assert got == {"crn": False, "batch_attempts": True, "K": 7, "C": 0.5, "rollouts": "adaptive"}

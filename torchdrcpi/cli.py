@@ -107,6 +107,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _parse_value(text: str):
+    if text.lower() in ("true", "false"):  # e.g. --set crn=false
+        return text.lower() == "true"
     for cast in (int, float):
         try:
             return cast(text)

@@ -4,11 +4,12 @@ A fit's hot loops are small tensor operations: an evaluation step on a few hundr
 states is bound by the per-operation overhead, and even the large rollout batches
 (10⁴–10⁵ trajectories) gain little from a second thread on a 2-core machine. Extra threads
 cost a synchronisation per operation, and when another process competes for the cores a
-thread that waits for a core stalls every operation: measured on a 2-core machine, a
-mountain-car fit took 2.6× longer with torch's default of 2 threads than with 1 while one
-other CPU-bound process ran, and was no faster with 2 when the machine was quiet. So
-:func:`torchdrcpi.fit` runs single-threaded on a CPU device unless told otherwise, and
-restores the caller's setting afterwards.
+thread that waits for a core stalls every operation. Measured on a 2-core machine with the
+revision before this policy (``benchmarks/fit_speed.py``, seeds 0–1): with torch's default
+of 2 threads a mountain-car fit took 1.9 s quiet and 11.8 s next to one CPU-bound process
+(6.1×), an acrobot fit 13.3 s and 82.6 s (6.2×); single-threaded, 2.2 s and 2.1 s, 14.2 s
+and 13.1 s. So :func:`torchdrcpi.fit` runs single-threaded on a CPU device unless told
+otherwise, and restores the caller's setting afterwards.
 """
 
 from __future__ import annotations
