@@ -115,3 +115,21 @@ def test_table_cli_writes_json_and_markdown(tmp_path, capsys):
             assert m in r and f"{m}_std" in r
     assert "| pendulum | poly | DRCPI | 1 |" in md.read_text()
     assert "[2/2]" in capsys.readouterr().err
+
+
+def test_resume_refuses_records_made_with_other_defaults(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    jobs = [experiments.Job("pendulum", "rbf", "drcpi", 0)]
+    (first,) = experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
+    assert first["config"]["n_rollouts"] == TINY["K"]
+    # the same record, as if written when a default (here the horizon) was different
+    record = json.loads(path.read_text().splitlines()[0])
+    record["config"]["horizon"] = record["config"]["horizon"] + 1
+    path.write_text(json.dumps(record) + "\n")
+    with pytest.raises(ValueError, match="horizon"):
+        experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
+    # records without the field (older files) are taken as they are
+    del record["config"]
+    path.write_text(json.dumps(record) + "\n")
+    (again,) = experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
+    assert again["seed"] == 0

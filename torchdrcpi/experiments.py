@@ -14,6 +14,7 @@ resume, never dropped.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -171,6 +172,9 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
             stopped_by=r.stopped_by,
             curve=curve,
             initial=[r.initial_evaluation.mean_return, r.initial_evaluation.success_rate],
+            # every setting the run used, defaults included: a resume after the library's
+            # defaults changed is then refused, not mixed in silently
+            config=dataclasses.asdict(r.config),
             **{"return": r.evaluation.mean_return, "success": r.evaluation.success_rate},
         )
     except Exception as exc:  # a crashed run is reported, not dropped
@@ -207,6 +211,8 @@ def _check_record(record: Any, where: str) -> None:
             raise ValueError(f"{where}: a finished run lacks the field(s) {missing}")
         if not isinstance(record["params"], dict):
             raise ValueError(f"{where}: field 'params' must be an object")
+        if not isinstance(record.get("config", {}), dict):
+            raise ValueError(f"{where}: field 'config' must be an object")
         for m in METRICS:
             v = record[m]
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -322,6 +328,7 @@ def sweep(
             f"{os.fspath(records_path)!r} holds runs made with other parameters "
             f"({mismatched[0].get('params')}); use another records file"
         )
+    _check_recorded_configs(done.values(), params, records_path)
     if records_path:
         _drop_torn_tail(records_path)
     todo = [j for j in jobs if j.key not in done]
@@ -334,6 +341,28 @@ def sweep(
             finished = _local_runs(todo, params, workers)
         _drive(finished, len(jobs), len(results), results, records_path, progress)
     return [results[j.key] for j in jobs]
+
+
+def _check_recorded_configs(records, params: dict[str, Any], records_path) -> None:
+    """Refuse to resume runs whose recorded settings differ from what a run would use now.
+
+    Records carry the resolved :class:`~torchdrcpi.algorithms.Config` (defaults included);
+    records written before that field existed are not checked.
+    """
+    rest = {k: v for k, v in params.items() if k not in ("dtype", "device", "domain_params")}
+    for r in records:
+        recorded = r.get("config")
+        if not recorded:
+            continue
+        now = dataclasses.asdict(resolve_config(r["domain"], r["algorithm"], r["kernel"], rest))
+        diff = sorted(k for k in set(now) | set(recorded) if now.get(k) != recorded.get(k))
+        if diff:
+            k = diff[0]
+            raise ValueError(
+                f"{os.fspath(records_path)!r} holds a {r['domain']} {r['algorithm']} run made "
+                f"with {k}={recorded.get(k)!r}, but a run now uses {k}={now.get(k)!r} (the "
+                "library's defaults may have changed); use another records file"
+            )
 
 
 def check_executor(executor: str, address: str | None, workers: int = 1) -> None:
