@@ -244,7 +244,7 @@ def test_batched_evaluation_stops_candidates_that_cannot_matter():
     def rule(bounds):
         calls.append(bounds)
         # the first candidate is sure to be better as soon as its low bound beats π0's high
-        return [2, 3, 4] if bounds[1][0] > bounds[0][1] else []
+        return [2, 3, 4] if bounds[1].return_low > bounds[0].return_high else []
 
     from torchdrcpi.evaluation import _evaluate_blocks
 
@@ -253,3 +253,23 @@ def test_batched_evaluation_stops_candidates_that_cannot_matter():
     assert out[2] is None and out[3] is None and out[4] is None
     assert out[1] == evaluate(walk, right, 4, 200, torch.Generator().manual_seed(0))
     assert transitions < 5 * 4 * 200  # the stopped blocks did not run all 200 steps
+
+
+def test_success_acceptance_stops_early_and_matches_sequential():
+    kw = {
+        "K": 6,
+        "U": 40,
+        "M": 10,
+        "L": 3,
+        "evaluation_episodes": 15,
+        "evaluation_steps": 400,
+        "max_iterations": 3,
+        "acceptance": "success",
+        "progress": False,
+    }
+    a, b = (torchdrcpi.fit("mountain_car", seed=1, batch_attempts=m, **kw) for m in (True, False))
+    assert [(r.iteration, r.attempt, r.accepted) for r in a.history] == [
+        (r.iteration, r.attempt, r.accepted) for r in b.history
+    ]
+    assert [r.evaluation for r in a.history] == [r.evaluation for r in b.history]
+    assert a.evaluation == b.evaluation and a.simulation_steps == b.simulation_steps

@@ -648,22 +648,32 @@ def _iteration_batched(run, policy, best, iteration, boundary, report):
 
 
 def _stop_rule(run: _Run, best: Evaluation | None, first: int, n_candidates: int):
-    """When to stop evaluating candidates of a batched iteration early (return acceptance).
+    """When to stop evaluating candidates of a batched iteration early.
 
-    Once some candidate's mean return is sure to beat perf(π_k) (its lowest reachable value
-    above π_k's highest), the first accepted attempt is at or before it: the candidates
-    after it and π_k's final evaluation cannot matter any more. Members are
-    ``[π0 (first iteration only)] + candidates + [π_k final]``.
+    Once some candidate is sure to beat perf(π_k), the first accepted attempt is at or
+    before it: the candidates after it and π_k's final evaluation cannot matter any more.
+    Sure means: with return acceptance, its lowest reachable mean return is above π_k's
+    highest; with success acceptance on a goal domain, its lowest reachable success rate is
+    above π_k's highest. Members are ``[π0 (first iteration only)] + candidates +
+    [π_k final]``.
     """
-    if run.config.acceptance != "return":
+    acceptance = run.config.acceptance
+    if acceptance == "return" and run.domain.reward_range is None:
         return None
+    if acceptance == "success" and not run.domain.termination_is_success:
+        return None  # survival: success is only known at the last step
     final = first + n_candidates
 
-    def rule(bounds: list[tuple[float, float]]) -> list[int]:
-        best_high = bounds[0][1] if best is None else best.mean_return
+    def rule(bounds) -> list[int]:
+        if acceptance == "return":
+            best_high = bounds[0].return_high if best is None else best.mean_return
+            lows = [b.return_low for b in bounds]
+        else:
+            best_high = bounds[0].success_high if best is None else best.success_rate
+            lows = [b.success_low for b in bounds]
         margin = 1e-9 * (1.0 + abs(best_high))  # far above the rounding of a mean
         for m in range(first, final):
-            if bounds[m][0] > best_high + margin:
+            if lows[m] > best_high + margin:
                 return [*range(m + 1, final), final]
         return []
 

@@ -10,8 +10,10 @@ does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 
@@ -80,7 +82,7 @@ def evaluate_many(
     max_steps: int,
     generators: Sequence[torch.Generator | None],
     *,
-    stop_when: Callable[[list[tuple[float, float]]], Sequence[int]] | None = None,
+    stop_when: Callable[[list[Bounds]], Sequence[int]] | None = None,
 ) -> list[Evaluation | None]:
     """Evaluate several policies in one batch.
 
@@ -98,11 +100,11 @@ def evaluate_many(
     generators : sequence of torch.Generator or None
         ``generators[j]`` is the source of policy ``j``'s initial states and noise.
     stop_when : callable, optional
-        Called after every step with ``bounds[j] = (low, high)``, the range that policy
-        ``j``'s final mean return can still reach (a single point once its episodes have
-        ended); returns the policies whose evaluation is no longer needed, which are
-        stopped and get ``None``. Needs the domain's
-        :attr:`~torchdrcpi.domains.Domain.reward_range`; without it, nothing is stopped.
+        Called after every step with one :class:`Bounds` per policy: the range that its
+        final mean return and success rate can still reach; returns the policies whose
+        evaluation is no longer needed, which are stopped and get ``None``. The return
+        bounds need the domain's :attr:`~torchdrcpi.domains.Domain.reward_range` (infinite
+        without it).
 
     Returns
     -------
@@ -131,20 +133,31 @@ def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_whe
     rows = torch.cat([local + i * E for i in stream_of])
     noise = NoiseStreams(streams, [E] * len(streams), rows)
     on_blocks = None
-    if stop_when is not None and len(policies) > 1 and domain.reward_range is not None:
-        r_min, r_max = domain.reward_range
+    if stop_when is not None and len(policies) > 1:
+        r_min, r_max = domain.reward_range or (-math.inf, math.inf)
         # tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s: the most discounting left after step t
         tail, acc, d = [0.0] * max_steps, 0.0, domain.gamma ** (max_steps - 1)
         for t in range(max_steps - 1, 0, -1):
             acc += d
             tail[t - 1] = acc
             d /= domain.gamma
+        goal = domain.termination_is_success
 
         def on_blocks(t, sums, alive):
-            bounds = [
-                ((r + a * r_min * tail[t]) / E, (r + a * r_max * tail[t]) / E)
-                for r, a in zip(sums, alive, strict=True)
-            ]
+            if t + 1 >= max_steps:  # the last step decides nothing any more
+                return []
+            bounds = []
+            for r, a in zip(sums, alive, strict=True):
+                # an episode that ended before the last step ended by termination
+                ended = (E - a) / E
+                bounds.append(
+                    Bounds(
+                        (r + a * r_min * tail[t]) / E if a else r / E,
+                        (r + a * r_max * tail[t]) / E if a else r / E,
+                        ended if goal else 0.0,
+                        1.0 if goal else a / E,
+                    )
+                )
             return stop_when(bounds)
 
     batch = policies[0] if len(policies) == 1 else PolicySet(policies)
@@ -154,6 +167,24 @@ def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_whe
         for j in range(len(policies))
     ]
     return out, ep.transitions
+
+
+class Bounds(NamedTuple):
+    """What a policy's evaluation can still end at, while its episodes run.
+
+    Attributes
+    ----------
+    return_low, return_high : float
+        Range of the final mean return (from the domain's reward bounds and the
+        discounting left; infinite without :attr:`~torchdrcpi.domains.Domain.reward_range`).
+    success_low, success_high : float
+        Range of the final success rate.
+    """
+
+    return_low: float
+    return_high: float
+    success_low: float
+    success_high: float
 
 
 def _summary(ep: Episodes, start: int, n: int, max_steps: int, domain: Domain) -> Evaluation:
