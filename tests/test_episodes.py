@@ -273,3 +273,34 @@ def test_success_acceptance_stops_early_and_matches_sequential():
     ]
     assert [r.evaluation for r in a.history] == [r.evaluation for r in b.history]
     assert a.evaluation == b.evaluation and a.simulation_steps == b.simulation_steps
+
+
+def test_auto_batches_the_directed_attempts_before_a_recovery_attempt():
+    from torchdrcpi.algorithms import Config, _groups
+
+    class Directed:  # a boundary with projections
+        def __len__(self):
+            return 3
+
+    cfg = Config(attempts=4, n_directed=50, n_uniform=200, recovery_attempts=1)
+    assert _groups(cfg, Directed()) == [([1, 2, 3], True), ([4], False)]
+    assert _groups(cfg, None) == [([n], False) for n in (1, 2, 3, 4)]  # uniform iteration
+    assert _groups(Config(attempts=4, batch_attempts=True), None) == [([1, 2, 3, 4], True)]
+    big = Config(attempts=4, n_directed=100, n_uniform=200)
+    assert _groups(big, Directed()) == [([n], False) for n in (1, 2, 3, 4)]  # L·M > U
+    kw = {
+        "K": 6,
+        "U": 40,
+        "M": 10,
+        "L": 3,
+        "evaluation_episodes": 15,
+        "evaluation_steps": 300,
+        "max_iterations": 3,
+        "recovery_attempts": 1,
+        "progress": False,
+    }
+    a, b = (torchdrcpi.fit("mountain_car", seed=2, batch_attempts=m, **kw) for m in ("auto", False))
+    assert [(r.iteration, r.attempt, r.probe_kind, r.accepted) for r in a.history] == [
+        (r.iteration, r.attempt, r.probe_kind, r.accepted) for r in b.history
+    ]
+    assert a.evaluation == b.evaluation and a.simulation_steps == b.simulation_steps

@@ -552,28 +552,63 @@ def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
     return None
 
 
-def _batched(config: Config, boundary: BoundaryProjections | None) -> bool:
-    """Whether an iteration runs its attempts as one batch (see ``Config.batch_attempts``)."""
-    if config.batch_attempts != "auto":
-        return bool(config.batch_attempts)
+def _groups(config: Config, boundary: BoundaryProjections | None) -> list[tuple[list[int], bool]]:
+    """The attempts of an iteration as ``(attempt numbers, batched)`` groups, in order.
+
+    See ``Config.batch_attempts``: ``True`` batches all L attempts, ``False`` none. ``"auto"``
+    batches the directed attempts of an iteration when their probe sets together are no
+    larger than one uniform set (L·M ≤ U) — speculating on the later attempts is then cheap
+    and saves an evaluation loop per attempt — and runs uniform and recovery attempts (U
+    states each) one by one.
+    """
+    numbers = list(range(1, config.attempts + 1))
+    if config.batch_attempts is True:
+        return [(numbers, True)]
+    singles = [([n], False) for n in numbers]
     directed = boundary is not None and len(boundary) > 0
-    # L directed probe sets cost no more rollouts than one uniform set: speculating on the
-    # later attempts is cheap, and it saves an evaluation loop per attempt. (A recovery
-    # attempt probes a uniform set.)
-    r = config.recovery_attempts
-    probes = (config.attempts - r) * config.n_directed + r * config.n_uniform
-    return directed and probes <= config.n_uniform
+    n_directed = config.attempts - config.recovery_attempts
+    if config.batch_attempts is False or not directed or n_directed < 2:
+        return singles
+    if n_directed * config.n_directed > config.n_uniform:
+        return singles
+    return [(numbers[:n_directed], True)] + singles[n_directed:]
 
 
-def _iteration_sequential(run, policy, best, iteration, boundary, report):
-    """The L attempts one by one, stopping at the first improving one.
+def _iteration(run, policy, best, iteration, boundary, report):
+    """One iteration: its attempts in groups, stopping at the first improving attempt.
+
+    Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
+    """
+    groups = _groups(run.config, boundary)
+    records: list[AttemptRecord] = []
+    extra = SpeculativeWork()
+    final = None
+    for g, (numbers, batched) in enumerate(groups):
+        if batched:
+            with_final = g == len(groups) - 1
+            out = _iteration_batched(
+                run, policy, best, iteration, boundary, report, numbers, with_final
+            )
+        else:
+            out = _iteration_sequential(run, policy, best, iteration, boundary, report, numbers)
+        recs, best, after, final, more = out
+        records += recs
+        for name in ("attempts", "rollouts", "simulation_steps", "evaluation_steps"):
+            setattr(extra, name, getattr(extra, name) + getattr(more, name))
+        if recs and recs[-1].accepted:
+            return records, best, after, None, extra
+    return records, best, best, final, extra
+
+
+def _iteration_sequential(run, policy, best, iteration, boundary, report, numbers):
+    """Attempts ``numbers`` one by one, stopping at the first improving one.
 
     Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
     """
     if best is None:  # π0's perf, before the first attempt
         best = run.evaluate([policy], [run.acceptance_generator()])[0]
     records: list[AttemptRecord] = []
-    for number in range(1, run.config.attempts + 1):
+    for number in numbers:
         t0 = time.perf_counter()
         attempt = run.probes(policy, iteration, number, boundary)
         run.rollouts(policy, [attempt], iteration)
@@ -592,29 +627,28 @@ def _iteration_sequential(run, policy, best, iteration, boundary, report):
     return records, best, best, None, SpeculativeWork()
 
 
-def _iteration_batched(run, policy, best, iteration, boundary, report):
-    """The L attempts as one batch; the first improving one in attempt order is accepted.
+def _iteration_batched(run, policy, best, iteration, boundary, report, numbers, with_final):
+    """Attempts ``numbers`` as one batch; the first improving one in attempt order is accepted.
 
-    π0's perf (first iteration) and π_k's final evaluation (in case no attempt improves)
-    ride in the same evaluation loop as the candidates.
+    π0's perf (first iteration) and, with ``with_final``, π_k's final evaluation (in case no
+    attempt improves) ride in the same evaluation loop as the candidates.
     """
     t0 = time.perf_counter()
-    attempts = [
-        run.probes(policy, iteration, number, boundary)
-        for number in range(1, run.config.attempts + 1)
-    ]
+    attempts = [run.probes(policy, iteration, number, boundary) for number in numbers]
     run.rollouts(policy, attempts, iteration)
     for a in attempts:
         run.improve(a)
     shared = run.acceptance_generator()  # one generator object = the same episodes for all
     first = 1 if best is None else 0  # π0's perf rides along in the first iteration
     candidates = [a.candidate for a in attempts if a.candidate]
-    members = ([policy] if best is None else []) + candidates + [policy]
-    gens = [shared] * (len(members) - 1) + [run.final_generator()]
+    members = ([policy] if best is None else []) + candidates
+    gens = [shared] * len(members)
+    if with_final:
+        members, gens = members + [policy], gens + [run.final_generator()]
     evaluations, transitions = run.evaluate_blocks(
-        members, gens, _stop_rule(run, best, first, len(candidates))
+        members, gens, _stop_rule(run, best, first, len(candidates), with_final)
     )
-    final = evaluations.pop()
+    final = evaluations.pop() if with_final else None
     if best is None:
         best = evaluations.pop(0)
     by_attempt = iter(evaluations)
@@ -640,14 +674,16 @@ def _iteration_batched(run, policy, best, iteration, boundary, report):
         extra.simulation_steps += a.estimate.simulation_steps
     # every evaluation transition that the sequential definition would not have spent
     needed = sum(r.evaluation_steps for r in records) + (0 if first == 0 else best.steps)
-    needed += final.steps if accepted_at is None else 0
+    needed += final.steps if accepted_at is None and final is not None else 0
     extra.evaluation_steps = transitions - needed
     if accepted_at is not None:
         return records, best, results[accepted_at][1], None, extra
     return records, best, best, final, extra
 
 
-def _stop_rule(run: _Run, best: Evaluation | None, first: int, n_candidates: int):
+def _stop_rule(
+    run: _Run, best: Evaluation | None, first: int, n_candidates: int, with_final: bool = True
+):
     """When to stop evaluating candidates of a batched iteration early.
 
     Once some candidate is sure to beat perf(π_k), the first accepted attempt is at or
@@ -655,7 +691,7 @@ def _stop_rule(run: _Run, best: Evaluation | None, first: int, n_candidates: int
     Sure means: with return acceptance, its lowest reachable mean return is above π_k's
     highest; with success acceptance on a goal domain, its lowest reachable success rate is
     above π_k's highest. Members are ``[π0 (first iteration only)] + candidates +
-    [π_k final]``.
+    [π_k final (when with_final)]``.
     """
     acceptance = run.config.acceptance
     if acceptance == "return" and run.domain.reward_range is None:
@@ -674,7 +710,7 @@ def _stop_rule(run: _Run, best: Evaluation | None, first: int, n_candidates: int
         margin = 1e-9 * (1.0 + abs(best_high))  # far above the rounding of a mean
         for m in range(first, final):
             if lows[m] > best_high + margin:
-                return [*range(m + 1, final), final]
+                return [*range(m + 1, final)] + ([final] if with_final else [])
         return []
 
     return rule
@@ -723,8 +759,7 @@ def policy_iteration(
             )
             break
         boundary = _boundary(run, policy)
-        iterate = _iteration_batched if _batched(config, boundary) else _iteration_sequential
-        records, before, best, final, extra = iterate(
+        records, before, best, final, extra = _iteration(
             run, policy, best, iteration + 1, boundary, report
         )
         initial = before if initial is None else initial  # π0's perf, from the first one
