@@ -108,9 +108,9 @@ class Config:
         attempt order; ``False`` runs them one by one and stops at the accepted one. Both
         give the same policies, histories and counts; the batch spends extra work on the
         attempts after the accepted one (reported as speculative work) to save sequential
-        evaluation loops. ``"auto"`` (default) batches an iteration when the probes of all
-        its attempts together are no more than one uniform attempt's (L·M ≤ U: the
-        directed iterations of DRCPI) and runs it one by one otherwise.
+        evaluation loops. ``"auto"`` (default) batches the directed attempts of an
+        iteration when their probe sets together are no larger than one uniform set
+        (L·M ≤ U), and runs uniform and recovery attempts one by one.
     rollouts : {"fixed", "adaptive"}
         ``"fixed"`` (the paper's): K rollouts per (state, action). ``"adaptive"``: rollouts in
         rounds of ``round_size``; a state leaves the pool once its labels are decided at
