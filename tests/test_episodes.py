@@ -304,3 +304,63 @@ def test_auto_batches_the_directed_attempts_before_a_recovery_attempt():
         (r.iteration, r.attempt, r.probe_kind, r.accepted) for r in b.history
     ]
     assert a.evaluation == b.evaluation and a.simulation_steps == b.simulation_steps
+
+
+class _CostlyWalk(Walk):
+    """The walk with costs: −1 per step to the right, −0.9 to the left, 0 at the goal."""
+
+    reward_range = (-1.0, 0.0)
+
+    def _transition(self, states, controls):
+        x, _, terminated = super()._transition(states, controls)
+        cost = torch.where(controls > 0, -1.0, -0.9).to(self.dtype)
+        return x, torch.where(terminated, 0.0, cost), terminated
+
+
+def test_early_stop_bounds_survive_an_underflowing_discount():
+    # γ^(max_steps) underflows to 0 here; the bounds must still count the reward to come,
+    # so a candidate that is not better is never thought sure to be better.
+    walk = _CostlyWalk(gamma=0.5)
+    right, left = always(1), always(0)
+    from torchdrcpi.evaluation import _evaluate_blocks
+
+    def rule(bounds):  # candidate 1 (left) sure to beat π0 (right)? Then stop 2 and 3.
+        return [2, 3] if bounds[1].return_low > bounds[0].return_high else []
+
+    members = [right, left, right, right]
+    gen = torch.Generator().manual_seed(0)
+    out, _ = _evaluate_blocks(walk, members, 3, 1100, [gen] * 4, rule)
+    assert all(e is not None for e in out)  # left (−1.8) is worse than right (−1.75)
+    assert out[1].mean_return < out[0].mean_return
+
+
+def test_batched_policies_beyond_the_chunk_size_and_a_float32_domain(monkeypatch, tmp_path):
+    import torchdrcpi.policies as P
+
+    kw = {"K": 4, "U": 40, "L": 2, "evaluation_episodes": 10, "evaluation_steps": 60}
+    result = torchdrcpi.fit("pendulum", algorithm="rcpi", progress=False, max_iterations=1, **kw)
+    cands = [r.candidate for r in result.history if r.candidate is not None]
+    cands = [cands[0], cands[-1] if len(cands) > 1 else result.policy]
+    pend = cands[0].domain
+    monkeypatch.setattr(P, "_DECISION_CHUNK_ELEMENTS", 64)  # tiny chunks: 1024 rows each
+    together = evaluate_many(pend, cands, 1100, 20, [torch.Generator().manual_seed(3)] * 2)
+    for c, e in zip(cands, together, strict=True):
+        assert e == evaluate(pend, c, 1100, 20, torch.Generator().manual_seed(3))
+    # a float64 policy file loaded for a float32 domain acts (in float64)
+    path = tmp_path / "p.pt"
+    cands[0].save(path)
+    p32 = torchdrcpi.load_policy(path, domain=domains.make("pendulum", dtype=torch.float32))
+    s = torch.zeros(4, 2, dtype=torch.float32)
+    assert torch.equal(p32(s), cands[0](s.double()))
+
+
+def test_poly_policies_give_the_same_numbers_alone_and_batched():
+    kw = {"K": 4, "U": 60, "L": 2, "evaluation_episodes": 10, "evaluation_steps": 100}
+    result = torchdrcpi.fit(
+        "pendulum", algorithm="rcpi", kernel="poly", progress=False, max_iterations=2, **kw
+    )
+    cands = [r.candidate for r in result.history if r.candidate is not None]
+    pend = cands[0].domain
+    together = evaluate_many(pend, cands, 20, 200, [torch.Generator().manual_seed(4)] * len(cands))
+    for c, e in zip(cands, together, strict=True):
+        assert e == evaluate(pend, c, 20, 200, torch.Generator().manual_seed(4))

@@ -236,8 +236,8 @@ class AttemptRecord:
     attempt, :attr:`Config.recovery_attempts`). ``training_sizes`` holds (positives, negatives)
     per action; ``support_vectors`` the support-vector count per action of the candidate;
     ``evaluation`` is None when the probes gave no training data at all. ``iteration``
-    counts from 1, as ``attempt`` does. ``seconds`` is the attempt's wall time; in a batched
-    iteration, the iteration's time shared equally by the attempts it ran.
+    counts from 1, as ``attempt`` does. ``seconds`` is the attempt's wall time; in a batch of
+    attempts, the batch's time shared equally by the attempts recorded from it.
     """
 
     iteration: int
@@ -477,6 +477,7 @@ class _Run:
                 epsilon=c.epsilon,
                 delta=c.confidence_delta,
                 resolution=c.tie_resolution,
+                z=c.dominance_z,
             )
         else:
             gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
@@ -661,7 +662,7 @@ def _iteration_batched(run, policy, best, iteration, boundary, report, numbers, 
             accepted_at = i
             break
     ran = len(results) if accepted_at is None else accepted_at + 1
-    seconds = (time.perf_counter() - t0) / len(results)
+    seconds = (time.perf_counter() - t0) / ran  # the batch's time, over the attempts it counts
     records = []
     for i, (a, e) in enumerate(results[:ran]):
         rec = run.record(a, iteration, e, i == accepted_at, seconds, boundary)
@@ -699,6 +700,8 @@ def _stop_rule(
     if acceptance == "success" and not run.domain.termination_is_success:
         return None  # survival: success is only known at the last step
     final = first + n_candidates
+    # the bounds are sums in the domain's dtype: stay far above their rounding
+    tolerance = max(1e-9, 1e3 * torch.finfo(run.domain.dtype).eps)
 
     def rule(bounds) -> list[int]:
         if acceptance == "return":
@@ -707,7 +710,7 @@ def _stop_rule(
         else:
             best_high = bounds[0].success_high if best is None else best.success_rate
             lows = [b.success_low for b in bounds]
-        margin = 1e-9 * (1.0 + abs(best_high))  # far above the rounding of a mean
+        margin = tolerance * (1.0 + abs(best_high))  # far above the rounding of a mean
         for m in range(first, final):
             if lows[m] > best_high + margin:
                 return [*range(m + 1, final)] + ([final] if with_final else [])

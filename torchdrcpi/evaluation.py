@@ -135,12 +135,16 @@ def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_whe
     on_blocks = None
     if stop_when is not None and len(policies) > 1:
         r_min, r_max = domain.reward_range or (-math.inf, math.inf)
-        # tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s: the most discounting left after step t
-        tail, acc, d = [0.0] * max_steps, 0.0, domain.gamma ** (max_steps - 1)
-        for t in range(max_steps - 1, 0, -1):
-            acc += d
-            tail[t - 1] = acc
-            d /= domain.gamma
+        # tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s: the most discounting left after step t, in
+        # closed form (γ^(max_steps) may underflow to 0, which is then truly negligible)
+        g = domain.gamma
+        if g == 1.0:
+            tail = [float(max_steps - t - 1) for t in range(max_steps)]
+        else:
+            g_end, tail, p = g**max_steps, [], g
+            for _ in range(max_steps):
+                tail.append(max(0.0, (p - g_end) / (1.0 - g)))
+                p *= g
         goal = domain.termination_is_success
 
         def on_blocks(t, sums, alive):

@@ -383,9 +383,30 @@ def _checksum(payload: dict[str, Any]) -> str:
     return h.hexdigest()
 
 
+def _uses_features(policy: SVMPolicy) -> bool:
+    """Whether a POLY policy is evaluated through the explicit feature map (many SVs).
+
+    Decided per policy, from its own support vectors, so that a policy gets the same
+    numbers alone and batched with others (the two forms differ by rounding).
+    """
+    c = policy.classifier
+    S, d, deg = int(c.support_vectors_.shape[0]), int(c.n_features_in_), int(c.degree)
+    if c.kernel != "poly" or S == 0 or not (c.gamma > 0 and c.coef0 >= 0):
+        return False
+    return math.comb(d + deg, deg) * (deg + 1) < S
+
+
 def _kernel_key(policy: SVMPolicy) -> tuple:
     c = policy.classifier
-    return (c.kernel, float(c.gamma), int(c.degree), float(c.coef0), policy.domain.name)
+    return (
+        c.kernel,
+        float(c.gamma),
+        int(c.degree),
+        float(c.coef0),
+        policy.domain.name,
+        _uses_features(policy),
+        c.intercept_.dtype,
+    )
 
 
 class _KernelActor:
@@ -412,13 +433,16 @@ class _KernelActor:
         self.gamma, self.degree = float(clf0.gamma), int(clf0.degree)
         self.coef0 = float(clf0.coef0)
         dom = first.domain
-        span = dom.state_high - dom.state_low
+        dtype, device = clf0.intercept_.dtype, clf0.intercept_.device
+        # the classifier's dtype may differ from the domain's (a float64 file loaded for a
+        # float32 domain): the policy computes in the classifier's
+        self.dtype = dtype
+        span = (dom.state_high - dom.state_low).to(dtype)
         self.a = 2.0 / span  # scale(s) = a * s + b
-        self.b = -2.0 * dom.state_low / span - 1.0
+        self.b = -2.0 * dom.state_low.to(dtype) / span - 1.0
         self.n_actions = A = dom.n_actions
         self.n_policies = P = len(policies)
         d = dom.state_dim
-        dtype, device = clf0.intercept_.dtype, clf0.intercept_.device
         # A Python int: the hot path may be recorded by torch.jit.trace, which must not
         # see tensor-valued branches.
         self.n_sv = S = max(int(p.classifier.support_vectors_.shape[0]) for p in policies)
@@ -434,12 +458,10 @@ class _KernelActor:
         self.ones = torch.ones(1, d, 1, dtype=dtype, device=device)
         self.W = W
         self.primal = None
-        if self.kernel == "poly" and S:
-            deg = self.degree
-            if self.gamma > 0 and self.coef0 >= 0 and math.comb(d + deg, deg) * (deg + 1) < S:
-                # f = φ(z)ᵀ (Σ_j c_j φ(sv_j)) + b: rank·(degree + 1) per state, not S·(d + 2)
-                feats = polynomial_features(sv, self.gamma, self.coef0, deg)  # [P, S, F]
-                self.primal = feats.transpose(1, 2) @ W  # [P, F, A]
+        if _uses_features(first):  # the same for every member (part of the kernel key)
+            # f = φ(z)ᵀ (Σ_j c_j φ(sv_j)) + b: rank·(degree + 1) per state, not S·(d + 2)
+            feats = polynomial_features(sv, self.gamma, self.coef0, self.degree)  # [P, S, F]
+            self.primal = feats.transpose(1, 2) @ W  # [P, F, A]
         # Rows per kernel block: bounds its memory for large rollout batches.
         self.chunk = max(1024, _DECISION_CHUNK_ELEMENTS // max(1, S * P))
         self.recordable_rows = self.chunk * P  # beyond it, __call__ branches on the size
@@ -447,6 +469,8 @@ class _KernelActor:
     def decision(self, states: Tensor) -> Tensor:
         """``[P, n, n_actions]`` decision values, block ``j`` of ``states`` under policy j."""
         P = self.n_policies
+        if states.dtype != self.dtype:
+            states = states.to(self.dtype)
         z = torch.addcmul(self.b, states, self.a).view(P, -1, states.shape[1])
         if self.n_sv == 0:
             return self.intercept.expand(P, z.shape[1], self.n_actions)
@@ -467,11 +491,18 @@ class _KernelActor:
         return self.decision(states).argmax(dim=2).reshape(-1)
 
     def __call__(self, states: Tensor) -> Tensor:
-        if states.shape[0] <= self.chunk * self.n_policies:
+        P = self.n_policies
+        if states.shape[0] <= self.chunk * P:
             return self._act_block(states)
-        if self.n_policies > 1:  # only rollouts are this large, and they use one policy
-            raise ValueError("a batch of several policies is limited to their chunk size")
-        return torch.cat([self._act_block(part) for part in states.split(self.chunk)])
+        if P == 1:
+            return torch.cat([self._act_block(part) for part in states.split(self.chunk)])
+        # several policies' blocks: the same slice of every block at a time
+        blocks = states.view(P, -1, states.shape[1])
+        parts = [
+            self._act_block(part.reshape(-1, states.shape[1])).view(P, -1)
+            for part in blocks.split(self.chunk, dim=1)
+        ]
+        return torch.cat(parts, dim=1).reshape(-1)
 
 
 def as_actor(policy: Callable[[Tensor], Tensor]) -> Callable[[Tensor], Tensor]:

@@ -188,6 +188,7 @@ def estimate_q_adaptive_many(
     epsilon: float = 0.2,
     delta: float = 0.05,
     resolution: float = 0.01,
+    z: float = 2.0,
 ) -> list[QEstimate]:
     """Q̂ with adaptive allocation: rollouts in rounds until each state's labels are decided.
 
@@ -284,6 +285,7 @@ def estimate_q_adaptive_many(
                 n_rounds=n_rounds,
                 budget_spent=r + 1 == n_rounds,
                 paired=crn,
+                z=z,
             )
             decisions[j] = _merge(decisions[j], idx, d, sizes[j], A, device)
             live[j][idx] = d.live
