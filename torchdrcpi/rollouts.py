@@ -212,8 +212,9 @@ def estimate_q_adaptive_many(
         Rollouts per (state, action) and round.
     crn : bool
         Common random numbers across actions (and paired confidence bounds).
-    rule, epsilon, delta, resolution :
-        The decision rule's parameters (:func:`~torchdrcpi.dominance.sequential_decision`).
+    rule, epsilon, delta, resolution, z :
+        The decision rule's parameters (:func:`~torchdrcpi.dominance.sequential_decision`;
+        ``z`` is the statistical rule's number of standard errors for out-of-budget states).
 
     Returns
     -------
