@@ -66,7 +66,7 @@ def test_readme_first_command_runs(tmp_path):
 def test_docs_stand_on_their_own():
     """No references to documents outside the repository (the spec, shared/)."""
     paths = [ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *(ROOT / "notebooks").glob("*")]
-    paths += [p for p in (ROOT / "torchdrcpi").rglob("*.py") if "svm" not in p.parts]
+    paths += list((ROOT / "torchdrcpi").rglob("*.py"))
     for path in paths:
         text = path.read_text(encoding="utf-8")
         assert "SPEC" not in text, path

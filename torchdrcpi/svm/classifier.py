@@ -1,4 +1,4 @@
-"""Binary and one-vs-rest kernel C-SVM classifiers (SPEC §3), scikit-learn style.
+"""Binary and one-vs-rest kernel C-SVM classifiers, scikit-learn style.
 
 Decision functions are torch expressions of their input, so ``∇ₓ f`` comes from
 autograd. Support vectors, dual coefficients and intercepts are plain tensors.
@@ -294,7 +294,7 @@ class KernelSVC(_Params):
 class OneVsRestSVC(_Params):
     """One binary C-SVM per action, all fitted in one batched dual solve.
 
-    Each action has its own training set (SPEC §2–3: a state can be positive for one
+    Each action has its own training set (a state can be positive for one
     action, negative for another and absent for a third), so :meth:`fit` takes one
     ``(X_a, y_a)`` pair per action. The policy is ``argmax_a f_a(x)``.
 
