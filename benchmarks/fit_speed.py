@@ -22,6 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from torchdrcpi.cli import _parse_set  # the command line's NAME=VALUE rules
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Runs in a fresh interpreter against whichever torchdrcpi PYTHONPATH selects. It wraps
@@ -98,15 +100,6 @@ def run_fit(pythonpath: Path, domain: str, params: dict, threads: int | None, se
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _parse(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        name, _, value = item.partition("=")
-        literal = value[:1].isdigit() or value in ("true", "false")
-        out[name] = json.loads(value) if literal else value
-    return out
-
-
 def _mean(runs: list[dict]) -> dict:
     """Seed-averaged record: means of times, counts and success; attempts summed."""
     n = len(runs)
@@ -141,7 +134,7 @@ def main() -> None:
         help="also run the older revision with this many threads (0: skip)",
     )
     args = parser.parse_args()
-    params, tree_params = _parse(args.set), _parse(args.set + args.tree_set)
+    params, tree_params = _parse_set(args.set), _parse_set(args.set + args.tree_set)
     with tempfile.TemporaryDirectory() as tmp:
         old = Path(tmp) / "old"
         subprocess.run(

@@ -51,7 +51,7 @@ from torchdrcpi.dominance import (
     training_sets,
     training_summary,
 )
-from torchdrcpi.evaluation import Evaluation, _evaluate_blocks, evaluate_many
+from torchdrcpi.evaluation import Evaluation, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
@@ -276,6 +276,16 @@ class SpeculativeWork:
     simulation_steps: int = 0
     evaluation_steps: int = 0
 
+    def add(self, other: SpeculativeWork) -> None:
+        """Add ``other``'s counts to these.
+
+        Parameters
+        ----------
+        other : SpeculativeWork
+        """
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+
 
 @dataclass
 class RunOutcome:
@@ -416,10 +426,7 @@ class _Run:
         return self.streams.generator("final")
 
     def evaluate(self, policies, generators) -> list[Evaluation]:
-        c = self.config
-        return evaluate_many(
-            self.domain, policies, c.evaluation_episodes, c.evaluation_steps, generators
-        )
+        return self.evaluate_blocks(policies, generators, None)[0]
 
     def evaluate_blocks(self, policies, generators, stop_when):
         c = self.config
@@ -594,8 +601,7 @@ def _iteration(run, policy, best, iteration, boundary, report):
             out = _iteration_sequential(run, policy, best, iteration, boundary, report, numbers)
         recs, best, after, final, more = out
         records += recs
-        for name in ("attempts", "rollouts", "simulation_steps", "evaluation_steps"):
-            setattr(extra, name, getattr(extra, name) + getattr(more, name))
+        extra.add(more)
         if recs and recs[-1].accepted:
             return records, best, after, None, extra
     return records, best, best, final, extra
@@ -767,8 +773,7 @@ def policy_iteration(
         )
         initial = before if initial is None else initial  # π0's perf, from the first one
         history += records
-        for name in ("attempts", "rollouts", "simulation_steps", "evaluation_steps"):
-            setattr(speculative, name, getattr(speculative, name) + getattr(extra, name))
+        speculative.add(extra)
         if not records or not records[-1].accepted:
             break
         policy = records[-1].candidate

@@ -131,26 +131,13 @@ class Episodes:
 
 def _check_actions(actions, n: int, domain: Domain, who: str) -> None:
     """Once per simulation: a policy's output must be valid action indices."""
-    if not isinstance(actions, Tensor):
-        raise TypeError(f"{who} must return a torch.Tensor of actions, got {type(actions)}")
-    if actions.dtype == torch.bool or actions.dtype.is_floating_point or actions.is_complex():
-        raise TypeError(
-            f"{who} returned actions of dtype {actions.dtype}; a policy must return integer "
-            f"action indices in [0, {domain.n_actions}) {domain.action_names}"
-        )
-    if actions.shape != (n,):
-        raise ValueError(
-            f"{who} returned actions of shape {list(actions.shape)} for {n} states; expected [{n}]"
-        )
-    if actions.device != domain.device:
-        raise ValueError(
-            f"{who} returned actions on {actions.device}, the domain is on {domain.device}"
-        )
-    if n and bool((actions.min() < 0) | (actions.max() >= domain.n_actions)):
-        raise ValueError(
-            f"{who} returned action indices in [{int(actions.min())}, {int(actions.max())}]; "
-            f"allowed: [0, {domain.n_actions}) {domain.action_names}"
-        )
+    try:
+        domain.check_actions(actions, n)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(
+            f"{who} returned invalid actions: {exc}; allowed: [0, {domain.n_actions}) "
+            f"{domain.action_names}, integer indices, one per state"
+        ) from None
 
 
 def _advance(domain: Domain, noise_std: float):
