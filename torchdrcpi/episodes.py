@@ -281,7 +281,6 @@ def simulate(
         discounts.append(d)
         d *= domain.gamma
     discounts = torch.tensor(discounts, dtype=dtype, device=device)
-    n_alive = n
     step = None  # the policy + domain step, recorded once the policy's output is checked
     with torch.no_grad():
         for t in range(max_steps):
