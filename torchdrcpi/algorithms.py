@@ -652,9 +652,12 @@ def _iteration_batched(run, policy, best, iteration, boundary, report, numbers, 
     gens = [shared] * len(members)
     if with_final:
         members, gens = members + [policy], gens + [run.final_generator()]
-    evaluations, transitions = run.evaluate_blocks(
-        members, gens, _stop_rule(run, best, first, len(candidates), with_final)
-    )
+    if members:
+        evaluations, transitions = run.evaluate_blocks(
+            members, gens, _stop_rule(run, best, first, len(candidates), with_final)
+        )
+    else:  # no attempt gave training data, and π_k's perf is known: nothing to evaluate
+        evaluations, transitions = [], 0
     final = evaluations.pop() if with_final else None
     if best is None:
         best = evaluations.pop(0)

@@ -334,7 +334,8 @@ def simulate(
                 )
                 live_members = [live_members[j] for j in keep_blocks]
                 live_blocks = [live_blocks[j] for j in keep_blocks]
-                act, who = actor_for(live_members)
+                if keep_blocks:  # (none left: every block ended or was stopped)
+                    act, who = actor_for(live_members)
             else:
                 n_ended = s.shape[0] - n_alive
                 if n_ended < _COMPACT_MIN_ENDED or n_ended < _COMPACT_FRACTION * s.shape[0]:

@@ -1,0 +1,170 @@
+"""Default fits never crash, and the batched iteration equals the sequential one.
+
+The batched iteration (several attempts in one evaluation loop, with early stopping) must
+give exactly what the one-by-one definition gives, whatever the attempt counts, the
+recovery attempts, attempts without training data (no candidate) and stopped blocks.
+"""
+
+import random
+
+import pytest
+import torch
+
+import torchdrcpi
+from tests.walk import Walk
+from torchdrcpi.evaluation import _evaluate_blocks, evaluate
+from torchdrcpi.policies import RandomGridPolicy
+
+
+@pytest.mark.parametrize("seed", [9, 10, 14])
+def test_default_mountain_car_fit_on_seeds_that_crashed(seed):
+    # seeds 9 and 14: a batched group of directed attempts without any training data left
+    # nothing to evaluate; seed 10: every block of a batch ended or was stopped at once
+    result = torchdrcpi.fit("mountain_car", seed=seed, progress=False)
+    assert result.attempts == len(result.history) >= 1
+    assert 0.0 <= result.evaluation.success_rate <= 1.0
+
+
+def _same_runs(a, b):
+    assert [(r.iteration, r.attempt, r.probe_kind, r.accepted) for r in a.history] == [
+        (r.iteration, r.attempt, r.probe_kind, r.accepted) for r in b.history
+    ]
+    assert [r.training_sizes for r in a.history] == [r.training_sizes for r in b.history]
+    assert [r.evaluation for r in a.history] == [r.evaluation for r in b.history]
+    assert a.evaluation == b.evaluation and a.initial_evaluation == b.initial_evaluation
+    assert (a.iterations, a.rollouts, a.simulation_steps, a.evaluation_steps) == (
+        b.iterations,
+        b.rollouts,
+        b.simulation_steps,
+        b.evaluation_steps,
+    )
+
+
+def _random_config(rng: random.Random) -> dict:
+    L = rng.randint(1, 4)
+    return {
+        "L": L,
+        "recovery_attempts": rng.randint(0, L),
+        "K": rng.choice([1, 2, 4]),
+        "H": rng.choice([3, 10, 30]),
+        # U=1..3 probes often give no training data at all: attempts without a candidate
+        "U": rng.choice([1, 2, 3, 12]),
+        "M": rng.choice([1, 2, 5]),
+        "acceptance": rng.choice(["return", "success"]),
+        "rollouts": rng.choice(["fixed", "adaptive"]),
+        "crn": rng.choice([False, True]),
+        "evaluation_episodes": rng.choice([1, 3, 8]),
+        "evaluation_steps": rng.choice([5, 20, 60]),
+        "max_iterations": rng.randint(1, 4),
+        "initial_resolution": rng.choice([1, 2, 5]),
+        "round_size": 1,
+    }
+
+
+@pytest.mark.parametrize("case", range(40))
+def test_batched_iteration_equals_sequential_on_random_small_configurations(case):
+    rng = random.Random(1000 + case)
+    kw = _random_config(rng)
+    walk = Walk(step=rng.choice([0.25, 0.5]), noise_std=rng.choice([0.0, 0.1]))
+    walk.reward_range = (0.0, 1.0)  # enables early stopping with return acceptance
+    seed = rng.randint(0, 10_000)
+    runs = [
+        torchdrcpi.fit(walk, seed=seed, batch_attempts=m, progress=False, **kw)
+        for m in (False, True, "auto")
+    ]
+    _same_runs(runs[1], runs[0])
+    _same_runs(runs[2], runs[0])
+
+
+@pytest.mark.parametrize("case", range(8))
+def test_batched_iteration_equals_sequential_on_mountain_car(case):
+    rng = random.Random(2000 + case)
+    kw = _random_config(rng)
+    kw.update(H=rng.choice([20, 60]), evaluation_steps=rng.choice([200, 400]))
+    kw.update(U=rng.choice([2, 20, 40]), M=rng.choice([2, 10]))
+    seed = rng.randint(0, 10_000)
+    a, b = (
+        torchdrcpi.fit("mountain_car", seed=seed, batch_attempts=m, progress=False, **kw)
+        for m in (True, False)
+    )
+    _same_runs(a, b)
+
+
+class _Sometimes:
+    """Right with probability p per state (a fixed random map), else left."""
+
+    def __init__(self, p, seed):
+        self.p, self.seed = p, seed
+
+    def __call__(self, s):
+        g = torch.Generator().manual_seed(self.seed)
+        table = torch.rand(64, generator=g) < self.p
+        idx = ((s[:, 0] + 1.0) * 31.5).round().long().clamp(0, 63)
+        return table[idx].long()
+
+
+@pytest.mark.parametrize("case", range(30))
+def test_stopped_blocks_leave_the_others_exactly_as_alone(case):
+    """Any stop rule (some blocks, all blocks, at any step) leaves the evaluation of every
+    block that was not stopped equal to its evaluation alone on the same episodes."""
+    rng = random.Random(3000 + case)
+    walk = Walk(step=0.25, noise_std=rng.choice([0.0, 0.2]))
+    walk.reward_range = (0.0, 1.0)
+    P = rng.randint(1, 6)
+    members = [_Sometimes(rng.random(), rng.randint(0, 99)) for _ in range(P)]
+    E, T = rng.choice([1, 4, 9]), rng.choice([3, 15, 40])
+    when = rng.randint(0, T)
+    victims = sorted(rng.sample(range(P), rng.randint(0, P)))
+
+    def rule(bounds):
+        assert len(bounds) == P
+        return victims if rule.t == when else []
+
+    def counting_rule(bounds):
+        out = rule(bounds)
+        rule.t += 1
+        return out
+
+    rule.t = 0
+    seed = rng.randint(0, 10_000)
+    shared = torch.Generator().manual_seed(seed)
+    out, transitions = _evaluate_blocks(walk, members, E, T, [shared] * P, counting_rule)
+    assert len(out) == P
+    for j, policy in enumerate(members):
+        alone = evaluate(walk, policy, E, T, torch.Generator().manual_seed(seed))
+        if out[j] is not None:
+            assert out[j] == alone
+        else:
+            assert P > 1 and j in victims
+    assert 0 <= transitions <= P * E * T
+
+
+def test_a_set_whose_blocks_all_end_or_stop_in_the_same_step():
+    walk = Walk(step=1.0)  # from x = 0, "right" reaches the goal in one step
+    walk.reward_range = (0.0, 1.0)
+    left, right = (RandomGridPolicy(walk, 0, 1) for _ in range(2))
+    left.table = torch.zeros_like(left.table)
+    right.table = torch.ones_like(right.table)
+    gen = torch.Generator().manual_seed(0)
+    # block 0 ends at step 0 (all reach the goal); block 1 is stopped at the same step
+    out, _ = _evaluate_blocks(walk, [right, left], 3, 10, [gen, gen], lambda b: [1])
+    assert out[0] is not None and out[0].success_rate == 1.0 and out[1] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("domain", ["mountain_car", "pendulum"])
+def test_default_fit_never_crashes_on_seeds_0_to_29(domain):
+    for seed in range(30):
+        result = torchdrcpi.fit(domain, seed=seed, progress=False)
+        assert result.attempts >= 1, seed
+
+
+@pytest.mark.slow
+def test_acrobot_default_code_paths_never_crash_on_seeds_0_to_29():
+    # the acrobot's default method (statistical dominance, success acceptance, adaptive
+    # rollouts with common random numbers, a recovery attempt) at the smallest sizes
+    small = {"K": 6, "H": 20, "U": 40, "M": 10, "evaluation_episodes": 10}
+    small |= {"evaluation_steps": 200, "max_iterations": 3}
+    for seed in range(30):
+        result = torchdrcpi.fit("acrobot", seed=seed, progress=False, **small)
+        assert result.attempts >= 1, seed
