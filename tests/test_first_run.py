@@ -21,8 +21,8 @@ SMALL = dict(K=4, U=20, H=20, attempts=1, evaluation_episodes=5, evaluation_step
 def test_fit_prints_the_summary_once(capsys):
     result = torchdrcpi.fit("mountain_car", **SMALL)
     out = capsys.readouterr().out
-    assert out.count("final policy on") == 1
-    assert result.summary().splitlines()[-1] in out
+    assert out.count(result.summary()) == 1
+    assert out.count("iterations ") == 1
 
 
 def test_random_grid_policy_round_trips(tmp_path):

@@ -5,6 +5,7 @@ give exactly what the one-by-one definition gives, whatever the attempt counts, 
 recovery attempts, attempts without training data (no candidate) and stopped blocks.
 """
 
+import dataclasses
 import random
 
 import pytest
@@ -168,3 +169,56 @@ def test_acrobot_default_code_paths_never_crash_on_seeds_0_to_29():
     for seed in range(30):
         result = torchdrcpi.fit("acrobot", seed=seed, progress=False, **small)
         assert result.attempts >= 1, seed
+
+
+SMALL = {"K": 4, "U": 30, "M": 10, "H": 30, "evaluation_episodes": 12, "evaluation_steps": 300}
+
+
+def test_noise_free_success_is_the_same_policy_from_the_same_states_without_noise():
+    from torchdrcpi.algorithms import _Streams
+    from torchdrcpi.episodes import simulate
+
+    with pytest.warns(torchdrcpi.PoorPolicyWarning):
+        r = torchdrcpi.fit("mountain_car", seed=3, progress=False, **SMALL)
+    assert r.domain.noise_std > 0
+    quiet = r.domain.without_noise()
+    assert quiet.noise_std == 0.0 and r.domain.noise_std > 0  # a copy, the original kept
+    gen = _Streams(3, r.domain.device).generator("final")
+    assert r.evaluation_noise_free == evaluate(quiet, r.policy, 12, 300, gen)
+    # the same initial states as the noisy final evaluation
+    gen_a = _Streams(3, r.domain.device).generator("final")
+    gen_b = _Streams(3, r.domain.device).generator("final")
+    starts_noisy = r.domain.sample_initial(12, gen_a)
+    starts_quiet = quiet.sample_initial(12, gen_b)
+    assert torch.equal(starts_noisy, starts_quiet)
+    # by hand: a noise-free episode from those states
+    ep = simulate(quiet, r.policy, starts_quiet, max_steps=300)
+    goal = ep.terminated & (ep.lengths < 300)
+    assert r.evaluation_noise_free.success_rate == pytest.approx(goal.double().mean().item())
+    assert r.evaluation_noise_free.mean_steps == pytest.approx(ep.lengths.double().mean().item())
+    assert "noise-free: success" in r.summary() and "with noise: success" in r.summary()
+
+
+def test_a_noise_free_domain_reports_one_evaluation():
+    r = torchdrcpi.fit(
+        "mountain_car", seed=0, progress=False, domain_params={"noise_std": 0.0}, **SMALL
+    )
+    assert r.evaluation_noise_free == r.evaluation
+    assert "noise-free" not in r.summary()
+
+
+def test_fit_warns_when_success_without_noise_is_poor(monkeypatch):
+    from torchdrcpi import api
+
+    r = torchdrcpi.fit("pendulum", seed=0, progress=False, **SMALL)
+    good = r.evaluation
+    bad = dataclasses.replace(good, success_rate=0.2)
+    r.evaluation, r.evaluation_noise_free = good, bad
+    assert "20% without noise" in api.poor_success(r)
+    r.evaluation, r.evaluation_noise_free = bad, good
+    assert "20% of 12 episodes with noise" in api.poor_success(r)
+    r.evaluation = r.evaluation_noise_free = good
+    assert good.success_rate >= 0.5 and api.poor_success(r) is None
+    with pytest.warns(api.PoorPolicyWarning, match="without noise"):
+        r.evaluation_noise_free = bad
+        api._warn_if_poor(r)

@@ -6,7 +6,7 @@
 """
 
 from torchdrcpi import domains
-from torchdrcpi.api import FitResult, fit
+from torchdrcpi.api import FitResult, PoorPolicyWarning, fit
 from torchdrcpi.evaluation import Evaluation, evaluate
 from torchdrcpi.policies import RandomGridPolicy, SVMPolicy, load_policy
 
@@ -15,6 +15,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Evaluation",
     "FitResult",
+    "PoorPolicyWarning",
     "RandomGridPolicy",
     "SVMPolicy",
     "__version__",

@@ -299,6 +299,8 @@ class RunOutcome:
         π0 on the acceptance episodes.
     final_evaluation : Evaluation
         The final policy on fresh episodes (their own random stream).
+    final_evaluation_noise_free : Evaluation
+        The final policy on the same initial states, the domain without control noise.
     history : list of AttemptRecord
         The attempts of the sequential definition, in order.
     iterations : int
@@ -312,6 +314,7 @@ class RunOutcome:
     policy: Policy
     initial_evaluation: Evaluation
     final_evaluation: Evaluation
+    final_evaluation_noise_free: Evaluation
     history: list[AttemptRecord]
     iterations: int
     stopped_by: str
@@ -428,10 +431,17 @@ class _Run:
     def evaluate(self, policies, generators) -> list[Evaluation]:
         return self.evaluate_blocks(policies, generators, None)[0]
 
-    def evaluate_blocks(self, policies, generators, stop_when):
+    def evaluate_noise_free(self, policy: Policy, generator: torch.Generator) -> Evaluation:
+        """perf(π) on the same initial states as with ``generator``, without control noise."""
+        c = self.config
+        quiet = self.domain.without_noise()
+        args = (c.evaluation_episodes, c.evaluation_steps, [generator])
+        return _evaluate_blocks(quiet, [policy], *args)[0][0]
+
+    def evaluate_blocks(self, policies, generators, stop_when, domain=None):
         c = self.config
         return _evaluate_blocks(
-            self.domain,
+            self.domain if domain is None else domain,
             policies,
             c.evaluation_episodes,
             c.evaluation_steps,
@@ -783,7 +793,10 @@ def policy_iteration(
         iteration += 1
     if final is None:
         final = run.evaluate([policy], [run.final_generator()])[0]
-    return RunOutcome(policy, initial, final, history, iteration, stopped_by, speculative)
+    quiet = final
+    if domain.noise_std > 0:
+        quiet = run.evaluate_noise_free(policy, run.final_generator())
+    return RunOutcome(policy, initial, final, quiet, history, iteration, stopped_by, speculative)
 
 
 def config_fields() -> tuple[str, ...]:

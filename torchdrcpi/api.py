@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numbers
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -117,7 +118,12 @@ class FitResult:
         Wall time of the whole run, final evaluation included.
     evaluation : Evaluation
         The final policy on fresh episodes from D (their own random stream, not the
-        acceptance episodes).
+        acceptance episodes), with the domain's control noise.
+    evaluation_noise_free : Evaluation
+        The same policy from the same initial states, on the domain without control
+        noise (``noise_std = 0``): how it does where nothing shakes it, e.g. in
+        gymnasium's deterministic environments. Equal to ``evaluation`` on a noise-free
+        domain.
     initial_evaluation : Evaluation
         π0 under the acceptance evaluation.
     stopped_by : str
@@ -139,6 +145,7 @@ class FitResult:
     evaluation: Evaluation
     initial_evaluation: Evaluation
     stopped_by: str
+    evaluation_noise_free: Evaluation
 
     def summary(self) -> str:
         """A few readable lines: what ran, what it cost, how good the policy is.
@@ -149,19 +156,23 @@ class FitResult:
         -------
         str
         """
-        c, e = self.config, self.evaluation
-        return "\n".join(
-            [
-                f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel} kernel, seed "
-                f"{self.seed}): stopped by {self.stopped_by}",
-                f"  iterations {self.iterations}, attempts {self.attempts}, "
-                f"rollouts {self.rollouts:,}, simulation steps {self.simulation_steps:,}",
-                f"  wall time {self.wall_time_s:.1f} s, evaluation steps {self.evaluation_steps:,}",
-                f"  final policy on {e.episodes} episodes: return {e.mean_return:.4f} "
-                f"(± {e.std_return:.4f}), success {100 * e.success_rate:.1f}%, "
-                f"mean steps {e.mean_steps:.1f}",
-            ]
-        )
+        c, e, q = self.config, self.evaluation, self.evaluation_noise_free
+        lines = [
+            f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel} kernel, seed "
+            f"{self.seed}): stopped by {self.stopped_by}",
+            f"  iterations {self.iterations}, attempts {self.attempts}, "
+            f"rollouts {self.rollouts:,}, simulation steps {self.simulation_steps:,}",
+            f"  wall time {self.wall_time_s:.1f} s, evaluation steps {self.evaluation_steps:,}",
+        ]
+        noisy = self.domain.noise_std > 0
+        for label, ev in (("with noise", e), ("noise-free", q)) if noisy else (("", e),):
+            where = f" {label}" if label else ""
+            lines.append(
+                f"  final policy on {ev.episodes} episodes{where}: success "
+                f"{100 * ev.success_rate:.1f}%, mean steps {ev.mean_steps:.1f}, return "
+                f"{ev.mean_return:.4f} (± {ev.std_return:.4f})"
+            )
+        return "\n".join(lines)
 
     def plot(self, path=None, **kwargs):
         """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`.
@@ -432,7 +443,53 @@ def fit(
         evaluation=outcome.final_evaluation,
         initial_evaluation=outcome.initial_evaluation,
         stopped_by=outcome.stopped_by,
+        evaluation_noise_free=outcome.final_evaluation_noise_free,
     )
     if progress is True:
         print(result.summary(), flush=True)
+    _warn_if_poor(result)
     return result
+
+
+POOR_SUCCESS = 0.5
+
+
+class PoorPolicyWarning(UserWarning):
+    """:func:`fit`'s policy succeeds in under half of its evaluation episodes (with the
+    domain's noise, or without it)."""
+
+
+def poor_success(result: FitResult) -> str | None:
+    """What is poor about ``result``'s final policy, or None when it is not.
+
+    Parameters
+    ----------
+    result : FitResult
+
+    Returns
+    -------
+    str or None
+        E.g. ``"the final policy succeeds in only 10% without noise"``.
+    """
+    n = result.evaluation.episodes
+    rates = {f"of {n} episodes": result.evaluation.success_rate}
+    if result.domain.noise_std > 0:
+        rates = {
+            f"of {n} episodes with noise": result.evaluation.success_rate,
+            "without noise": result.evaluation_noise_free.success_rate,
+        }
+    poor = [f"{100 * r:.0f}% {how}" for how, r in rates.items() if r < POOR_SUCCESS]
+    if not poor:
+        return None
+    what = "the random initial policy" if result.iterations == 0 else "the final policy"
+    return f"{what} succeeds in only {' and '.join(poor)}"
+
+
+def _warn_if_poor(result: FitResult) -> None:
+    poor = poor_success(result)
+    if poor is not None:
+        warnings.warn(
+            f"{poor}; try another seed, more rollouts (K=...), or the domain's defaults",
+            PoorPolicyWarning,
+            stacklevel=3,
+        )

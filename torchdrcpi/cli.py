@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 from torchdrcpi import domains
@@ -143,7 +144,7 @@ def _output_failed(what: str, path: str, exc: BaseException) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from torchdrcpi.api import fit
+    from torchdrcpi.api import PoorPolicyWarning, fit
 
     params = _parse_set(args.set)
     domain_params = _parse_set(args.domain_param) or None
@@ -152,17 +153,19 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         check_output_path(args.save, "--save")
     if args.plot:
         check_output_path(args.plot, "--plot")
-    result = fit(
-        args.domain,
-        algorithm=args.algorithm,
-        kernel=args.kernel,
-        seed=args.seed,
-        device=args.device,
-        dtype=args.dtype,
-        progress=not args.quiet,
-        domain_params=domain_params,
-        **params,
-    )
+    with warnings.catch_warnings():  # reported below, in the CLI's words
+        warnings.simplefilter("ignore", PoorPolicyWarning)
+        result = fit(
+            args.domain,
+            algorithm=args.algorithm,
+            kernel=args.kernel,
+            seed=args.seed,
+            device=args.device,
+            dtype=args.dtype,
+            progress=not args.quiet,
+            domain_params=domain_params,
+            **params,
+        )
     if args.quiet:
         print(result.summary())
     _warn_if_poor(result)
@@ -185,18 +188,16 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     return status
 
 
-POOR_SUCCESS = 0.5
-
-
 def _warn_if_poor(result) -> None:
-    """A warning on stderr when the final policy succeeds in under half of its episodes."""
-    rate = result.evaluation.success_rate
-    if rate >= POOR_SUCCESS:
+    """A warning on stderr when the final policy succeeds in under half of its episodes,
+    with the noise or without it (fit's own PoorPolicyWarning, in the CLI's words)."""
+    from torchdrcpi.api import poor_success
+
+    poor = poor_success(result)
+    if poor is None:
         return
-    what = "the random initial policy" if result.iterations == 0 else "the final policy"
     print(
-        f"torchdrcpi: warning: {what} succeeds in only {100 * rate:.0f}% of "
-        f"{result.evaluation.episodes} episodes; try another --seed, more rollouts "
+        f"torchdrcpi: warning: {poor}; try another --seed, more rollouts "
         "(--set K=...), or the domain's defaults",
         file=sys.stderr,
     )

@@ -45,6 +45,8 @@ METRICS = (
     "iterations",
     "evaluation_steps",
 )
+# Metrics that records made before they existed lack (aggregated as missing there).
+NEWER_METRICS = ("success_noise_free", "steps", "steps_noise_free")
 RECORD_FORMAT_VERSION = 1
 EXECUTORS = ("local", "ray")
 RAY_INSTALL_HINT = 'pip install "torchdrcpi[ray]" (from a checkout: pip install -e ".[ray]")'
@@ -176,6 +178,10 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
             # defaults changed is then refused, not mixed in silently
             config=dataclasses.asdict(r.config),
             **{"return": r.evaluation.mean_return, "success": r.evaluation.success_rate},
+            # the same policy from the same initial states without the control noise
+            success_noise_free=r.evaluation_noise_free.success_rate,
+            steps=r.evaluation.mean_steps,
+            steps_noise_free=r.evaluation_noise_free.mean_steps,
         )
     except Exception as exc:  # a crashed run is reported, not dropped
         record.update(status="error", error=f"{type(exc).__name__}: {exc}")
@@ -213,7 +219,7 @@ def _check_record(record: Any, where: str) -> None:
             raise ValueError(f"{where}: field 'params' must be an object")
         if not isinstance(record.get("config", {}), dict):
             raise ValueError(f"{where}: field 'config' must be an object")
-        for m in METRICS:
+        for m in METRICS + tuple(k for k in NEWER_METRICS if k in record):
             v = record[m]
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"{where}: field {m!r} must be a finite number, got {v!r}")
@@ -613,7 +619,10 @@ def _progress_line(done: int, total: int, r: dict[str, Any], eta_s: float | None
     tail = f", ETA {_duration(eta_s)}" if eta_s is not None and done < total else ""
     if r["status"] != "ok":
         return f"{head}: FAILED {r['error']}{tail}"
-    run = f"{r['time_s']:.1f} s, return {r['return']:.4f}, success {r['success']:.0%}"
+    run = f"{r['time_s']:.1f} s, success {r['success']:.0%}"
+    if "success_noise_free" in r:
+        run += f" ({r['success_noise_free']:.0%} noise-free)"
+    run += f", return {r['return']:.4f}"
     return f"{head}: {run}{tail}"
 
 
@@ -667,9 +676,14 @@ def aggregate(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             "runs": len(rs),
             "failed": failed.get((d, k, a), 0),
         }
-        for m in METRICS:
-            mean, std = _mean_std([float(r[m]) for r in rs]) if rs else (math.nan, math.nan)
+        for m in METRICS + NEWER_METRICS:
+            values = [float(r[m]) for r in rs if m in r]
+            if m in NEWER_METRICS and len(values) < len(rs):
+                values = []  # some runs predate the metric: no mean over a subset
+            mean, std = _mean_std(values) if values else (math.nan, math.nan)
             row[m], row[f"{m}_std"] = mean, std
+            if m.startswith("success"):  # the worst run: "every seed", not the average
+                row[f"{m}_min"] = min(values) if values else math.nan
         rows.append(row)
     return rows
 
@@ -717,8 +731,9 @@ def to_markdown(rows: list[dict[str, Any]]) -> str:
         ("Rollouts", "rollouts", "{:,.0f}"),
         ("Attempts", "attempts", "{:.1f}"),
         ("Time (s)", "time_s", "{:.1f}"),
-        ("Return", "return", "{:.4f}"),
         ("Success", "success", "{:.0%}"),
+        ("Success noise-free", "success_noise_free", "{:.0%}"),
+        ("Return", "return", "{:.4f}"),
     ]
     lines = [
         "| Domain | Kernel | Algorithm | Runs | " + " | ".join(c for c, _, _ in cols) + " |",
@@ -728,9 +743,11 @@ def to_markdown(rows: list[dict[str, Any]]) -> str:
         cells = []
         for _, key, fmt in cols:
             m, s = r[key], r[f"{key}_std"]
-            cells.append(
-                "–" if m is None or math.isnan(m) else f"{fmt.format(m)} ± {fmt.format(s)}"
-            )
+            cell = "–" if m is None or math.isnan(m) else f"{fmt.format(m)} ± {fmt.format(s)}"
+            low = r.get(f"{key}_min")
+            if cell != "–" and low is not None and not math.isnan(low):
+                cell += f" (min {fmt.format(low)})"
+            cells.append(cell)
         runs = f"{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else "")
         lines.append(
             f"| {r['domain']} | {r['kernel']} | {r['algorithm'].upper()} | {runs} | "

@@ -50,6 +50,7 @@ and :meth:`Domain.unscale`. To reject bad parameter values, give the dataclass a
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import numbers
@@ -261,6 +262,24 @@ class Domain:
     def noise_std(self) -> float:
         """Standard deviation of the Gaussian noise added to the control."""
         return float(self.params.noise_std)
+
+    def without_noise(self) -> Domain:
+        """The same simulator without control noise (``noise_std = 0``).
+
+        A shallow copy sharing every tensor; only the parameters differ. With the same
+        generator it starts from the same initial states as this domain, since the noise
+        is drawn after them (and not at all without noise).
+
+        Returns
+        -------
+        Domain
+            ``self`` when it is already noise-free.
+        """
+        if self.noise_std == 0.0:
+            return self
+        clone = copy.copy(self)
+        clone.params = dataclasses.replace(self.params, noise_std=0.0)
+        return clone
 
     @property
     def n_actions(self) -> int:
