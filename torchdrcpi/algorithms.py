@@ -58,7 +58,7 @@ from torchdrcpi.svm import OneVsRestSVC
 
 ALGORITHMS = ("rcpi", "drcpi")
 KERNELS = ("rbf", "poly")
-ACCEPTANCE_RULES = ("return", "success")
+ACCEPTANCE_RULES = ("return", "success", "robust")
 ROLLOUT_RULES = ("fixed", "adaptive")
 
 
@@ -85,7 +85,10 @@ class Config:
     acceptance : {"return", "success"}
         perf(π): ``"return"`` compares the mean discounted return from D (the paper);
         ``"success"`` compares the success rate first, then (goal domains) fewer steps to
-        the goal, then the return.
+        the goal, then the return. ``"robust"`` runs every acceptance episode twice, with
+        the domain's noise and without it (the same initial states), and compares the worse
+        of the two success rates first, then the mean return over both: a candidate is
+        accepted only if it does not lose success where nothing shakes the system.
     C, kernel_gamma, degree, coef0 : float, float, int, float
         SVM cost, kernel γ (the paper's β for RBF; 1 for POLY), POLY degree d and r.
     n_uniform : int
@@ -131,6 +134,14 @@ class Config:
         U uniform states instead of M directed ones. They only run once the directed attempts
         before them failed, so they cost nothing while directed probes keep improving the
         policy; 0 is the paper's DRCPI.
+    restarts : int
+        A budget of extra attempts for the whole run: when all attempts of an iteration
+        failed while π_k is still poor (its success, the worse of noisy and noise-free under
+        ``acceptance="robust"``, below ``restart_below``), further attempts with U uniform
+        probes run one by one, until one improves or the budget is spent, instead of
+        stopping there. 0 is the paper's stopping rule.
+    restart_below : float
+        The success rate under which a failed iteration may spend the restart budget.
     """
 
     algorithm: str = "drcpi"
@@ -161,6 +172,8 @@ class Config:
     confidence_delta: float = 0.05
     tie_resolution: float = 0.01
     recovery_attempts: int = 0
+    restarts: int = 0
+    restart_below: float = 0.9
 
     def __post_init__(self) -> None:
         choices = {
@@ -223,6 +236,12 @@ class Config:
             or not 0 <= r <= self.attempts
         ):
             raise ValueError(f"recovery_attempts must be an integer in [0, attempts], got {r!r}")
+        r = self.restarts
+        if isinstance(r, bool) or not isinstance(r, int | np.integer) or r < 0:
+            raise ValueError(f"restarts must be an integer >= 0, got {r!r}")
+        b = self.restart_below
+        if isinstance(b, bool) or not isinstance(b, int | float | np.number) or not 0 <= b <= 1:
+            raise ValueError(f"restart_below must be in [0, 1], got {b!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
@@ -327,8 +346,8 @@ def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool)
     Parameters
     ----------
     evaluation : Evaluation
-    acceptance : {"return", "success"}
-        See :class:`Config`.
+    acceptance : {"return", "success", "robust"}
+        See :class:`Config`; ``"robust"`` reads the evaluation's ``noise_free`` part.
     termination_is_success : bool
         The domain's flag: goal domains rank fewer steps higher among equal success.
 
@@ -338,6 +357,10 @@ def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool)
     """
     if acceptance == "return":
         return (evaluation.mean_return,)
+    if acceptance == "robust":  # the worse success of the two dynamics, then both returns
+        quiet = evaluation.noise_free or evaluation
+        worse = min(evaluation.success_rate, quiet.success_rate)
+        return (worse, 0.5 * (evaluation.mean_return + quiet.mean_return))
     if termination_is_success:
         return (evaluation.success_rate, -evaluation.mean_steps, evaluation.mean_return)
     return (evaluation.success_rate, evaluation.mean_return)
@@ -387,7 +410,9 @@ def format_record(r: AttemptRecord) -> str:
     e = r.evaluation
     return (
         f"{head}, SVs {r.support_vectors}, return {e.mean_return:.4f}, "
-        f"success {100 * e.success_rate:.0f}%, steps {e.mean_steps:.0f}"
+        f"success {100 * e.success_rate:.0f}%"
+        + (f" ({100 * e.noise_free.success_rate:.0f}% noise-free)" if e.noise_free else "")
+        + f", steps {e.mean_steps:.0f}"
         f"{' ACCEPTED' if r.accepted else ''} ({r.seconds:.1f} s)"
     )
 
@@ -420,6 +445,13 @@ class _Run:
     def __init__(self, domain: Domain, config: Config, seed: int) -> None:
         self.domain, self.config = domain, config
         self.streams = _Streams(seed, domain.device)
+        self.restarts_left = config.restarts
+
+    def poor(self, evaluation: Evaluation) -> bool:
+        """Whether π_k's success (the worse of noisy and noise-free) is below the bar."""
+        quiet = evaluation.noise_free or evaluation
+        worse = min(evaluation.success_rate, quiet.success_rate)
+        return worse < self.config.restart_below
 
     # -- perf(π): every candidate on the same episodes; the final policy on fresh ones
     def acceptance_generator(self) -> torch.Generator:
@@ -438,16 +470,21 @@ class _Run:
         args = (c.evaluation_episodes, c.evaluation_steps, [generator])
         return _evaluate_blocks(quiet, [policy], *args)[0][0]
 
-    def evaluate_blocks(self, policies, generators, stop_when, domain=None):
+    @property
+    def paired(self) -> bool:
+        """Whether perf(π) runs each episode with the noise and without it."""
+        return self.config.acceptance == "robust" and self.domain.noise_std > 0
+
+    def evaluate_blocks(self, policies, generators, stop_when):
         c = self.config
-        return _evaluate_blocks(
-            self.domain if domain is None else domain,
-            policies,
-            c.evaluation_episodes,
-            c.evaluation_steps,
-            generators,
-            stop_when,
-        )
+        size = (c.evaluation_episodes, c.evaluation_steps)
+        if not self.paired:
+            return _evaluate_blocks(self.domain, policies, *size, generators, stop_when)
+        twins = _twin_generators(generators)  # the same initial states for the quiet run
+        noisy, steps = _evaluate_blocks(self.domain, policies, *size, generators, None)
+        quiet, more = _evaluate_blocks(self.domain.without_noise(), policies, *size, twins, None)
+        paired = [dataclasses.replace(e, noise_free=q) for e, q in zip(noisy, quiet, strict=True)]
+        return paired, steps + more
 
     def score(self, evaluation: Evaluation) -> tuple:
         return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
@@ -458,6 +495,9 @@ class _Run:
     ) -> _Attempt:
         """S: uniform (RCPI; DRCPI's first iteration) or directed around π_k's boundaries."""
         c, dom = self.config, self.domain
+        if attempt > c.attempts:  # a restart: the iteration's L attempts failed
+            gen = self.streams.generator("probes", iteration, attempt)
+            return _Attempt(attempt, "uniform-restart", dom.sample_uniform(c.n_uniform, gen))
         if boundary is not None and attempt > c.attempts - c.recovery_attempts:
             # recovery: a directed iteration's last attempts probe uniformly (only reached
             # when the directed attempts before them failed)
@@ -556,11 +596,26 @@ class _Run:
             accepted=accepted,
             rollouts=attempt.estimate.rollouts,
             simulation_steps=attempt.estimate.simulation_steps,
-            evaluation_steps=evaluation.steps if evaluation else 0,
+            evaluation_steps=_steps(evaluation) if evaluation else 0,
             seconds=seconds,
             boundary=boundary if attempt.kind == "directed" else None,
             candidate=cand,
         )
+
+
+def _steps(evaluation: Evaluation) -> int:
+    """Transitions behind an evaluation, its noise-free twin included."""
+    quiet = evaluation.noise_free
+    return evaluation.steps + (quiet.steps if quiet is not None else 0)
+
+
+def _twin_generators(generators: list[torch.Generator]) -> list[torch.Generator]:
+    """Fresh generators in the same states, sharing exactly where ``generators`` share."""
+    twins: dict[int, torch.Generator] = {}
+    for g in generators:
+        if id(g) not in twins:
+            twins[id(g)] = torch.Generator(device=g.device).set_state(g.get_state())
+    return [twins[id(g)] for g in generators]
 
 
 def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
@@ -613,6 +668,19 @@ def _iteration(run, policy, best, iteration, boundary, report):
         records += recs
         extra.add(more)
         if recs and recs[-1].accepted:
+            return records, best, after, None, extra
+    if run.restarts_left > 0 and run.poor(best):
+        # restarts: more uniform attempts, numbered on from L, while the budget lasts
+        first = run.config.attempts + 1
+        numbers = list(range(first, first + run.restarts_left))
+        recs, best, after, _, _ = _iteration_sequential(
+            run, policy, best, iteration, boundary, report, numbers
+        )
+        run.restarts_left -= len(recs)
+        records += recs
+        if recs and recs[-1].accepted:
+            if final is not None:  # π_k's final evaluation ran for nothing
+                extra.evaluation_steps += _steps(final)
             return records, best, after, None, extra
     return records, best, best, final, extra
 
@@ -693,8 +761,8 @@ def _iteration_batched(run, policy, best, iteration, boundary, report, numbers, 
         extra.rollouts += a.estimate.rollouts
         extra.simulation_steps += a.estimate.simulation_steps
     # every evaluation transition that the sequential definition would not have spent
-    needed = sum(r.evaluation_steps for r in records) + (0 if first == 0 else best.steps)
-    needed += final.steps if accepted_at is None and final is not None else 0
+    needed = sum(r.evaluation_steps for r in records) + (0 if first == 0 else _steps(best))
+    needed += _steps(final) if accepted_at is None and final is not None else 0
     extra.evaluation_steps = transitions - needed
     if accepted_at is not None:
         return records, best, results[accepted_at][1], None, extra
@@ -714,6 +782,10 @@ def _stop_rule(
     [π_k final (when with_final)]``.
     """
     acceptance = run.config.acceptance
+    if run.paired:
+        return None  # two evaluations per candidate: no bounds on the pair (yet)
+    if acceptance == "robust":  # one noise-free evaluation: success first
+        acceptance = "success"
     if acceptance == "return" and run.domain.reward_range is None:
         return None
     if acceptance == "success" and not run.domain.termination_is_success:
@@ -793,8 +865,8 @@ def policy_iteration(
         iteration += 1
     if final is None:
         final = run.evaluate([policy], [run.final_generator()])[0]
-    quiet = final
-    if domain.noise_std > 0:
+    quiet = final if final.noise_free is None else final.noise_free
+    if domain.noise_std > 0 and final.noise_free is None:
         quiet = run.evaluate_noise_free(policy, run.final_generator())
     return RunOutcome(policy, initial, final, quiet, history, iteration, stopped_by, speculative)
 

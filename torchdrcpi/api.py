@@ -18,6 +18,7 @@ from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
     SpeculativeWork,
+    _steps,
     config_fields,
     policy_iteration,
 )
@@ -436,7 +437,7 @@ def fit(
         attempts=len(history),
         rollouts=sum(r.rollouts for r in history),
         simulation_steps=sum(r.simulation_steps for r in history),
-        evaluation_steps=outcome.initial_evaluation.steps
+        evaluation_steps=_steps(outcome.initial_evaluation)
         + sum(r.evaluation_steps for r in history),
         speculative=outcome.speculative,
         wall_time_s=wall,

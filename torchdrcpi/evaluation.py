@@ -37,6 +37,9 @@ class Evaluation:
     episodes : int
     steps : int
         Transitions simulated.
+    noise_free : Evaluation or None
+        The same policy from the same initial states on the domain without control noise,
+        when the evaluation ran both (``acceptance="robust"``); None otherwise.
     """
 
     mean_return: float
@@ -45,6 +48,7 @@ class Evaluation:
     mean_steps: float
     episodes: int
     steps: int
+    noise_free: Evaluation | None = None
 
 
 def evaluate(
