@@ -18,7 +18,9 @@ def test_paper_defaults_and_overrides():
     assert (c.n_uniform, c.n_directed, c.degree, c.coef0) == (800, 100, 4, 1.0)
     c = resolve_config("pendulum", "rcpi", "poly", {"K": 7, "horizon": 20})
     assert (c.n_uniform, c.n_directed, c.degree, c.n_rollouts, c.horizon) == (200, 50, 2, 7, 20)
-    assert c.dominance == "relative" and c.acceptance == "return"
+    assert c.dominance == "relative" and c.acceptance == "robust" and c.restarts == 8
+    c = resolve_config("pendulum", "rcpi", "poly", {"recipe": "paper"})
+    assert (c.acceptance, c.restarts, c.degree) == ("return", 0, 2)
 
 
 @pytest.mark.parametrize(
@@ -171,6 +173,7 @@ def test_directed_attempts_probe_m_states_and_totals_add_up():
         evaluation_episodes=10,
         evaluation_steps=200,
         max_iterations=2,
+        restarts=0,  # only the L attempts of each iteration
     )
     first, second = result.history
     assert (first.probe_kind, len(first.probe_states), first.rollouts) == (
@@ -184,9 +187,11 @@ def test_directed_attempts_probe_m_states_and_totals_add_up():
     box = result.domain
     assert ((second.probe_states >= box.state_low) & (second.probe_states <= box.state_high)).all()
     assert len(second.boundary) > 0 and second.boundary.n_attempted >= len(second.boundary)
-    assert result.evaluation_steps == result.initial_evaluation.steps + sum(
+    initial = result.initial_evaluation  # noisy and noise-free episodes (robust acceptance)
+    assert result.evaluation_steps == initial.steps + initial.noise_free.steps + sum(
         r.evaluation_steps for r in result.history
     )
+    assert second.evaluation_steps == second.evaluation.steps + second.evaluation.noise_free.steps
     assert result.simulation_steps == sum(r.simulation_steps for r in result.history)
 
 
@@ -202,3 +207,27 @@ def test_library_departures_and_the_paper_recipe():
     assert resolve_config("pendulum", "drcpi", "rbf", {}).rollouts == "fixed"
     with pytest.raises(ValueError, match="recipe"):
         resolve_config("pendulum", "drcpi", "rbf", {"recipe": "mine"})
+
+
+def test_a_domain_declares_its_own_settings_whatever_its_name():
+    from tests.walk import Walk
+    from torchdrcpi.domains import MountainCar
+
+    class Named(Walk):
+        name = "acrobot"  # a name is not a domain: no acrobot settings for it
+
+    assert resolve_config(Named(), "drcpi", "rbf", {}).n_uniform == 200
+
+    class Tuned(Walk):
+        paper_settings = {"degree": 3}
+        recommended_settings = {"all": {"n_rollouts": 7}, "rcpi": {"horizon": 11}}
+
+    rcpi, drcpi = (resolve_config(Tuned(), a, "rbf", {}) for a in ("rcpi", "drcpi"))
+    assert (rcpi.degree, rcpi.n_rollouts, rcpi.horizon) == (3, 7, 11)
+    assert (drcpi.degree, drcpi.n_rollouts, drcpi.horizon) == (3, 7, 100)
+    paper = resolve_config(Tuned(), "rcpi", "rbf", {"recipe": "paper"})
+    assert (paper.degree, paper.n_rollouts, paper.horizon) == (3, 50, 100)
+    # by name and by object, the same
+    assert resolve_config("mountain_car", "drcpi", "rbf", {}) == resolve_config(
+        MountainCar(), "drcpi", "rbf", {}
+    )

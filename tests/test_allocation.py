@@ -191,7 +191,7 @@ def test_batched_adaptive_rounds_equal_a_per_state_reference(crn):
 
 def test_recovery_attempts_probe_uniformly_after_failed_directed_ones():
     kw = {"K": 4, "U": 30, "M": 10, "L": 2, "evaluation_episodes": 10, "evaluation_steps": 200}
-    kw |= {"max_iterations": 3, "progress": False, "seed": 1}
+    kw |= {"max_iterations": 3, "progress": False, "seed": 1, "restarts": 0}
     r = torchdrcpi.fit("pendulum", recovery_attempts=1, **kw)
     later = [h for h in r.history if h.iteration > 1]
     assert later, "the run must reach a directed iteration"

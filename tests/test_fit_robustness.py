@@ -222,3 +222,60 @@ def test_fit_warns_when_success_without_noise_is_poor(monkeypatch):
     with pytest.warns(api.PoorPolicyWarning, match="without noise"):
         r.evaluation_noise_free = bad
         api._warn_if_poor(r)
+
+
+def test_restarts_run_only_after_a_failed_iteration_of_a_poor_policy_within_budget():
+    kw = dict(SMALL, L=2, max_iterations=4, progress=False, acceptance="robust")
+    runs = {b: torchdrcpi.fit("mountain_car", seed=3, restarts=b, **kw) for b in (0, 3)}
+    none, some = runs[0], runs[3]
+    assert all(h.probe_kind != "uniform-restart" for h in none.history)
+    restarts = [h for h in some.history if h.probe_kind == "uniform-restart"]
+    assert 1 <= len(restarts) <= 3
+    for h in restarts:
+        assert h.attempt > 2 and len(h.probe_states) == 30
+        before = [g for g in some.history if g.iteration == h.iteration and g.attempt < h.attempt]
+        # every attempt before it in its iteration failed
+        assert [g.attempt for g in before] == list(range(1, h.attempt))
+        assert not any(g.accepted for g in before)
+    # the runs agree up to the first restart
+    first = some.history.index(restarts[0])
+    assert [(g.iteration, g.attempt, g.evaluation) for g in some.history[:first]] == [
+        (g.iteration, g.attempt, g.evaluation) for g in none.history[:first]
+    ]
+    # a policy already at the bar never restarts
+    never = torchdrcpi.fit("mountain_car", seed=3, restarts=3, restart_below=0.0, **kw)
+    assert all(h.probe_kind != "uniform-restart" for h in never.history)
+    with pytest.raises(ValueError, match="restarts"):
+        torchdrcpi.fit("mountain_car", restarts=-1, **kw)
+    with pytest.raises(ValueError, match="restart_below"):
+        torchdrcpi.fit("mountain_car", restart_below=1.5, **kw)
+
+
+def test_robust_acceptance_compares_the_worse_success_of_the_pair():
+    from torchdrcpi.algorithms import score
+    from torchdrcpi.evaluation import Evaluation
+
+    def ev(success, ret, quiet=None):
+        return Evaluation(ret, 0.0, success, 10.0, 10, 100, quiet)
+
+    shaky = ev(0.95, 0.30, ev(0.40, 0.10))  # needs the noise
+    steady = ev(0.80, 0.20, ev(0.80, 0.20))
+    assert score(steady, "robust", True) > score(shaky, "robust", True)
+    assert score(shaky, "return", True) > score(steady, "return", True)  # the paper's rule
+    # without a noise-free twin (a noise-free domain) it is success, then return
+    assert score(ev(0.5, 0.1), "robust", True) == (0.5, 0.1)
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_paired_evaluation_equals_noisy_and_noise_free_evaluations_apart(case):
+    rng = random.Random(4000 + case)
+    walk = Walk(step=0.25, noise_std=0.3)
+    P = rng.randint(1, 4)
+    members = [_Sometimes(rng.random(), rng.randint(0, 99)) for _ in range(P)]
+    E, T, seed = rng.choice([1, 5]), rng.choice([4, 30]), rng.randint(0, 999)
+    shared = torch.Generator().manual_seed(seed)
+    out, _ = _evaluate_blocks(walk, members, E, T, [shared] * P, paired=True)
+    for j, policy in enumerate(members):
+        noisy = evaluate(walk, policy, E, T, torch.Generator().manual_seed(seed))
+        quiet = evaluate(walk.without_noise(), policy, E, T, torch.Generator().manual_seed(seed))
+        assert out[j] == dataclasses.replace(noisy, noise_free=quiet)

@@ -51,7 +51,7 @@ from torchdrcpi.dominance import (
     training_sets,
     training_summary,
 )
-from torchdrcpi.evaluation import Evaluation, _evaluate_blocks
+from torchdrcpi.evaluation import Bounds, Evaluation, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
@@ -251,12 +251,14 @@ class AttemptRecord:
     """What one improvement attempt did.
 
     ``probe_kind`` is ``"uniform"``, ``"directed"``, ``"uniform-fallback"`` (DRCPI found no
-    valid projection and probed uniformly) or ``"uniform-recovery"`` (a DRCPI recovery
-    attempt, :attr:`Config.recovery_attempts`). ``training_sizes`` holds (positives, negatives)
-    per action; ``support_vectors`` the support-vector count per action of the candidate;
-    ``evaluation`` is None when the probes gave no training data at all. ``iteration``
-    counts from 1, as ``attempt`` does. ``seconds`` is the attempt's wall time; in a batch of
-    attempts, the batch's time shared equally by the attempts recorded from it.
+    valid projection and probed uniformly), ``"uniform-recovery"`` (a DRCPI recovery
+    attempt, :attr:`Config.recovery_attempts`) or ``"uniform-restart"`` (an attempt beyond
+    the L of a failed iteration, :attr:`Config.restarts`). ``training_sizes`` holds
+    (positives, negatives) per action; ``support_vectors`` the support-vector count per
+    action of the candidate; ``evaluation`` is None when the probes gave no training data
+    at all. ``iteration`` counts from 1, as ``attempt`` does. ``seconds`` is the attempt's
+    wall time; in a batch of attempts, the batch's time shared equally by the attempts
+    recorded from it.
     """
 
     iteration: int
@@ -447,11 +449,15 @@ class _Run:
         self.streams = _Streams(seed, domain.device)
         self.restarts_left = config.restarts
 
+    @staticmethod
+    def worse_success(evaluation: Evaluation) -> float:
+        """The success rate, the worse of noisy and noise-free where both ran."""
+        quiet = evaluation.noise_free or evaluation
+        return min(evaluation.success_rate, quiet.success_rate)
+
     def poor(self, evaluation: Evaluation) -> bool:
         """Whether π_k's success (the worse of noisy and noise-free) is below the bar."""
-        quiet = evaluation.noise_free or evaluation
-        worse = min(evaluation.success_rate, quiet.success_rate)
-        return worse < self.config.restart_below
+        return self.worse_success(evaluation) < self.config.restart_below
 
     # -- perf(π): every candidate on the same episodes; the final policy on fresh ones
     def acceptance_generator(self) -> torch.Generator:
@@ -477,14 +483,15 @@ class _Run:
 
     def evaluate_blocks(self, policies, generators, stop_when):
         c = self.config
-        size = (c.evaluation_episodes, c.evaluation_steps)
-        if not self.paired:
-            return _evaluate_blocks(self.domain, policies, *size, generators, stop_when)
-        twins = _twin_generators(generators)  # the same initial states for the quiet run
-        noisy, steps = _evaluate_blocks(self.domain, policies, *size, generators, None)
-        quiet, more = _evaluate_blocks(self.domain.without_noise(), policies, *size, twins, None)
-        paired = [dataclasses.replace(e, noise_free=q) for e, q in zip(noisy, quiet, strict=True)]
-        return paired, steps + more
+        return _evaluate_blocks(
+            self.domain,
+            policies,
+            c.evaluation_episodes,
+            c.evaluation_steps,
+            generators,
+            stop_when,
+            paired=self.paired,
+        )
 
     def score(self, evaluation: Evaluation) -> tuple:
         return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
@@ -607,15 +614,6 @@ def _steps(evaluation: Evaluation) -> int:
     """Transitions behind an evaluation, its noise-free twin included."""
     quiet = evaluation.noise_free
     return evaluation.steps + (quiet.steps if quiet is not None else 0)
-
-
-def _twin_generators(generators: list[torch.Generator]) -> list[torch.Generator]:
-    """Fresh generators in the same states, sharing exactly where ``generators`` share."""
-    twins: dict[int, torch.Generator] = {}
-    for g in generators:
-        if id(g) not in twins:
-            twins[id(g)] = torch.Generator(device=g.device).set_state(g.get_state())
-    return [twins[id(g)] for g in generators]
 
 
 def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
@@ -782,9 +780,7 @@ def _stop_rule(
     [π_k final (when with_final)]``.
     """
     acceptance = run.config.acceptance
-    if run.paired:
-        return None  # two evaluations per candidate: no bounds on the pair (yet)
-    if acceptance == "robust":  # one noise-free evaluation: success first
+    if acceptance == "robust":  # success (the worse of the pair) first
         acceptance = "success"
     if acceptance == "return" and run.domain.reward_range is None:
         return None
@@ -794,17 +790,27 @@ def _stop_rule(
     # the bounds are sums in the domain's dtype: stay far above their rounding
     tolerance = max(1e-9, 1e3 * torch.finfo(run.domain.dtype).eps)
 
+    members = final + (1 if with_final else 0)
+
     def rule(bounds) -> list[int]:
+        if run.paired:  # blocks members + j are the noise-free twins: the worse of the two
+            bounds = [
+                Bounds(
+                    0.0, 0.0, min(b.success_low, q.success_low), min(b.success_high, q.success_high)
+                )
+                for b, q in zip(bounds[:members], bounds[members:], strict=True)
+            ]
         if acceptance == "return":
             best_high = bounds[0].return_high if best is None else best.mean_return
             lows = [b.return_low for b in bounds]
         else:
-            best_high = bounds[0].success_high if best is None else best.success_rate
+            best_high = bounds[0].success_high if best is None else run.worse_success(best)
             lows = [b.success_low for b in bounds]
         margin = tolerance * (1.0 + abs(best_high))  # far above the rounding of a mean
         for m in range(first, final):
             if lows[m] > best_high + margin:
-                return [*range(m + 1, final)] + ([final] if with_final else [])
+                stop = [*range(m + 1, final)] + ([final] if with_final else [])
+                return stop + [members + j for j in stop] if run.paired else stop
         return []
 
     return rule

@@ -26,38 +26,28 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.threads import thread_policy
 
-# The paper's parameters that differ per domain.
-PAPER_DOMAIN_PARAMS: dict[str, dict[str, Any]] = {
-    "pendulum": {"degree": 2},
-    "mountain_car": {"degree": 4},
-    "acrobot": {"degree": 4, "n_uniform": 800, "n_directed": 100},
-}
-
-# Where the library's defaults depart from the paper, each measured (docs/results.md,
-# docs/beyond_the_paper.md); ``recipe="paper"`` drops them all.
-# - acrobot: the paper's relative dominance gets a few dozen examples from 800 probe states
-#   (every Q̂ ≈ −43) and reaches 61–64% success over 10 seeds; the statistical rule with
-#   success-first acceptance reaches 95–98%.
-# - DRCPI on mountain car and the acrobot: adaptive allocation with common random numbers
-#   and one recovery attempt per directed iteration: no stuck seeds, far more noise-free
-#   success on mountain car, 0.4–0.6× the simulation steps. On the pendulum the paper's
-#   DRCPI is already at 100% on every seed, so it keeps the paper's rollouts.
-LIBRARY_DEPARTURES: dict[str, dict[str, Any]] = {
-    "acrobot": {"dominance": "statistical", "acceptance": "success"},
-}
-DRCPI_DEPARTURES: dict[str, dict[str, Any]] = {
-    "mountain_car": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
-    "acrobot": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
-}
+# Where the library's defaults depart from the paper on every domain (each measured:
+# docs/beyond_the_paper.md, docs/results.md); domains add their own
+# (:attr:`~torchdrcpi.domains.Domain.recommended_settings`). ``recipe="paper"`` drops them.
+# - acceptance "robust": a candidate is judged with and without the control noise on the
+#   same episodes, and must not lose success on the worse of the two;
+# - restarts: a failed iteration of a still-poor policy (success under 90%) tries further
+#   uniform attempts, up to 8 in a run, instead of stopping.
+LIBRARY_DEFAULTS: dict[str, Any] = {"acceptance": "robust", "restarts": 8}
 RECIPES = ("library", "paper")
 
 
-def domain_defaults(domain_name: str, algorithm: str, recipe: str = "library") -> dict:
+def domain_defaults(
+    domain: str | Domain | type[Domain], algorithm: str, recipe: str = "library"
+) -> dict:
     """The defaults ``fit`` uses for a domain: the paper's, plus the library's departures.
 
     Parameters
     ----------
-    domain_name : str
+    domain : str, Domain or Domain subclass
+        A registered name, or the domain (its class attributes
+        :attr:`~torchdrcpi.domains.Domain.paper_settings` and
+        :attr:`~torchdrcpi.domains.Domain.recommended_settings` decide).
     algorithm : {"rcpi", "drcpi"}
     recipe : {"library", "paper"}
         ``"paper"`` gives the paper's parameters only.
@@ -69,11 +59,12 @@ def domain_defaults(domain_name: str, algorithm: str, recipe: str = "library") -
     """
     if recipe not in RECIPES:
         raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
-    out = dict(PAPER_DOMAIN_PARAMS.get(domain_name, {}))
+    cls = domains.domain_class(domain) if isinstance(domain, str) else domain
+    out = dict(cls.paper_settings)
     if recipe == "library":
-        out.update(LIBRARY_DEPARTURES.get(domain_name, {}))
-        if algorithm == "drcpi":
-            out.update(DRCPI_DEPARTURES.get(domain_name, {}))
+        out.update(LIBRARY_DEFAULTS)
+        out.update(cls.recommended_settings.get("all", {}))
+        out.update(cls.recommended_settings.get(algorithm, {}))
     return out
 
 
@@ -238,13 +229,15 @@ class FitResult:
         return f"FitResult(\n{self.summary()}\n)"
 
 
-def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) -> Config:
-    """The defaults for ``domain_name`` (:func:`domain_defaults`), overridden by ``params``.
+def resolve_config(
+    domain: str | Domain | type[Domain], algorithm: str, kernel: str, params: dict
+) -> Config:
+    """The defaults for ``domain`` (:func:`domain_defaults`), overridden by ``params``.
 
     Parameters
     ----------
-    domain_name : str
-        Selects the per-domain defaults.
+    domain : str, Domain or Domain subclass
+        Selects the per-domain defaults (a registered name, or the domain itself).
     algorithm : {"drcpi", "rcpi"}
         The algorithm.
     kernel : {"rbf", "poly"}
@@ -274,7 +267,7 @@ def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) 
         if name in given:
             raise ValueError(f"parameter {name!r} given twice (as {key!r} and its alias)")
         given[name] = value
-    merged = {**domain_defaults(domain_name, algorithm, recipe), **given}
+    merged = {**domain_defaults(domain, algorithm, recipe), **given}
     return Config(algorithm=algorithm, kernel=kernel, **merged)
 
 
@@ -419,7 +412,7 @@ def fit(
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
     check_progress(progress)
-    config = resolve_config(domain_obj.name, algorithm, kernel, params)
+    config = resolve_config(domain_obj, algorithm, kernel, params)
     check_memory(estimate_memory(domain_obj, config), domain_obj.device)
 
     t0 = time.perf_counter()

@@ -53,11 +53,15 @@ class NoiseStreams:
     rows : Tensor
         ``[N]`` int64, the noise row of every episode, indexing the concatenation of the
         streams' rows (stream 0's rows first).
+    zero_row : bool
+        One more row after the streams' rows, always 0: episodes whose row is
+        ``sum(sizes)`` run without noise (paired noisy / noise-free evaluations).
     """
 
     generators: Sequence[torch.Generator]
     sizes: Sequence[int]
     rows: Tensor
+    zero_row: bool = False
 
     @classmethod
     def single(cls, generator: torch.Generator | None, n: int, device) -> NoiseStreams:
@@ -98,6 +102,8 @@ class NoiseStreams:
             torch.randn(n, generator=g, dtype=torch.float32, device=device)
             for g, n in zip(self.generators, self.sizes, strict=True)
         ]
+        if self.zero_row:
+            parts.append(torch.zeros(1, dtype=torch.float32, device=device))
         noise = parts[0] if len(parts) == 1 else torch.cat(parts)
         return noise.to(dtype)
 

@@ -10,6 +10,7 @@ does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -118,8 +119,16 @@ def evaluate_many(
     return _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_when)[0]
 
 
-def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_when=None):
-    """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too)."""
+def _evaluate_blocks(
+    domain, policies, episodes, max_steps, generators, stop_when=None, paired=False
+):
+    """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too).
+
+    With ``paired`` every policy also runs its episodes without noise, from the same
+    initial states, in the same batch: blocks ``P + j`` are the noise-free twins of blocks
+    ``j`` (``stop_when`` sees ``2P`` bounds and may stop any of them), and each evaluation
+    gets its twin as ``noise_free`` (None where either was stopped).
+    """
     for name, v in (("episodes", episodes), ("max_steps", max_steps)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -135,7 +144,13 @@ def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_whe
     states = torch.cat([starts[i] for i in stream_of])
     local = torch.arange(E, device=device)
     rows = torch.cat([local + i * E for i in stream_of])
-    noise = NoiseStreams(streams, [E] * len(streams), rows)
+    P = len(policies)
+    paired = paired and domain.noise_std > 0
+    if paired:  # the twins: the same states, the zero noise row
+        states = torch.cat([states, states])
+        rows = torch.cat([rows, torch.full_like(rows, E * len(streams))])
+        policies = list(policies) * 2
+    noise = NoiseStreams(streams, [E] * len(streams), rows, zero_row=paired)
     on_blocks = None
     if stop_when is not None and len(policies) > 1:
         r_min, r_max = domain.reward_range or (-math.inf, math.inf)
@@ -174,6 +189,11 @@ def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_whe
         None if bool(ep.stopped[j * E]) else _summary(ep, j * E, E, max_steps, domain)
         for j in range(len(policies))
     ]
+    if paired:
+        out = [
+            None if e is None or q is None else dataclasses.replace(e, noise_free=q)
+            for e, q in zip(out[:P], out[P:], strict=True)
+        ]
     return out, ep.transitions
 
 

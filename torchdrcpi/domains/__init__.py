@@ -29,6 +29,7 @@ __all__ = [
     "Pendulum",
     "PendulumParams",
     "available",
+    "domain_class",
     "make",
     "register",
 ]
@@ -126,8 +127,28 @@ def make(
     -------
     Domain
     """
+    return domain_class(name)(device=device, dtype=dtype, **params)
+
+
+def domain_class(name: str) -> type[Domain]:
+    """The class registered under ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`available`.
+
+    Returns
+    -------
+    type
+        A :class:`Domain` subclass.
+
+    Raises
+    ------
+    ValueError
+        Unknown name; the message lists the available ones.
+    """
     try:
-        cls = _REGISTRY[name]
+        return _REGISTRY[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown domain {name!r}; available: {available()}") from None
-    return cls(device=device, dtype=dtype, **params)

@@ -54,7 +54,7 @@ import copy
 import dataclasses
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import torch
@@ -202,6 +202,13 @@ class Domain:
     #: which attempt is accepted (return acceptance only).
     reward_range: ClassVar[tuple[float, float] | None] = None
     params_class: ClassVar[type]
+    #: The paper's settings for this domain (fit parameters by their long names, e.g.
+    #: ``{"degree": 4}``): what ``recipe="paper"`` uses on top of the paper's common ones.
+    paper_settings: ClassVar[Mapping[str, Any]] = {}
+    #: Where the library's defaults for this domain depart from the paper's, measured:
+    #: ``{"all": {...}, "drcpi": {...}, "rcpi": {...}}`` (each optional), applied on top of
+    #: :attr:`paper_settings` and of the library-wide defaults.
+    recommended_settings: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
 
     actions: Tensor
     state_low: Tensor

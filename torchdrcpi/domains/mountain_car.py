@@ -75,6 +75,12 @@ class MountainCar(Domain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (0.0, 1.0)  # 1 on reaching the goal
     params_class = MountainCarParams
+    paper_settings = {"degree": 4}
+    # DRCPI: adaptive allocation with common random numbers and one recovery attempt per
+    # directed iteration (no stuck seeds, 0.4–0.6× the rollout transitions)
+    recommended_settings = {
+        "drcpi": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+    }
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
         super().__init__(params, device=device, dtype=dtype, **overrides)
