@@ -225,7 +225,8 @@ def test_batched_attempts_equal_sequential_attempts(domain, mode):
         assert torch.equal(ca.intercept_, cb.intercept_)
     if mode is True:  # every iteration batched: its L attempts all ran
         per_iter = max(r.iteration for r in a.history)
-        assert a.speculative.attempts == per_iter * kw["L"] - a.attempts
+        within = [h for h in a.history if h.attempt <= kw["L"]]  # restarts run one by one
+        assert a.speculative.attempts == per_iter * kw["L"] - len(within)
     assert a.speculative.evaluation_steps >= 0
     assert not math.isnan(a.evaluation.mean_return)
 

@@ -279,3 +279,40 @@ def test_paired_evaluation_equals_noisy_and_noise_free_evaluations_apart(case):
         noisy = evaluate(walk, policy, E, T, torch.Generator().manual_seed(seed))
         quiet = evaluate(walk.without_noise(), policy, E, T, torch.Generator().manual_seed(seed))
         assert out[j] == dataclasses.replace(noisy, noise_free=quiet)
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_noise_free_trials_are_noise_free_and_leave_the_other_trials_alone(adaptive):
+    from torchdrcpi.rollouts import estimate_q_adaptive_many, estimate_q_many
+
+    walk = Walk(step=0.25, noise_std=0.4)
+    states = torch.tensor([[0.0], [0.5], [0.8], [-0.5]], dtype=walk.dtype)
+
+    def q_of(domain, K, quiet):
+        if adaptive:  # one round of K trials
+            return estimate_q_adaptive_many(
+                domain,
+                _Sometimes(0.5, 1),
+                [states],
+                K,
+                40,
+                lambda j, r: torch.Generator().manual_seed(7),
+                round_size=K,
+                noise_free_trials=quiet,
+            )[0]
+        gen = torch.Generator().manual_seed(7)
+        return estimate_q_many(
+            domain, _Sometimes(0.5, 1), [states], K, 40, [gen], noise_free_trials=quiet
+        )[0]
+
+    calm = q_of(walk.without_noise(), 1, 0).q  # deterministic: one trial says it all
+    noisy = q_of(walk, 2, 0)
+    mixed = q_of(walk, 2, 1)
+    # trial 0 ran without noise; trial 1 is one of the two noisy trials of the plain run
+    second = 2 * mixed.q - calm
+    spread = noisy.std / 2**0.5
+    lo, hi = noisy.q - spread, noisy.q + spread
+    assert torch.all(torch.isclose(second, hi) | torch.isclose(second, lo))
+    assert not torch.allclose(mixed.q, noisy.q)
+    with pytest.raises(ValueError, match="noise_free_trials"):
+        q_of(walk, 2, 2)

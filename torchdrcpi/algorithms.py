@@ -142,6 +142,10 @@ class Config:
         stopping there. 0 is the paper's stopping rule.
     restart_below : float
         The success rate under which a failed iteration may spend the restart budget.
+    noise_free_trials : int
+        Of the K rollouts of every (state, action) (of every round, with adaptive
+        allocation), the first ``noise_free_trials`` run without control noise, so the
+        estimates also see the noise-free dynamics; 0 is the paper's.
     """
 
     algorithm: str = "drcpi"
@@ -174,6 +178,7 @@ class Config:
     recovery_attempts: int = 0
     restarts: int = 0
     restart_below: float = 0.9
+    noise_free_trials: int = 0
 
     def __post_init__(self) -> None:
         choices = {
@@ -242,6 +247,16 @@ class Config:
         b = self.restart_below
         if isinstance(b, bool) or not isinstance(b, int | float | np.number) or not 0 <= b <= 1:
             raise ValueError(f"restart_below must be in [0, 1], got {b!r}")
+        q, per = (
+            self.noise_free_trials,
+            "round_size" if self.rollouts == "adaptive" else "n_rollouts",
+        )
+        if (
+            isinstance(q, bool)
+            or not isinstance(q, int | np.integer)
+            or not 0 <= q < getattr(self, per)
+        ):
+            raise ValueError(f"noise_free_trials must be an integer in [0, {per}), got {q!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 
@@ -542,11 +557,19 @@ class _Run:
                 delta=c.confidence_delta,
                 resolution=c.tie_resolution,
                 z=c.dominance_z,
+                noise_free_trials=int(c.noise_free_trials),
             )
         else:
             gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
             estimates = estimate_q_many(
-                self.domain, policy, states, c.n_rollouts, c.horizon, gens, crn=c.crn
+                self.domain,
+                policy,
+                states,
+                c.n_rollouts,
+                c.horizon,
+                gens,
+                crn=c.crn,
+                noise_free_trials=int(c.noise_free_trials),
             )
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est

@@ -112,6 +112,7 @@ def estimate_q_many(
     generators: Sequence[torch.Generator | None],
     *,
     crn: bool = False,
+    noise_free_trials: int = 0,
 ) -> list[QEstimate]:
     """:func:`estimate_q` for several probe sets at once, one noise stream each.
 
@@ -127,6 +128,10 @@ def estimate_q_many(
     crn : bool
         Common random numbers across actions: trajectory (state, action, trial) reads
         noise row (state, trial) of its set's stream.
+    noise_free_trials : int
+        The first ``noise_free_trials`` of the K trials of every (state, action) run without
+        control noise, so Q̂ also sees the dynamics where nothing shakes the system (the
+        other trials read the same rows as without them).
 
     Returns
     -------
@@ -134,6 +139,7 @@ def estimate_q_many(
         One per probe set, in order.
     """
     _check_counts(n_rollouts, horizon)
+    _check_quiet(noise_free_trials, n_rollouts, "n_rollouts")
     _check_sets(domain, states, generators)
     A, K = domain.n_actions, int(n_rollouts)
     device = domain.device
@@ -154,6 +160,9 @@ def estimate_q_many(
         noise = NoiseStreams(list(generators), row_sizes, torch.cat(rows))
     else:
         noise = NoiseStreams(list(generators), sizes, torch.arange(sum(sizes), device=device))
+    if noise_free_trials:
+        trial = torch.cat([torch.arange(n * A * K, device=device) % K for n in _sizes_of(states)])
+        noise = _quiet(noise, trial < noise_free_trials)
     ep = simulate(domain, policy, start, first_actions=first, max_steps=int(horizon), noise=noise)
     out, offset = [], 0
     for s, size in zip(states, sizes, strict=True):
@@ -163,6 +172,22 @@ def estimate_q_many(
         out.append(QEstimate(returns.mean(dim=2), std, size, steps))
         offset += size
     return out
+
+
+def _sizes_of(states: Sequence[Tensor]) -> list[int]:
+    """Rows of each probe set."""
+    return [int(s.shape[0]) for s in states]
+
+
+def _check_quiet(n: int, k: int, of: str) -> None:
+    if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n < k:
+        raise ValueError(f"noise_free_trials must be an integer in [0, {of}) = [0, {k}), got {n!r}")
+
+
+def _quiet(noise: NoiseStreams, mask: Tensor) -> NoiseStreams:
+    """The same streams, with the episodes of ``mask`` reading the zero row."""
+    zero = torch.full_like(noise.rows, sum(noise.sizes))
+    return NoiseStreams(noise.generators, noise.sizes, torch.where(mask, zero, noise.rows), True)
 
 
 def _check_sets(domain: Domain, states: Sequence[Tensor], generators: Sequence) -> None:
@@ -189,6 +214,7 @@ def estimate_q_adaptive_many(
     delta: float = 0.05,
     resolution: float = 0.01,
     z: float = 2.0,
+    noise_free_trials: int = 0,
 ) -> list[QEstimate]:
     """Q̂ with adaptive allocation: rollouts in rounds until each state's labels are decided.
 
@@ -215,6 +241,9 @@ def estimate_q_adaptive_many(
     rule, epsilon, delta, resolution, z :
         The decision rule's parameters (:func:`~torchdrcpi.dominance.sequential_decision`;
         ``z`` is the statistical rule's number of standard errors for out-of-budget states).
+    noise_free_trials : int
+        The first ``noise_free_trials`` trials of every round run without control noise
+        (see :func:`estimate_q_many`).
 
     Returns
     -------
@@ -224,6 +253,7 @@ def estimate_q_adaptive_many(
     """
     _check_counts(max_rollouts, horizon)
     _check_counts(round_size, horizon)
+    _check_quiet(noise_free_trials, round_size, "round_size")
     _check_sets(domain, states, list(range(len(states))))
     A, R = domain.n_actions, int(round_size)
     n_rounds = -(-int(max_rollouts) // R)
@@ -260,6 +290,9 @@ def estimate_q_adaptive_many(
             first.append(act)
             owners.append((j, idx, m))
         noise = NoiseStreams(gens, row_sizes, torch.cat(rows))
+        if noise_free_trials:
+            trials = torch.arange(R, device=device).repeat(A * sum(m for _, _, m in owners))
+            noise = _quiet(noise, trials < noise_free_trials)
         ep = simulate(
             domain,
             policy,
