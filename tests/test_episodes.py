@@ -277,7 +277,10 @@ def test_success_acceptance_stops_early_and_matches_sequential():
 
 
 def test_auto_batches_the_directed_attempts_before_a_recovery_attempt():
-    from torchdrcpi.algorithms import Config, _groups
+    from torchdrcpi.algorithms import AttemptGroup, Config, schedule
+
+    def _groups(cfg, boundary):  # (numbers, batched) pairs
+        return [(list(g.numbers), g.batched) for g in schedule(cfg, boundary)]
 
     class Directed:  # a boundary with projections
         def __len__(self):
@@ -289,6 +292,10 @@ def test_auto_batches_the_directed_attempts_before_a_recovery_attempt():
     assert _groups(Config(attempts=4, batch_attempts=True), None) == [([1, 2, 3, 4], True)]
     big = Config(attempts=4, n_directed=100, n_uniform=200)
     assert _groups(big, Directed()) == [([n], False) for n in (1, 2, 3, 4)]  # L·M > U
+    # the last group of an iteration, when batched, carries π_k's final evaluation
+    assert schedule(cfg, Directed())[0] == AttemptGroup((1, 2, 3), batched=True)
+    no_recovery = Config(attempts=3, n_directed=50, n_uniform=200)
+    assert schedule(no_recovery, Directed()) == [AttemptGroup((1, 2, 3), True, True)]
     kw = {
         "K": 6,
         "U": 40,

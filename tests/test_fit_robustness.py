@@ -316,3 +316,14 @@ def test_noise_free_trials_are_noise_free_and_leave_the_other_trials_alone(adapt
     assert not torch.allclose(mixed.q, noisy.q)
     with pytest.raises(ValueError, match="noise_free_trials"):
         q_of(walk, 2, 2)
+
+
+def test_candidates_stopped_after_the_accepted_one_are_fine():
+    # the paper's pendulum DRCPI on seed 1 accepts a directed candidate whose batch-mates
+    # after it are stopped early: only those before it must have been evaluated
+    a, b = (
+        torchdrcpi.fit("pendulum", seed=1, recipe="paper", batch_attempts=m, progress=False)
+        for m in ("auto", False)
+    )
+    _same_runs(a, b)
+    assert a.speculative.evaluation_steps > 0

@@ -511,6 +511,10 @@ class _Run:
     def score(self, evaluation: Evaluation) -> tuple:
         return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
 
+    def improves(self, candidate: Evaluation | None, current: Evaluation) -> bool:
+        """The acceptance rule: perf(π') > perf(π_k) (a candidate without data never is)."""
+        return candidate is not None and self.score(candidate) > self.score(current)
+
     # -- the steps of an attempt
     def probes(
         self, policy: Policy, iteration: int, attempt: int, boundary: BoundaryProjections | None
@@ -646,148 +650,204 @@ def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
     return None
 
 
-def _groups(config: Config, boundary: BoundaryProjections | None) -> list[tuple[list[int], bool]]:
-    """The attempts of an iteration as ``(attempt numbers, batched)`` groups, in order.
+@dataclass(frozen=True)
+class AttemptGroup:
+    """Attempts of an iteration that run together.
+
+    Attributes
+    ----------
+    numbers : tuple of int
+        Their attempt numbers, in order (1..L; restarts continue after L).
+    batched : bool
+        One batch (probes, rollouts, then all candidates in one evaluation loop), or one by
+        one, stopping at the first improving attempt.
+    with_final : bool
+        A batched group that is the iteration's last also evaluates π_k on fresh episodes
+        (its final evaluation, in case no attempt improves).
+    """
+
+    numbers: tuple[int, ...]
+    batched: bool = False
+    with_final: bool = False
+
+
+def schedule(config: Config, boundary: BoundaryProjections | None) -> list[AttemptGroup]:
+    """The L attempts of an iteration as groups, in attempt order.
 
     See ``Config.batch_attempts``: ``True`` batches all L attempts, ``False`` none. ``"auto"``
     batches the directed attempts of an iteration when their probe sets together are no
     larger than one uniform set (L·M ≤ U) — speculating on the later attempts is then cheap
     and saves an evaluation loop per attempt — and runs uniform and recovery attempts (U
     states each) one by one.
+
+    Parameters
+    ----------
+    config : Config
+    boundary : BoundaryProjections or None
+        π_k's boundary projections (DRCPI after π0), or None.
+
+    Returns
+    -------
+    list of AttemptGroup
     """
-    numbers = list(range(1, config.attempts + 1))
+    numbers = tuple(range(1, config.attempts + 1))
     if config.batch_attempts is True:
-        return [(numbers, True)]
-    singles = [([n], False) for n in numbers]
+        return [AttemptGroup(numbers, batched=True, with_final=True)]
+    singles = [AttemptGroup((n,)) for n in numbers]
     directed = boundary is not None and len(boundary) > 0
     n_directed = config.attempts - config.recovery_attempts
     if config.batch_attempts is False or not directed or n_directed < 2:
         return singles
     if n_directed * config.n_directed > config.n_uniform:
         return singles
-    return [(numbers[:n_directed], True)] + singles[n_directed:]
+    last = n_directed == len(numbers)
+    return [AttemptGroup(numbers[:n_directed], batched=True, with_final=last)] + singles[
+        n_directed:
+    ]
 
 
-def _iteration(run, policy, best, iteration, boundary, report):
-    """One iteration: its attempts in groups, stopping at the first improving attempt.
+@dataclass
+class IterationOutcome:
+    """What one iteration did.
 
-    Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
+    Attributes
+    ----------
+    records : list of AttemptRecord
+        Its attempts, as the one-by-one definition runs them (up to the accepted one).
+    current : Evaluation or None
+        perf(π_k) on the acceptance episodes (π0's is measured in the first iteration).
+    accepted : AttemptRecord or None
+        The first improving attempt; None when none improved (the run stops at π_k).
+    final : Evaluation or None
+        π_k on fresh episodes, when no attempt improved and it was evaluated alongside the
+        candidates (None: the caller evaluates it).
+    speculative : SpeculativeWork
+        Work of batched groups beyond the one-by-one definition's.
     """
-    groups = _groups(run.config, boundary)
-    records: list[AttemptRecord] = []
-    extra = SpeculativeWork()
-    final = None
-    for g, (numbers, batched) in enumerate(groups):
-        if batched:
-            with_final = g == len(groups) - 1
-            out = _iteration_batched(
-                run, policy, best, iteration, boundary, report, numbers, with_final
-            )
-        else:
-            out = _iteration_sequential(run, policy, best, iteration, boundary, report, numbers)
-        recs, best, after, final, more = out
-        records += recs
-        extra.add(more)
-        if recs and recs[-1].accepted:
-            return records, best, after, None, extra
-    if run.restarts_left > 0 and run.poor(best):
-        # restarts: more uniform attempts, numbered on from L, while the budget lasts
+
+    records: list[AttemptRecord] = field(default_factory=list)
+    current: Evaluation | None = None
+    accepted: AttemptRecord | None = None
+    final: Evaluation | None = None
+    speculative: SpeculativeWork = field(default_factory=SpeculativeWork)
+
+
+def _iteration(run, policy, current, iteration, boundary, report) -> IterationOutcome:
+    """One iteration: the attempts of :func:`schedule`, until one improves on π_k; then, if
+    none did while π_k is poor, restart attempts from the run's budget."""
+    out = IterationOutcome(current=current)
+    for group in schedule(run.config, boundary):
+        run_group = _run_batched if group.batched else _run_one_by_one
+        run_group(run, policy, iteration, boundary, group, out, report)
+        if out.accepted is not None:
+            return out
+    if run.restarts_left > 0 and run.poor(out.current):
         first = run.config.attempts + 1
-        numbers = list(range(first, first + run.restarts_left))
-        recs, best, after, _, _ = _iteration_sequential(
-            run, policy, best, iteration, boundary, report, numbers
-        )
-        run.restarts_left -= len(recs)
-        records += recs
-        if recs and recs[-1].accepted:
-            if final is not None:  # π_k's final evaluation ran for nothing
-                extra.evaluation_steps += _steps(final)
-            return records, best, after, None, extra
-    return records, best, best, final, extra
+        group = AttemptGroup(tuple(range(first, first + run.restarts_left)))
+        before = len(out.records)
+        _run_one_by_one(run, policy, iteration, boundary, group, out, report)
+        run.restarts_left -= len(out.records) - before
+        if out.accepted is not None and out.final is not None:
+            out.speculative.evaluation_steps += _steps(out.final)  # evaluated for nothing
+            out.final = None
+    return out
 
 
-def _iteration_sequential(run, policy, best, iteration, boundary, report, numbers):
-    """Attempts ``numbers`` one by one, stopping at the first improving one.
+def _attempt(run: _Run, policy: Policy, iteration: int, number: int, boundary) -> _Attempt:
+    """Probes, rollouts and the candidate of one attempt (no evaluation)."""
+    attempt = run.probes(policy, iteration, number, boundary)
+    run.rollouts(policy, [attempt], iteration)
+    run.improve(attempt)
+    return attempt
 
-    Returns ``(records, perf(π_k), perf(π_{k+1}), final evaluation or None, extra work)``.
-    """
-    if best is None:  # π0's perf, before the first attempt
-        best = run.evaluate([policy], [run.acceptance_generator()])[0]
-    records: list[AttemptRecord] = []
-    for number in numbers:
+
+def _run_one_by_one(run, policy, iteration, boundary, group, out, report) -> None:
+    """The attempts of ``group`` one at a time, stopping at the first improving one."""
+    if out.current is None:  # π0's perf, before the first attempt
+        out.current = run.evaluate([policy], [run.acceptance_generator()])[0]
+    for number in group.numbers:
         t0 = time.perf_counter()
-        attempt = run.probes(policy, iteration, number, boundary)
-        run.rollouts(policy, [attempt], iteration)
-        run.improve(attempt)
-        evaluation, accepted = None, False
+        attempt = _attempt(run, policy, iteration, number, boundary)
+        evaluation = None
         if attempt.candidate is not None:
             evaluation = run.evaluate([attempt.candidate], [run.acceptance_generator()])[0]
-            accepted = run.score(evaluation) > run.score(best)
+        accepted = run.improves(evaluation, out.current)
         rec = run.record(
             attempt, iteration, evaluation, accepted, time.perf_counter() - t0, boundary
         )
-        records.append(rec)
+        out.records.append(rec)
         report(rec)
         if accepted:
-            return records, best, evaluation, None, SpeculativeWork()
-    return records, best, best, None, SpeculativeWork()
+            out.accepted = rec
+            return
 
 
-def _iteration_batched(run, policy, best, iteration, boundary, report, numbers, with_final):
-    """Attempts ``numbers`` as one batch; the first improving one in attempt order is accepted.
-
-    π0's perf (first iteration) and, with ``with_final``, π_k's final evaluation (in case no
-    attempt improves) ride in the same evaluation loop as the candidates.
-    """
+def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
+    """The attempts of ``group`` as one batch; the first improving one in attempt order is
+    accepted, as one by one. π0's perf (first iteration) and, with ``group.with_final``,
+    π_k's final evaluation ride in the same evaluation loop as the candidates."""
     t0 = time.perf_counter()
-    attempts = [run.probes(policy, iteration, number, boundary) for number in numbers]
+    attempts = [run.probes(policy, iteration, number, boundary) for number in group.numbers]
     run.rollouts(policy, attempts, iteration)
     for a in attempts:
         run.improve(a)
-    shared = run.acceptance_generator()  # one generator object = the same episodes for all
-    first = 1 if best is None else 0  # π0's perf rides along in the first iteration
-    candidates = [a.candidate for a in attempts if a.candidate]
-    members = ([policy] if best is None else []) + candidates
-    gens = [shared] * len(members)
-    if with_final:
-        members, gens = members + [policy], gens + [run.final_generator()]
-    if members:
-        evaluations, transitions = run.evaluate_blocks(
-            members, gens, _stop_rule(run, best, first, len(candidates), with_final)
-        )
-    else:  # no attempt gave training data, and π_k's perf is known: nothing to evaluate
-        evaluations, transitions = [], 0
-    final = evaluations.pop() if with_final else None
-    if best is None:
-        best = evaluations.pop(0)
-    by_attempt = iter(evaluations)
-    results = [(a, next(by_attempt) if a.candidate else None) for a in attempts]
+    measured_current = out.current is None
+    evaluated, transitions = _evaluate_candidates(run, policy, attempts, group, out)
     accepted_at = None
-    for i, (a, e) in enumerate(results):
-        if a.candidate is not None and e is None:  # stopped: a candidate before it is better
+    for i, (a, e) in enumerate(evaluated):  # in attempt order; those after it may be stopped
+        if a.candidate is not None and e is None:
             raise RuntimeError("internal error: an attempt needed for acceptance was stopped")
-        if e is not None and run.score(e) > run.score(best):
+        if run.improves(e, out.current):
             accepted_at = i
             break
-    ran = len(results) if accepted_at is None else accepted_at + 1
+    ran = len(evaluated) if accepted_at is None else accepted_at + 1
     seconds = (time.perf_counter() - t0) / ran  # the batch's time, over the attempts it counts
-    records = []
-    for i, (a, e) in enumerate(results[:ran]):
-        rec = run.record(a, iteration, e, i == accepted_at, seconds, boundary)
-        records.append(rec)
+    records = [
+        run.record(a, iteration, e, i == accepted_at, seconds, boundary)
+        for i, (a, e) in enumerate(evaluated[:ran])
+    ]
+    for rec in records:
+        out.records.append(rec)
         report(rec)
+    # the work the one-by-one definition would not have done: the attempts after the
+    # accepted one, and every evaluation transition it would not have spent
     extra = SpeculativeWork()
-    for a, _ in results[ran:]:
+    for a, _ in evaluated[ran:]:
         extra.attempts += 1
         extra.rollouts += a.estimate.rollouts
         extra.simulation_steps += a.estimate.simulation_steps
-    # every evaluation transition that the sequential definition would not have spent
-    needed = sum(r.evaluation_steps for r in records) + (0 if first == 0 else _steps(best))
-    needed += _steps(final) if accepted_at is None and final is not None else 0
-    extra.evaluation_steps = transitions - needed
+    needed = sum(r.evaluation_steps for r in records)
+    needed += _steps(out.current) if measured_current else 0
     if accepted_at is not None:
-        return records, best, results[accepted_at][1], None, extra
-    return records, best, best, final, extra
+        out.accepted, out.final = records[-1], None
+    elif out.final is not None:
+        needed += _steps(out.final)
+    extra.evaluation_steps = transitions - needed
+    out.speculative.add(extra)
+
+
+def _evaluate_candidates(run, policy, attempts, group, out):
+    """perf of every candidate of ``attempts`` in one loop, with π0's perf (first
+    iteration) and π_k's final evaluation (``group.with_final``), which go to
+    ``out.current`` and ``out.final``. Returns ``([(attempt, evaluation or None)],
+    transitions)``."""
+    shared = run.acceptance_generator()  # one generator object = the same episodes for all
+    first = 1 if out.current is None else 0  # π0's perf rides along in the first iteration
+    candidates = [a.candidate for a in attempts if a.candidate]
+    members = ([policy] if out.current is None else []) + candidates
+    gens = [shared] * len(members)
+    if group.with_final:
+        members, gens = members + [policy], gens + [run.final_generator()]
+    if members:
+        rule = _stop_rule(run, out.current, first, len(candidates), group.with_final)
+        evaluations, transitions = run.evaluate_blocks(members, gens, rule)
+    else:  # no attempt gave training data, and π_k's perf is known: nothing to evaluate
+        evaluations, transitions = [], 0
+    out.final = evaluations.pop() if group.with_final else None
+    if out.current is None:
+        out.current = evaluations.pop(0)
+    by_attempt = iter(evaluations)
+    return [(a, next(by_attempt) if a.candidate else None) for a in attempts], transitions
 
 
 def _stop_rule(
@@ -869,7 +929,7 @@ def policy_iteration(
     )
     history: list[AttemptRecord] = []
     speculative = SpeculativeWork()
-    best: Evaluation | None = None  # perf(π_k)
+    current: Evaluation | None = None  # perf(π_k), measured in the first iteration
     initial: Evaluation | None = None
     final: Evaluation | None = None
     iteration, stopped_by = 0, "no improvement"
@@ -882,15 +942,14 @@ def policy_iteration(
             )
             break
         boundary = _boundary(run, policy)
-        records, before, best, final, extra = _iteration(
-            run, policy, best, iteration + 1, boundary, report
-        )
-        initial = before if initial is None else initial  # π0's perf, from the first one
-        history += records
-        speculative.add(extra)
-        if not records or not records[-1].accepted:
+        out = _iteration(run, policy, current, iteration + 1, boundary, report)
+        initial = out.current if initial is None else initial
+        history += out.records
+        speculative.add(out.speculative)
+        if out.accepted is None:  # no attempt improved: π_k is the result
+            final = out.final
             break
-        policy = records[-1].candidate
+        policy, current = out.accepted.candidate, out.accepted.evaluation
         iteration += 1
     if final is None:
         final = run.evaluate([policy], [run.final_generator()])[0]
