@@ -55,7 +55,7 @@ def domain_defaults(
     Returns
     -------
     dict
-        :class:`~torchdrcpi.algorithms.Config` field values.
+        :class:`~torchdrcpi.config.Config` field values.
     """
     if recipe not in RECIPES:
         raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
@@ -243,7 +243,7 @@ def resolve_config(
     kernel : {"rbf", "poly"}
         The SVM kernel.
     params : dict
-        :class:`~torchdrcpi.algorithms.Config` fields or the paper's letters, and
+        :class:`~torchdrcpi.config.Config` fields or the paper's letters, and
         optionally ``recipe`` (``"library"`` or ``"paper"``).
 
     Returns
@@ -358,7 +358,7 @@ def fit(
         dataclass (e.g. ``{"noise_std": 0.0}``, ``{"variant": "book"}``; see
         :func:`torchdrcpi.domains.make`).
     **params :
-        Any :class:`~torchdrcpi.algorithms.Config` field (``attempts``, ``n_rollouts``,
+        Any :class:`~torchdrcpi.config.Config` field (``attempts``, ``n_rollouts``,
         ``horizon``, ``epsilon``, ``C``, ``kernel_gamma``, ``degree``, ``n_uniform``,
         ``n_directed``, ``dominance``, ``acceptance``, ``max_iterations``, ...) or the paper's
         letters ``L, K, H, U, M, beta, r, d``; and ``recipe="paper"`` for the paper's

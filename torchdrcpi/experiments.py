@@ -352,7 +352,7 @@ def sweep(
 def _check_recorded_configs(records, params: dict[str, Any], records_path) -> None:
     """Refuse to resume runs whose recorded settings differ from what a run would use now.
 
-    Records carry the resolved :class:`~torchdrcpi.algorithms.Config` (defaults included);
+    Records carry the resolved :class:`~torchdrcpi.config.Config` (defaults included);
     records written before that field existed are not checked.
     """
     rest = {k: v for k, v in params.items() if k not in ("dtype", "device", "domain_params")}

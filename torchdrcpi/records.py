@@ -1,0 +1,108 @@
+"""What a run produced: one record per attempt, the speculative work, the outcome."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from torch import Tensor
+
+from torchdrcpi.boundary import BoundaryProjections
+from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.policies import Policy, SVMPolicy
+
+
+@dataclass
+class AttemptRecord:
+    """What one improvement attempt did.
+
+    ``probe_kind`` is ``"uniform"``, ``"directed"``, ``"uniform-fallback"`` (DRCPI found no
+    valid projection and probed uniformly), ``"uniform-recovery"`` (a DRCPI recovery
+    attempt, :attr:`Config.recovery_attempts`) or ``"uniform-restart"`` (an attempt beyond
+    the L of a failed iteration, :attr:`Config.restarts`). ``training_sizes`` holds
+    (positives, negatives) per action; ``support_vectors`` the support-vector count per
+    action of the candidate; ``evaluation`` is None when the probes gave no training data
+    at all. ``iteration`` counts from 1, as ``attempt`` does. ``seconds`` is the attempt's
+    wall time; in a batch of attempts, the batch's time shared equally by the attempts
+    recorded from it.
+    """
+
+    iteration: int
+    attempt: int
+    probe_kind: str
+    probe_states: Tensor
+    training_sizes: list[tuple[int, int]]
+    support_vectors: list[int]
+    evaluation: Evaluation | None
+    accepted: bool
+    rollouts: int
+    simulation_steps: int
+    evaluation_steps: int
+    seconds: float
+    boundary: BoundaryProjections | None = None
+    candidate: SVMPolicy | None = field(default=None, repr=False)
+
+
+@dataclass
+class SpeculativeWork:
+    """Work a batched iteration did beyond the sequential definition's cost.
+
+    Attributes
+    ----------
+    attempts : int
+        Attempts run after an iteration's accepted one.
+    rollouts, simulation_steps : int
+        Their rollouts and rollout transitions.
+    evaluation_steps : int
+        Their candidates' evaluation transitions, plus the final-policy evaluations run
+        alongside iterations that then did improve.
+    """
+
+    attempts: int = 0
+    rollouts: int = 0
+    simulation_steps: int = 0
+    evaluation_steps: int = 0
+
+    def add(self, other: SpeculativeWork) -> None:
+        """Add ``other``'s counts to these.
+
+        Parameters
+        ----------
+        other : SpeculativeWork
+        """
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+
+
+@dataclass
+class RunOutcome:
+    """The loop's result; :class:`torchdrcpi.FitResult` wraps it for users.
+
+    Attributes
+    ----------
+    policy : Policy
+        The final policy π_k.
+    initial_evaluation : Evaluation
+        π0 on the acceptance episodes.
+    final_evaluation : Evaluation
+        The final policy on fresh episodes (their own random stream).
+    final_evaluation_noise_free : Evaluation
+        The final policy on the same initial states, the domain without control noise.
+    history : list of AttemptRecord
+        The attempts of the sequential definition, in order.
+    iterations : int
+        Accepted improvements.
+    stopped_by : str
+        ``"no improvement"`` or ``"max_iterations"``.
+    speculative : SpeculativeWork
+        Extra work of batched iterations (zero when no iteration was batched).
+    """
+
+    policy: Policy
+    initial_evaluation: Evaluation
+    final_evaluation: Evaluation
+    final_evaluation_noise_free: Evaluation
+    history: list[AttemptRecord]
+    iterations: int
+    stopped_by: str
+    speculative: SpeculativeWork
