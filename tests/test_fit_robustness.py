@@ -21,7 +21,9 @@ from torchdrcpi.policies import RandomGridPolicy
 def test_default_mountain_car_fit_on_seeds_that_crashed(seed):
     # seeds 9 and 14: a batched group of directed attempts without any training data left
     # nothing to evaluate; seed 10: every block of a batch ended or was stopped at once
-    result = torchdrcpi.fit("mountain_car", seed=seed, progress=False)
+    # the library's defaults of the time (before robust acceptance and restarts)
+    then = {"acceptance": "return", "restarts": 0, "noise_free_trials": 0}
+    result = torchdrcpi.fit("mountain_car", seed=seed, progress=False, **then)
     assert result.attempts == len(result.history) >= 1
     assert 0.0 <= result.evaluation.success_rate <= 1.0
 

@@ -31,9 +31,9 @@ from torchdrcpi.threads import thread_policy
 # (:attr:`~torchdrcpi.domains.Domain.recommended_settings`). ``recipe="paper"`` drops them.
 # - acceptance "robust": a candidate is judged with and without the control noise on the
 #   same episodes, and must not lose success on the worse of the two;
-# - restarts: a failed iteration of a still-poor policy (success under 90%) tries further
-#   uniform attempts, up to 8 in a run, instead of stopping.
-LIBRARY_DEFAULTS: dict[str, Any] = {"acceptance": "robust", "restarts": 8}
+# - restarts: a failed iteration of a still-poor policy (success under 95%, the worse of
+#   the two) tries further uniform attempts, up to 8 in a run, instead of stopping.
+LIBRARY_DEFAULTS: dict[str, Any] = {"acceptance": "robust", "restarts": 8, "restart_below": 0.95}
 RECIPES = ("library", "paper")
 
 

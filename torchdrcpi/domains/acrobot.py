@@ -123,10 +123,15 @@ class Acrobot(ContinuousDomain):
     params_class = AcrobotParams
     paper_settings = {"degree": 4, "n_uniform": 800, "n_directed": 100}
     # the relative rule gets a few dozen examples from 800 probes (every Q̂ ≈ −43): the
-    # statistical rule; DRCPI as on mountain car
+    # statistical rule; DRCPI as on mountain car, with 1 of every 10 rollouts noise-free
     recommended_settings = {
         "all": {"dominance": "statistical"},
-        "drcpi": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+        "drcpi": {
+            "rollouts": "adaptive",
+            "crn": True,
+            "recovery_attempts": 1,
+            "noise_free_trials": 1,
+        },
     }
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:

@@ -77,9 +77,15 @@ class MountainCar(Domain):
     params_class = MountainCarParams
     paper_settings = {"degree": 4}
     # DRCPI: adaptive allocation with common random numbers and one recovery attempt per
-    # directed iteration (no stuck seeds, 0.4–0.6× the rollout transitions)
+    # directed iteration (no stuck seeds, 0.4–0.6× the rollout transitions); 2 of every
+    # 10 rollouts noise-free, so Q̂ sees where the car would orbit without the noise
     recommended_settings = {
-        "drcpi": {"rollouts": "adaptive", "crn": True, "recovery_attempts": 1},
+        "drcpi": {
+            "rollouts": "adaptive",
+            "crn": True,
+            "recovery_attempts": 1,
+            "noise_free_trials": 2,
+        },
     }
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
