@@ -329,3 +329,27 @@ def test_candidates_stopped_after_the_accepted_one_are_fine():
     )
     _same_runs(a, b)
     assert a.speculative.evaluation_steps > 0
+
+
+def test_policy_preserving_labels_by_hand():
+    from torchdrcpi.dominance import preserve_policy
+
+    positive = torch.tensor([[False, True, False], [False, False, False], [False, False, False]])
+    negative = torch.tensor([[True, False, False], [False, False, False], [True, False, False]])
+    actions = torch.tensor([0, 2, 1])
+    pos, neg = preserve_policy(positive, negative, actions)
+    # state 0 has a dominating action: unchanged; states 1, 2 keep π_k's action
+    assert pos.tolist() == [[False, True, False], [False, False, True], [False, True, False]]
+    assert neg.tolist() == [[True, False, False], [True, True, False], [True, False, True]]
+
+
+def test_preserve_policy_only_changes_runs_after_pi0():
+    kw = dict(SMALL, L=2, max_iterations=2, progress=False)
+    a = torchdrcpi.fit("mountain_car", seed=1, preserve_policy=True, **kw)
+    b = torchdrcpi.fit("mountain_car", seed=1, **kw)
+    first = [h for h in a.history if h.iteration == 1]
+    assert [h.training_sizes for h in first] == [h.training_sizes for h in b.history[: len(first)]]
+    later = [h for h in a.history if h.iteration > 1 and h.evaluation is not None]
+    assert later
+    for h in later:  # every probe state is labelled: one positive per state
+        assert sum(p for p, _ in h.training_sizes) >= len(h.probe_states)

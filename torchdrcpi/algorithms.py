@@ -52,8 +52,9 @@ from torchdrcpi.config import (  # noqa: F401  (re-exported: the loop's vocabula
 )
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import (
+    dominance_masks,
+    preserve_policy,
     sets_from_masks,
-    training_sets,
     training_summary,
 )
 from torchdrcpi.evaluation import Bounds, Evaluation, _evaluate_blocks
@@ -258,15 +259,13 @@ class _Run:
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est
 
-    def improve(self, attempt: _Attempt) -> None:
+    def improve(self, attempt: _Attempt, policy: Policy) -> None:
         """Training sets by dominance, then the one-vs-rest SVM candidate π'."""
         c, dom, est = self.config, self.domain, attempt.estimate
         if est.decision is not None:  # adaptive allocation decided the labels
-            d = est.decision
-            sets = sets_from_masks(attempt.states, d.positive, d.negative)
+            positive, negative = est.decision.positive, est.decision.negative
         else:
-            sets = training_sets(
-                attempt.states,
+            positive, negative = dominance_masks(
                 est.q,
                 rule=c.dominance,
                 epsilon=c.epsilon,
@@ -274,6 +273,9 @@ class _Run:
                 n_rollouts=c.n_rollouts,
                 z=c.dominance_z,
             )
+        if c.preserve_policy and isinstance(policy, SVMPolicy):  # not π0's random grid
+            positive, negative = preserve_policy(positive, negative, policy(attempt.states))
+        sets = sets_from_masks(attempt.states, positive, negative)
         attempt.sizes = training_summary(sets)
         if any(len(s) for s in sets):
             clf = OneVsRestSVC(
@@ -437,7 +439,7 @@ def _attempt(run: _Run, policy: Policy, iteration: int, number: int, boundary) -
     """Probes, rollouts and the candidate of one attempt (no evaluation)."""
     attempt = run.probes(policy, iteration, number, boundary)
     run.rollouts(policy, [attempt], iteration)
-    run.improve(attempt)
+    run.improve(attempt, policy)
     return attempt
 
 
@@ -470,7 +472,7 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
     attempts = [run.probes(policy, iteration, number, boundary) for number in group.numbers]
     run.rollouts(policy, attempts, iteration)
     for a in attempts:
-        run.improve(a)
+        run.improve(a, policy)
     measured_current = out.current is None
     evaluated, transitions = _evaluate_candidates(run, policy, attempts, group, out)
     accepted_at = None

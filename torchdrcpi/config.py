@@ -106,6 +106,10 @@ class Config:
         Of the K rollouts of every (state, action) (of every round, with adaptive
         allocation), the first ``noise_free_trials`` run without control noise, so the
         estimates also see the noise-free dynamics; 0 is the paper's.
+    preserve_policy : bool
+        After π0, probe states where no action dominates become examples of π_k's own
+        action (see :func:`torchdrcpi.dominance.preserve_policy`): a candidate departs
+        from π_k only where the rollouts showed a better action. False is the paper's.
     """
 
     algorithm: str = "drcpi"
@@ -139,6 +143,7 @@ class Config:
     restarts: int = 0
     restart_below: float = 0.9
     noise_free_trials: int = 0
+    preserve_policy: bool = False
 
     def __post_init__(self) -> None:
         choices = {
@@ -189,8 +194,9 @@ class Config:
             raise ValueError(
                 f"batch_attempts must be True, False or 'auto', got {self.batch_attempts!r}"
             )
-        if not isinstance(self.crn, bool):
-            raise ValueError(f"crn must be True or False, got {self.crn!r}")
+        for name in ("crn", "preserve_policy"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         d = self.confidence_delta
         if isinstance(d, bool) or not isinstance(d, int | float | np.number) or not 0 < d < 1:
             raise ValueError(f"confidence_delta must be in (0, 1), got {d!r}")

@@ -303,6 +303,32 @@ def sets_from_masks(states: Tensor, positive: Tensor, negative: Tensor) -> list[
     return sets
 
 
+def preserve_policy(positive: Tensor, negative: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
+    """Policy-preserving labels: states without a dominating action keep π_k's action.
+
+    Where the rollouts show no action dominating (no positive example), the state becomes
+    a positive example of π_k's own action ``actions[s]`` and a negative one of every other
+    action, so a candidate only departs from π_k where the rollouts showed a better action.
+
+    Parameters
+    ----------
+    positive, negative : Tensor
+        ``[n, n_actions]`` label masks from the dominance rule.
+    actions : Tensor
+        ``[n]`` π_k's action at each state.
+
+    Returns
+    -------
+    tuple of Tensor
+        The new ``(positive, negative)`` masks.
+    """
+    silent = ~positive.any(dim=1)
+    own = torch.nn.functional.one_hot(actions.long(), positive.shape[1]).bool()
+    positive = positive | (own & silent[:, None])
+    negative = torch.where(silent[:, None], ~own, negative)
+    return positive, negative
+
+
 def training_sets(
     states: Tensor,
     q: Tensor,
