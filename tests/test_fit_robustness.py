@@ -344,12 +344,13 @@ def test_policy_preserving_labels_by_hand():
 
 
 def test_preserve_policy_only_changes_runs_after_pi0():
-    kw = dict(SMALL, L=2, max_iterations=2, progress=False)
-    a = torchdrcpi.fit("mountain_car", seed=1, preserve_policy=True, **kw)
-    b = torchdrcpi.fit("mountain_car", seed=1, **kw)
+    kw = dict(L=2, K=4, U=20, M=10, H=20, evaluation_episodes=8, evaluation_steps=40)
+    kw |= {"max_iterations": 3, "progress": False, "seed": 1}
+    a = torchdrcpi.fit(Walk(noise_std=0.1), preserve_policy=True, **kw)
+    b = torchdrcpi.fit(Walk(noise_std=0.1), **kw)
     first = [h for h in a.history if h.iteration == 1]
     assert [h.training_sizes for h in first] == [h.training_sizes for h in b.history[: len(first)]]
-    later = [h for h in a.history if h.iteration > 1 and h.evaluation is not None]
+    later = [h for h in a.history if h.iteration > 1]
     assert later
-    for h in later:  # every probe state is labelled: one positive per state
-        assert sum(p for p, _ in h.training_sizes) >= len(h.probe_states)
+    for h in later:  # every probe state is labelled, for each action's classifier
+        assert all(p + n == len(h.probe_states) for p, n in h.training_sizes)
