@@ -3,18 +3,28 @@
 :func:`atomic_write` writes to a temporary file in the target's directory, flushes and
 fsyncs it, then renames it over the target with :func:`os.replace`. A full disk, an error or
 a kill at any moment leaves either the previous file or the new one, never a torn mix.
-:func:`check_output_path` tells, before any work starts, whether a path can be written.
+:func:`check_output_path` tells, before any work starts, whether a path can be written, and
+:func:`check_input_file` whether an existing path can be read without blocking.
+
+Three rules follow from that. A target that is a symbolic link is written *through*: the
+file it points to is replaced and the link is kept. A target that exists but is not a
+regular file (a FIFO, a device such as ``/dev/null``, a socket) is refused: replacing it
+would destroy it, and opening it could block forever. A write killed before its rename
+leaves a temporary file ``.NAME.PID.XXXXXXXX.tmp`` next to the target; the next write to
+the same target removes those whose process ``PID`` no longer runs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import stat
 import tempfile
 from collections.abc import Callable
 from typing import IO
 
-__all__ = ["atomic_write", "check_output_path"]
+__all__ = ["atomic_write", "check_input_file", "check_output_path"]
 
 
 def _fspath(path, what: str) -> str:
@@ -47,12 +57,13 @@ def check_output_path(path: str | os.PathLike, what: str = "output file") -> str
         ``path`` is not a path.
     ValueError
         ``path`` is a directory, its folder does not exist or is not writable, or the file
-        exists and is not writable.
+        exists and is not a writable regular file (a FIFO, a device, a socket).
     """
     path = _fspath(path, what)
     if os.path.isdir(path):
         raise ValueError(f"{what} {path!r} is a directory; give a file name")
-    folder = os.path.dirname(os.path.abspath(path))
+    _check_regular(path, what)
+    folder = os.path.dirname(_resolve(path))
     if not os.path.isdir(folder):
         raise ValueError(f"{what} {path!r}: folder {folder!r} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
@@ -60,6 +71,87 @@ def check_output_path(path: str | os.PathLike, what: str = "output file") -> str
     if os.path.exists(path) and not os.access(path, os.W_OK):
         raise ValueError(f"{what} {path!r} exists and is not writable")
     return path
+
+
+def check_input_file(path: str | os.PathLike, what: str = "input file") -> str:
+    """Raise unless ``path``, if it exists, is a regular file (not a FIFO, device, socket).
+
+    Opening a FIFO for reading blocks until some process writes to it; this check turns
+    that hang into an error. A path that does not exist passes (the caller decides).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to read.
+    what : str
+        How the message names it (e.g. ``"policy file"``).
+
+    Returns
+    -------
+    str
+        ``path`` as a string.
+
+    Raises
+    ------
+    TypeError
+        ``path`` is not a path.
+    ValueError
+        ``path`` is empty, a directory, or exists and is not a regular file.
+    """
+    path = _fspath(path, what)
+    if os.path.isdir(path):
+        raise ValueError(f"{what} {path!r} is a directory, not a file")
+    _check_regular(path, what)
+    return path
+
+
+def _check_regular(path: str, what: str) -> None:
+    try:
+        mode = os.stat(path).st_mode  # follows a symbolic link to what it names
+    except OSError:
+        return  # does not exist (or a dangling link): nothing to block on
+    if not stat.S_ISREG(mode):
+        kind = "not a regular file"
+        if stat.S_ISFIFO(mode):
+            kind = "a FIFO"
+        elif stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+            kind = "a device"
+        elif stat.S_ISSOCK(mode):
+            kind = "a socket"
+        raise ValueError(f"{what} {path!r} is {kind}; give a regular file")
+
+
+def _resolve(path: str) -> str:
+    """The file a write to ``path`` replaces: the target of a symbolic link, else ``path``."""
+    return os.path.realpath(path) if os.path.islink(path) else os.path.abspath(path)
+
+
+def _tmp_pattern(name: str) -> re.Pattern:
+    # mkstemp's random part: 8 characters of [a-z0-9_]
+    return re.compile(rf"\.{re.escape(name)}\.(\d+)\.[a-z0-9_]{{8}}\.tmp")
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError, OverflowError):
+        return True  # exists (another user's), or cannot tell: keep its file
+    return True
+
+
+def _remove_stale_temporaries(folder: str, name: str) -> None:
+    """Delete the temporaries of killed writes to ``folder/name`` (their process is gone)."""
+    pattern = _tmp_pattern(name)
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(folder):
+            m = pattern.fullmatch(entry.name)
+            if m and entry.is_file(follow_symlinks=False) and not _pid_alive(int(m.group(1))):
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
 
 
 def atomic_write(
@@ -72,7 +164,8 @@ def atomic_write(
     Parameters
     ----------
     path : str or os.PathLike
-        The target; its folder must exist.
+        The target; its folder must exist. A symbolic link is written through (the file
+        it names is replaced, the link kept).
     data : bytes, str or callable
         The content (``str`` is written as UTF-8), or a function that writes it to the
         binary file object it is given.
@@ -87,12 +180,13 @@ def atomic_write(
         Writing failed (e.g. the disk is full); ``path`` is then untouched and the
         temporary file removed.
     """
-    path = check_output_path(path, what)
-    folder = os.path.dirname(os.path.abspath(path))
+    path = _resolve(check_output_path(path, what))
+    folder, name = os.path.split(path)
+    _remove_stale_temporaries(folder, name)
     mode = None
     if os.path.exists(path):
         mode = os.stat(path).st_mode & 0o777
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.{os.getpid()}.", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
             if callable(data):

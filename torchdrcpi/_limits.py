@@ -140,5 +140,5 @@ def check_memory(estimate: dict[str, int], device: torch.device) -> None:
             f"this run needs about {_format_bytes(peak)} for {name} at once, more than the "
             f"{have} available on {device} (estimate: {items}); lower the sizes "
             "(n_rollouts K, n_uniform U, n_directed M, attempts L, evaluation_episodes, "
-            "initial_resolution)"
+            "initial_resolution, horizon H, evaluation_steps)"
         )

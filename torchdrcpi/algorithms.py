@@ -60,6 +60,7 @@ ALGORITHMS = ("rcpi", "drcpi")
 KERNELS = ("rbf", "poly")
 ACCEPTANCE_RULES = ("return", "success")
 ROLLOUT_RULES = ("fixed", "adaptive")
+_MAX_INT = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -163,6 +164,9 @@ class Config:
     recovery_attempts: int = 0
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # numpy integers become int: one type downstream
+            if isinstance(getattr(self, f.name), np.integer):
+                object.__setattr__(self, f.name, int(getattr(self, f.name)))
         choices = {
             "algorithm": ALGORITHMS,
             "kernel": KERNELS,
@@ -191,6 +195,8 @@ class Config:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+            if value > _MAX_INT:  # a count the tensors (int64) can hold
+                raise ValueError(f"{name} must be at most 2**63 - 1, got {value!r}")
         bounds = {
             "C": "> 0",
             "kernel_gamma": "> 0",

@@ -22,7 +22,7 @@ from torchdrcpi.algorithms import (
 )
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
-from torchdrcpi.threads import thread_policy
+from torchdrcpi.threads import check_threads, thread_policy
 
 # The paper's parameters that differ per domain.
 PAPER_DOMAIN_PARAMS: dict[str, dict[str, Any]] = {
@@ -296,6 +296,7 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
         "evaluation": config.evaluation_episodes * (batch + 1) * row,
         "SVM Gram matrices": A * n_probes * n_probes * max(item, 8),
         "initial policy grid": config.initial_resolution**d * 8,
+        "discount table": 32 * max(config.horizon, config.evaluation_steps),  # list + tensor
     }
 
 
@@ -407,6 +408,7 @@ def fit(
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
     check_progress(progress)
+    check_threads(threads)
     config = resolve_config(domain_obj.name, algorithm, kernel, params)
     check_memory(estimate_memory(domain_obj, config), domain_obj.device)
 

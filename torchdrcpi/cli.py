@@ -147,11 +147,14 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
     params = _parse_set(args.set)
     domain_params = _parse_set(args.domain_param) or None
-    # Every output is checked before the (long) training, not after it.
-    if args.save:
+    # Every output is checked before the (long) training, not after it; an empty path is
+    # refused, not taken for "no output".
+    if args.save is not None:
         check_output_path(args.save, "--save")
-    if args.plot:
-        check_output_path(args.plot, "--plot")
+    if args.plot is not None:
+        from torchdrcpi.plotting import check_figure_path
+
+        check_figure_path(args.plot, "--plot")
     result = fit(
         args.domain,
         algorithm=args.algorithm,
@@ -213,11 +216,10 @@ def _cmd_table(args: argparse.Namespace) -> int:
         return 2
     own = {"seed": "--seed", "progress": "--quiet", "domain": "--domain", "kernel": "--kernel"}
     params = _parse_set(args.set, own)
-    # Every output is checked before the sweep, not after it.
-    if args.records:
-        check_output_path(args.records, "--records")
+    # Every output is checked before the sweep, not after it (an empty path is refused).
+    check_output_path(args.records, "--records")
     for option, path in (("--json", args.json), ("--markdown", args.markdown)):
-        if path:
+        if path is not None:
             check_output_path(path, option)
     rows, config, records = experiments.table(
         names,
@@ -242,7 +244,7 @@ def _cmd_table(args: argparse.Namespace) -> int:
         ("--markdown", args.markdown, lambda: markdown),
     )
     for option, path, text in outputs:
-        if path:
+        if path is not None:
             try:
                 atomic_write(path, text(), option)
             except _EXPECTED_ERRORS as exc:
@@ -263,7 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     -------
     int
         The exit status: 0 on success, 1 when runs failed (``table``), 2 on a usage or
-        parameter error.
+        parameter error, 130 when interrupted (Ctrl-C), after one line on stderr.
     """
     parser = _build_parser()
     args = parser.parse_args(argv)
@@ -276,6 +278,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         text = str(exc) if not isinstance(exc, OSError) else f"{type(exc).__name__}: {exc}"
         print(f"torchdrcpi: error: {text}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's code for SIGINT (128 + 2)
+        print("torchdrcpi: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from typing import Any
 import torch
 
 from torchdrcpi import domains
-from torchdrcpi._io import check_output_path
+from torchdrcpi._io import check_input_file, check_output_path
 from torchdrcpi._limits import check_memory
 from torchdrcpi.algorithms import ALGORITHMS, KERNELS
 from torchdrcpi.api import DTYPES, estimate_memory, fit, resolve_config
@@ -46,6 +46,10 @@ METRICS = (
     "evaluation_steps",
 )
 RECORD_FORMAT_VERSION = 1
+# Seeds per (domain, kernel, algorithm) at most: far beyond any table (a run takes seconds
+# to minutes), and a bound that refuses a typo such as runs=10**9 before the job list
+# alone exhausts the memory.
+MAX_RUNS = 100_000
 EXECUTORS = ("local", "ray")
 RAY_INSTALL_HINT = 'pip install "torchdrcpi[ray]" (from a checkout: pip install -e ".[ray]")'
 
@@ -89,7 +93,7 @@ def make_jobs(
     kernels : sequence of str
         ``"rbf"`` and/or ``"poly"``.
     runs : int
-        Seeds per (domain, kernel, algorithm).
+        Seeds per (domain, kernel, algorithm), from 1 to :data:`MAX_RUNS`.
     seed : int
         The first seed.
 
@@ -104,8 +108,8 @@ def make_jobs(
     for k in kernels:
         if k not in KERNELS:
             raise ValueError(f"unknown kernel {k!r}; allowed: {KERNELS}")
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
+        raise ValueError(f"runs must be an integer in [1, {MAX_RUNS}], got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return [
@@ -188,6 +192,7 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
 # Fields every record has, with their types (seed: a non-negative int).
 _RECORD_FIELDS = {"domain": str, "kernel": str, "algorithm": str, "seed": int, "status": str}
 _OK_FIELDS = ("params", *METRICS)
+_STATUSES = ("ok", "error")
 
 
 def _check_record(record: Any, where: str) -> None:
@@ -205,6 +210,15 @@ def _check_record(record: Any, where: str) -> None:
             raise ValueError(f"{where}: field {name!r} must be a {kind.__name__}, got {value!r}")
     if record["seed"] < 0:
         raise ValueError(f"{where}: field 'seed' must be >= 0, got {record['seed']!r}")
+    for name, allowed in (
+        ("algorithm", ALGORITHMS),
+        ("kernel", KERNELS),
+        ("status", _STATUSES),
+    ):
+        if record[name] not in allowed:
+            raise ValueError(
+                f"{where}: field {name!r} must be one of {allowed}, got {record[name]!r}"
+            )
     if record["status"] == "ok":
         missing = [k for k in _OK_FIELDS if k not in record]
         if missing:
@@ -224,6 +238,9 @@ def _check_record(record: Any, where: str) -> None:
 def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
     """The records of a (possibly interrupted) sweep; a torn last line is ignored.
 
+    A last line without its newline that still parses as a whole record is kept (the
+    process died between the record and its newline, or the file was edited).
+
     Parameters
     ----------
     path : str or os.PathLike
@@ -239,10 +256,10 @@ def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
     ValueError
         A line (other than a torn last one) is not JSON, is not a record object, has
         another format version, or lacks or mistypes a field; the message names the file
-        and the line.
+        and the line. Also for a path that is a directory or not a regular file (a FIFO
+        would block the read forever).
     """
-    if os.path.isdir(path):
-        raise ValueError(f"records file {os.fspath(path)!r} is a directory")
+    check_input_file(path, "records file")
     if not os.path.exists(path):
         return []
     records = []
@@ -290,7 +307,8 @@ def sweep(
     records_path : path-like, optional
         JSON-lines file: finished runs are appended as they complete and skipped on a rerun
         (runs recorded with an error are retried). This process is its only writer, whatever
-        the executor.
+        the executor; it holds an advisory lock (``flock``) on the file while it runs, and a
+        second sweep on the same file is refused with a ``ValueError``.
     progress : bool or callable
         True prints one line per finished run to stderr, with the runs done, the total and
         an estimate of the time left; a callable gets ``(done, total, record)``.
@@ -309,6 +327,21 @@ def sweep(
     list of dict
         One record per job, in the order of ``jobs``: the recorded ones and the new ones.
     """
+    if isinstance(jobs, str | bytes) or not isinstance(jobs, Sequence):
+        raise TypeError(
+            f"jobs must be a sequence of Job (see make_jobs), got {type(jobs).__name__}"
+        )
+    bad = next((j for j in jobs if not isinstance(j, Job)), None)
+    if bad is not None:
+        raise TypeError(
+            f"jobs must be a sequence of Job (see make_jobs), got an item {bad!r} of type "
+            f"{type(bad).__name__}"
+        )
+    if not (isinstance(progress, bool) or callable(progress)):
+        raise TypeError(
+            "progress must be True, False or a callable taking (done, total, record), "
+            f"got {progress!r}"
+        )
     params = dict(params or {})
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
@@ -318,29 +351,63 @@ def sweep(
     check_params(jobs, params, local=executor == "local")
     if executor == "ray":
         _import_ray()  # fail before anything runs when the extra is missing
-    if records_path:
+    if records_path is not None:
         check_output_path(records_path, "records file")  # before any run, not after one
-    previous = read_records(records_path) if records_path else []
-    done = {_key(r): r for r in previous if r.get("status") == "ok"}
-    mismatched = [r for r in done.values() if r.get("params", {}) != params]
-    if mismatched:
-        raise ValueError(
-            f"{os.fspath(records_path)!r} holds runs made with other parameters "
-            f"({mismatched[0].get('params')}); use another records file"
-        )
-    _check_recorded_configs(done.values(), params, records_path)
-    if records_path:
-        _drop_torn_tail(records_path)
-    todo = [j for j in jobs if j.key not in done]
-    wanted = {j.key for j in jobs}
-    results = {k: r for k, r in done.items() if k in wanted}
-    if todo:
-        if executor == "ray":
-            finished = _ray_runs(todo, params, address)
-        else:
-            finished = _local_runs(todo, params, workers)
-        _drive(finished, len(jobs), len(results), results, records_path, progress)
+        check_input_file(records_path, "records file")
+    with _records_lock(records_path):
+        previous = read_records(records_path) if records_path is not None else []
+        done = {_key(r): r for r in previous if r.get("status") == "ok"}
+        mismatched = [r for r in done.values() if r.get("params", {}) != params]
+        if mismatched:
+            raise ValueError(
+                f"{os.fspath(records_path)!r} holds runs made with other parameters "
+                f"({mismatched[0].get('params')}); use another records file"
+            )
+        _check_recorded_configs(done.values(), params, records_path)
+        if records_path is not None:
+            _drop_torn_tail(records_path)
+        todo = [j for j in jobs if j.key not in done]
+        wanted = {j.key for j in jobs}
+        results = {k: r for k, r in done.items() if k in wanted}
+        if todo:
+            if executor == "ray":
+                finished = _ray_runs(todo, params, address)
+            else:
+                finished = _local_runs(todo, params, workers)
+            _drive(finished, len(jobs), len(results), results, records_path, progress)
     return [results[j.key] for j in jobs]
+
+
+@contextlib.contextmanager
+def _records_lock(path: str | os.PathLike | None) -> Iterator[None]:
+    """Hold an exclusive advisory lock (``flock``) on the records file during a sweep.
+
+    A second sweep on the same file, in this or another process, is refused at once
+    instead of writing the same runs twice. Where ``fcntl`` is missing (Windows) the
+    sweep runs unlocked.
+    """
+    if path is None:
+        yield
+        return
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    # The lock lives on the records file itself (created empty if need be): no lock file
+    # is left behind, and the lock goes when the process dies, however it dies.
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(
+                f"records file {os.fspath(path)!r} is in use by another sweep (it holds the "
+                "file's lock); wait for it to finish or use another records file"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _check_recorded_configs(records, params: dict[str, Any], records_path) -> None:
@@ -454,7 +521,13 @@ def _local_runs(todo: list[Job], params: dict[str, Any], workers: int) -> Iterat
             yield run_job(job, params)
         return
     # spawn: workers start clean (no inherited torch thread pools or CUDA state).
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )
+    with pool:
         futures = {pool.submit(run_job, job, params): job for job in todo}
         try:
             for fut in as_completed(futures):
@@ -467,6 +540,39 @@ def _local_runs(todo: list[Job], params: dict[str, Any], workers: int) -> Iterat
         finally:
             for fut in futures:
                 fut.cancel()
+
+
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+_PARENT_POLL_S = 1.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker when the sweep's driver process ``parent`` dies.
+
+    A driver killed with SIGKILL runs no cleanup, and its idle workers would otherwise
+    wait for work for as long as they live. On Linux the kernel sends SIGTERM on the
+    parent's death (``prctl(PR_SET_PDEATHSIG)``); everywhere, a daemon thread also checks
+    once a second whether the worker has been re-parented, and exits if so.
+    """
+    import signal
+    import threading
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):  # best effort: the thread below still runs
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the line above took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(_PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)  # nothing to flush: only the driver writes records
+
+    threading.Thread(target=watch, name="torchdrcpi-parent-watch", daemon=True).start()
 
 
 def ray_available() -> bool:
@@ -599,13 +705,24 @@ def check_params(jobs: Sequence[Job], params: dict[str, Any], local: bool = True
 
 
 def _drop_torn_tail(path: str | os.PathLike) -> None:
-    """Cut a last line the process died while writing, so the next record starts clean."""
+    """Cut a last line the process died while writing, so the next record starts clean.
+
+    A last line that is a whole record (only its newline is missing) gets its newline
+    instead: :func:`read_records` counted it as done.
+    """
     if not os.path.exists(path):
         return
     with open(path, "rb+") as f:
         data = f.read()
-        if data and not data.endswith(b"\n"):
-            f.truncate(data.rfind(b"\n") + 1)
+        if not data or data.endswith(b"\n"):
+            return
+        start = data.rfind(b"\n") + 1
+        try:
+            json.loads(data[start:].decode("utf-8", errors="replace"))
+        except json.JSONDecodeError:
+            f.truncate(start)
+        else:
+            f.write(b"\n")
 
 
 def _progress_line(done: int, total: int, r: dict[str, Any], eta_s: float | None = None) -> str:

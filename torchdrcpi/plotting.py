@@ -3,7 +3,9 @@ policy slices for the 4-D acrobot, a run's learning curve, trajectories of a pol
 and learning curves from a Table I sweep.
 
 Every figure function returns its :class:`matplotlib.figure.Figure` and, given ``path``,
-writes it.
+writes it. The format follows the extension of ``path`` (``.png``, ``.pdf``, ``.svg``, ...;
+:func:`check_figure_path` lists them) and is checked before anything is drawn. The write is
+atomic, as for policies: a full disk or a failing write leaves the previous file intact.
 Nothing here is imported by the algorithms; matplotlib is loaded on first use.
 """
 
@@ -17,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
+from torchdrcpi._io import atomic_write, check_output_path
 from torchdrcpi.domains import Domain
 
 if TYPE_CHECKING:
@@ -50,9 +53,67 @@ def _action_handles(domain: Domain) -> list:
     return [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
 
 
+def figure_formats() -> list[str]:
+    """The file extensions a figure can be written as (``"png"``, ``"pdf"``, ``"svg"``, ...).
+
+    Returns
+    -------
+    list of str
+        Sorted, lower case, without the dot.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return sorted(FigureCanvasBase.get_supported_filetypes())
+
+
+def check_figure_path(path: str | os.PathLike, what: str = "path") -> tuple[str, str]:
+    """Raise unless a figure can be written to ``path``; return it and its format.
+
+    The format is the extension of ``path``; without one, matplotlib would write
+    ``path + ".png"`` instead, so a missing or unknown extension is refused.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The figure file.
+    what : str
+        How the message names it (e.g. ``"--plot"``).
+
+    Returns
+    -------
+    path : str
+        ``path`` as a string.
+    format : str
+        Its extension, lower case (one of :func:`figure_formats`).
+
+    Raises
+    ------
+    TypeError
+        ``path`` is not a path.
+    ValueError
+        ``path`` is a directory or a non-regular file, its folder is missing or not
+        writable, or it has no or an unknown extension.
+    """
+    path = check_output_path(path, what)
+    fmt = os.path.splitext(path)[1][1:].lower()
+    formats = figure_formats()
+    if fmt not in formats:
+        got = f"extension {fmt!r}" if fmt else "no extension"
+        raise ValueError(
+            f"{what} {path!r} has {got}; the figure format is taken from it, one of: "
+            f"{', '.join(formats)}"
+        )
+    return path, fmt
+
+
 def _finish(fig: Figure, path: str | os.PathLike | None) -> Figure:
     if path is not None:
-        fig.savefig(path, dpi=110, bbox_inches="tight")
+        path, fmt = check_figure_path(path)
+
+        def write(f):
+            fig.savefig(f, format=fmt, dpi=110, bbox_inches="tight")
+
+        atomic_write(path, write, "figure file")
     return fig
 
 
@@ -208,6 +269,8 @@ def plot_iterations(
     -------
     matplotlib.figure.Figure
     """
+    if path is not None:  # a bad target fails before the drawing, not after it
+        check_figure_path(path)
     plt = _plt()
     accepted = [r for r in result.history if r.accepted][:max_panels]
     # The last iteration improved on nothing; its first directed attempt still shows where
@@ -297,6 +360,8 @@ def plot_policy_slices(
     -------
     matplotlib.figure.Figure
     """
+    if path is not None:  # a bad target fails before the drawing, not after it
+        check_figure_path(path)
     plt = _plt()
     slices = [tuple(s) for s in slices]
     if domain.state_dim != 4:
@@ -333,6 +398,8 @@ def plot_learning_curve(
     -------
     matplotlib.figure.Figure
     """
+    if path is not None:  # a bad target fails before the drawing, not after it
+        check_figure_path(path)
     plt = _plt()
     xs_it, xs_ro, rets, succ = [0], [0], [], []
     rets.append(result.initial_evaluation.mean_return)
@@ -475,6 +542,8 @@ def plot_trajectory(
     -------
     matplotlib.figure.Figure
     """
+    if path is not None:  # a bad target fails before the drawing, not after it
+        check_figure_path(path)
     plt = _plt()
     trajectories = simulate_trajectories(
         policy, domain, episodes=episodes, max_steps=max_steps, seed=seed, noise=noise
@@ -558,6 +627,8 @@ def plot_learning_curves(
     """
     import numpy as np
 
+    if path is not None:  # a bad target fails before the drawing, not after it
+        check_figure_path(path)
     plt = _plt()
     runs = [
         r

@@ -65,8 +65,8 @@ class QEstimate:
     decision: Decision | None = None
 
 
-def _check_counts(n_rollouts: int, horizon: int) -> None:
-    for name, v in (("n_rollouts", n_rollouts), ("horizon", horizon)):
+def _check_counts(n_rollouts: int, horizon: int, rollouts_name: str = "n_rollouts") -> None:
+    for name, v in ((rollouts_name, n_rollouts), ("horizon", horizon)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
 
@@ -223,7 +223,7 @@ def estimate_q_adaptive_many(
         ``decision`` filled in.
     """
     _check_counts(max_rollouts, horizon)
-    _check_counts(round_size, horizon)
+    _check_counts(round_size, horizon, "round_size")
     _check_sets(domain, states, list(range(len(states))))
     A, R = domain.n_actions, int(round_size)
     n_rounds = -(-int(max_rollouts) // R)

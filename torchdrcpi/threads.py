@@ -10,17 +10,57 @@ of 2 threads a mountain-car fit took 1.9 s quiet and 11.8 s next to one CPU-boun
 (6.1×), an acrobot fit 13.3 s and 82.6 s (6.2×); single-threaded, 2.2 s and 2.1 s, 14.2 s
 and 13.1 s. So :func:`torchdrcpi.fit` runs single-threaded on a CPU device unless told
 otherwise, and restores the caller's setting afterwards.
+
+More threads than the machine has logical CPUs (:func:`max_threads`) are refused before
+any work: they can only slow a fit down, and a huge count (``threads=10**6``) makes the
+OpenMP runtime allocate a stack per thread until the process aborts or segfaults.
 """
 
 from __future__ import annotations
 
 import contextlib
 import numbers
+import os
 from collections.abc import Iterator
 
 import torch
 
-__all__ = ["thread_policy"]
+__all__ = ["check_threads", "max_threads", "thread_policy"]
+
+
+def max_threads() -> int:
+    """The most threads a fit may ask for: the machine's logical CPUs.
+
+    Returns
+    -------
+    int
+        ``os.cpu_count()`` (1 where it is unknown).
+    """
+    return os.cpu_count() or 1
+
+
+def check_threads(threads: object) -> None:
+    """Raise ``ValueError`` unless ``threads`` is None or an integer in ``[1, max_threads()]``.
+
+    Parameters
+    ----------
+    threads : object
+        The ``threads`` argument of :func:`torchdrcpi.fit`.
+
+    Raises
+    ------
+    ValueError
+        Not an integer, below 1, or more than the machine's logical CPUs.
+    """
+    if threads is None:
+        return
+    if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1 or None, got {threads!r}")
+    if threads > max_threads():
+        raise ValueError(
+            f"threads={threads!r} is more than the {max_threads()} logical CPUs of this "
+            f"machine; use 1..{max_threads()} (or leave it out for 1)"
+        )
 
 
 @contextlib.contextmanager
@@ -33,17 +73,14 @@ def thread_policy(device: torch.device | str, threads: int | None = None) -> Ite
         The device the work runs on; on a non-CPU device the thread count is left alone
         (the host thread only launches kernels).
     threads : int, optional
-        Threads to use, ``>= 1``; default 1.
+        Threads to use, from 1 to :func:`max_threads`; default 1.
 
     Yields
     ------
     int
         The thread count in effect inside the block.
     """
-    if threads is not None and (
-        isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1
-    ):
-        raise ValueError(f"threads must be an integer >= 1 or None, got {threads!r}")
+    check_threads(threads)
     before = torch.get_num_threads()
     if torch.device(device).type != "cpu":
         yield before
