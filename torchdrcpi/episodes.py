@@ -18,6 +18,12 @@ branch-free (:attr:`~torchdrcpi.domains.Domain.traceable`, true for the built-in
 one step (policy, controls, transition, bookkeeping) is recorded once per call with
 ``torch.jit.trace`` and replayed, which halves that overhead; the recording is checked
 against the eager step on the same inputs before it is used.
+
+Non-finite values: a transition that overflows (a huge time step or force, a custom domain
+returning NaN) gives NaN states, and as every comparison with NaN is false such an episode
+would never terminate, or never "fall". Every few steps and at the end the engine checks
+that the live states and the returns are finite and raises ``ValueError`` naming the
+domain, its parameters and the state variables otherwise; finite runs are unaffected.
 """
 
 from __future__ import annotations
@@ -38,6 +44,9 @@ __all__ = ["Episodes", "NoiseStreams", "simulate"]
 # that, masking them costs less than compacting every tensor of the batch.
 _COMPACT_MIN_ENDED = 256
 _COMPACT_FRACTION = 0.125
+# Check that the live states and returns are finite every this many steps and at the end:
+# one reduction and one host transfer per check, next to the per-step one that exists.
+_FINITE_EVERY = 64
 
 
 @dataclass(frozen=True)
@@ -160,13 +169,20 @@ def _advance(domain: Domain, noise_std: float):
     return advance
 
 
+def _same(x: Tensor, y: Tensor) -> bool:
+    """Equal values; NaN equal to NaN (overflowed states are reported by _check_finite)."""
+    if torch.equal(x, y):
+        return True
+    return x.is_floating_point() and torch.allclose(x, y, rtol=0.0, atol=0.0, equal_nan=True)
+
+
 def _record(fn, args, who: str):
     """``torch.jit.trace(fn)`` if it replays ``fn`` exactly on ``args``, else ``fn``."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # jit.trace's deprecation and tracer notes
             traced = torch.jit.trace(fn, args, check_trace=False)
-            same = all(torch.equal(x, y) for x, y in zip(fn(*args), traced(*args), strict=True))
+            same = all(_same(x, y) for x, y in zip(fn(*args), traced(*args), strict=True))
     except Exception:  # tracing is an optimisation: any failure means eager
         return fn
     if not same:
@@ -317,6 +333,8 @@ def simulate(
                     stop = {int(j) for j in on_blocks(t, list(block_sums), list(block_alive))}
                 n_alive = sum(counts)
                 finished = [c == 0 or j in stop for c, j in zip(counts, live_blocks, strict=True)]
+            if n_alive == 0 or t + 1 == max_steps or (t + 1) % _FINITE_EVERY == 0:
+                _check_finite(domain, s, returns, t)
             if n_alive == 0 or t + 1 == max_steps:
                 break
             if finished is not None:
@@ -360,10 +378,34 @@ def simulate(
             out_returns[ids] = returns
             out_lengths[ids] = lengths
             out_alive[ids] = alive
+    # Removed rows were checked while live; their returns once more here, in one reduction.
+    _check_finite(domain, None, out_returns, None)
     # An episode that ran all max_steps without terminating was cut, not terminated; a
     # stopped one neither.
     terminated = ~out_alive & ~out_stopped
     return Episodes(out_returns, out_lengths, terminated, int(out_lengths.sum()), out_stopped)
+
+
+def _check_finite(domain: Domain, s: Tensor | None, returns: Tensor, t: int | None) -> None:
+    """Raise ``ValueError`` if a state of ``s`` or a return is NaN or infinite."""
+    ok = torch.isfinite(returns).all()
+    if s is not None:
+        ok = ok & torch.isfinite(s).all()
+    if bool(ok):
+        return
+    where = "" if t is None else f" by step {t + 1}"
+    example = ""
+    if s is not None:
+        bad = ~torch.isfinite(s).all(dim=1)
+        if bool(bad.any()):
+            example = f"; e.g. a state became {s[int(bad.nonzero()[0, 0])].tolist()}"
+    names = ", ".join(domain.state_names) or f"{domain.state_dim} variables"
+    raise ValueError(
+        f"domain {domain.name!r} produced NaN or infinite states or rewards{where} (state: "
+        f"{names}){example}; its physics overflowed with the parameters {domain.params!r} "
+        "(e.g. a huge time step, force or gravity, or a tiny length); results would be "
+        "meaningless, so the run stops"
+    )
 
 
 def _make_step(act, advance, trace, args, domain):

@@ -116,6 +116,25 @@ def evaluate_many(
 
 def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_when=None):
     """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too)."""
+    if not isinstance(domain, Domain):
+        hint = (
+            f" (build it: torchdrcpi.domains.make({domain!r}))" if isinstance(domain, str) else ""
+        )
+        raise TypeError(f"domain must be a Domain, got {type(domain).__name__}{hint}")
+    if isinstance(policies, str | bytes) or not isinstance(policies, Sequence):
+        raise TypeError(f"policies must be a sequence of policies, got {type(policies).__name__}")
+    for j, p in enumerate(policies):
+        if not callable(p):
+            who = "policy" if len(policies) == 1 else f"policies[{j}]"
+            raise TypeError(
+                f"{who} must be a policy (a callable: states [N, d] -> action indices), "
+                f"got {type(p).__name__}"
+            )
+    if isinstance(generators, str | bytes) or not isinstance(generators, Sequence):
+        raise TypeError(
+            f"generators must be a sequence of torch.Generator or None, "
+            f"got {type(generators).__name__}"
+        )
     for name, v in (("episodes", episodes), ("max_steps", max_steps)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")

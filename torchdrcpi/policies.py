@@ -28,7 +28,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import domains as domains_module
-from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi._io import atomic_write, check_input_file, check_output_path
 from torchdrcpi._limits import check_memory
 from torchdrcpi.domains import Domain
 from torchdrcpi.svm import OneVsRestSVC
@@ -79,7 +79,15 @@ def _check_shape(states: Tensor, domain: Domain) -> None:
 
 def _act_one(policy: Callable[[Tensor], Tensor], domain: Domain, observation: Any) -> int:
     """The action index ``policy`` takes in one state given as a sequence or array."""
-    state = torch.as_tensor(observation, dtype=domain.dtype, device=domain.device)
+    try:
+        if isinstance(observation, str | bytes):
+            raise TypeError("a string is not numbers")
+        state = torch.as_tensor(observation, dtype=domain.dtype, device=domain.device)
+    except (TypeError, ValueError, RuntimeError) as exc:  # torch's message names no argument
+        raise TypeError(
+            f"observation must be {domain.state_dim} numbers ({', '.join(domain.state_names)})"
+            f", got {observation!r} ({exc})"
+        ) from None
     if state.ndim != 1 or state.shape[0] != domain.state_dim:
         raise ValueError(
             f"a state of domain {domain.name!r} has {domain.state_dim} values "
@@ -814,8 +822,9 @@ def load_policy(
     shown = os.fsdecode(os.fspath(path))
     if os.path.isdir(shown):
         raise ValueError(f"{shown!r} is a directory, not a policy file")
+    check_input_file(shown, "policy file")  # a FIFO would block torch.load forever
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = torch.load(shown, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise
     except Exception as exc:  # torch raises several types for corrupt files

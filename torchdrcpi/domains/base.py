@@ -51,6 +51,7 @@ and :meth:`Domain.unscale`. To reject bad parameter values, give the dataclass a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 from collections.abc import Sequence
@@ -207,6 +208,45 @@ class Domain:
     state_high: Tensor
     initial_low: Tensor | None = None
     initial_high: Tensor | None = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get("__init__")
+        if init is None:
+            return
+
+        @functools.wraps(init)
+        def checked_init(self, *args: Any, **kw: Any) -> None:
+            init(self, *args, **kw)
+            if type(self).__init__ is checked_init:  # the outermost __init__ has finished
+                self._check_box()
+
+        cls.__init__ = checked_init
+
+    def _check_box(self) -> None:
+        """Once the subclass has set its spaces: the state box must have a positive width.
+
+        :meth:`scale` divides by the width, so a zero-width (or inverted, or non-finite)
+        box would turn every state into NaN or infinity far from where it is defined.
+        """
+        low, high = getattr(self, "state_low", None), getattr(self, "state_high", None)
+        if not isinstance(low, Tensor) or not isinstance(high, Tensor):
+            return  # not set (yet): the first use fails with its own error
+        names = self.state_names or tuple(f"s[{k}]" for k in range(low.numel()))
+        if low.shape != high.shape or low.ndim != 1 or low.shape[0] != len(names):
+            raise ValueError(
+                f"domain {self.name!r}: state_low and state_high must both have shape "
+                f"[{len(names)}] (one value per state variable {names}), got "
+                f"{list(low.shape)} and {list(high.shape)}"
+            )
+        bad = ~(torch.isfinite(low) & torch.isfinite(high) & (high > low))
+        if bool(bad.any()):
+            k = int(bad.nonzero()[0, 0])
+            raise ValueError(
+                f"domain {self.name!r}: the state box needs finite bounds with state_high > "
+                f"state_low in every dimension (states are scaled by its width), but "
+                f"{names[k]} has low {float(low[k])!r} and high {float(high[k])!r}"
+            )
 
     def __init__(
         self,
