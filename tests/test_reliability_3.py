@@ -518,3 +518,24 @@ def test_a_second_table_on_the_same_records_is_refused(tmp_path):
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # nothing holds it any more
     finally:
         os.close(fd)
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("abc", "resolution must be int, got str"),
+        (1.5, "resolution must be int, got float"),
+        (True, "resolution must be int, got True"),
+        (0, "resolution must be an integer >= 1, got 0"),
+        (11, "table does not fit the resolution"),
+    ],
+)
+def test_a_grid_file_with_a_bad_resolution_names_the_file_and_field(saved_grid, value, message):
+    from torchdrcpi.policies import _checksum
+
+    payload = torch.load(saved_grid, weights_only=True)
+    payload["resolution"] = value
+    payload["checksum"] = _checksum(payload)  # a forger who knows the format
+    torch.save(payload, saved_grid)
+    with pytest.raises(ValueError, match=rf"'{saved_grid}' is not a valid .*: {message}"):
+        load_policy(saved_grid)

@@ -752,6 +752,9 @@ def _load_random_grid(
     payload: dict, shown: str, domain: Domain | None, device: Any
 ) -> RandomGridPolicy:
     """A :class:`RandomGridPolicy` from a file whose header :func:`_check_header` passed."""
+    resolution = _Fields(shown).get(payload, "resolution", "resolution", int)
+    if resolution < 1:
+        raise _Fields(shown).fail("resolution", f"must be an integer >= 1, got {resolution!r}")
     name = payload["domain"]
     try:
         if domain is None:
@@ -771,7 +774,10 @@ def _load_random_grid(
                 f"the policy in {shown!r} was made for domain {name!r}, "
                 f"not for the given {domain.name!r}"
             )
-        return RandomGridPolicy.from_table(domain, payload["table"], payload["resolution"])
+        try:
+            return RandomGridPolicy.from_table(domain, payload["table"], resolution)
+        except ValueError as exc:  # table and resolution disagree: name the file
+            raise _Fields(shown).fail("table", f"does not fit the resolution: {exc}") from None
     except (KeyError, TypeError, AttributeError, RuntimeError) as exc:
         raise ValueError(f"{shown!r} is a corrupt policy file: {exc!r}") from exc
 
