@@ -263,7 +263,7 @@ def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
     driver = subprocess.Popen(argv, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         workers: list[int] = []
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 600  # spawned workers import torch: slow on a busy machine
         while time.monotonic() < deadline and driver.poll() is None:
             workers = [p for p in _children(driver.pid) if "spawn" in _cmdline(p)]
             if len(workers) >= 2:
@@ -313,7 +313,13 @@ def test_a_numpy_round_size_runs_and_a_bad_one_is_named():
     dom = domains.make("pendulum")
     with pytest.raises(ValueError, match="round_size must be"):
         estimate_q_adaptive_many(
-            dom, RandomGridPolicy(dom, 0), [dom.sample_uniform(2)], 4, 10, round_size=1.5
+            dom,
+            RandomGridPolicy(dom, 0),
+            [dom.sample_uniform(2)],
+            4,
+            10,
+            lambda j, r: None,
+            round_size=1.5,
         )
 
 
