@@ -20,6 +20,7 @@ ALGORITHMS = ("rcpi", "drcpi")
 KERNELS = ("rbf", "poly")
 ACCEPTANCE_RULES = ("return", "success", "robust")
 ROLLOUT_RULES = ("fixed", "adaptive")
+_MAX_INT = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,9 @@ class Config:
     preserve_policy: bool = False
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # numpy integers become int: one type downstream
+            if isinstance(getattr(self, f.name), np.integer):
+                object.__setattr__(self, f.name, int(getattr(self, f.name)))
         choices = {
             "algorithm": ALGORITHMS,
             "kernel": KERNELS,
@@ -174,6 +178,8 @@ class Config:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+            if value > _MAX_INT:  # a count the tensors (int64) can hold
+                raise ValueError(f"{name} must be at most 2**63 - 1, got {value!r}")
         bounds = {
             "C": "> 0",
             "kernel_gamma": "> 0",
