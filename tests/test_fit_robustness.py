@@ -22,7 +22,7 @@ def test_default_mountain_car_fit_on_seeds_that_crashed(seed):
     # seeds 9 and 14: a batched group of directed attempts without any training data left
     # nothing to evaluate; seed 10: every block of a batch ended or was stopped at once
     # the library's defaults of the time (before robust acceptance and restarts)
-    then = {"acceptance": "return", "restarts": 0, "noise_free_trials": 0}
+    then = {"acceptance": "return", "restarts": 0, "noise_free_fraction": 0.0}
     result = torchdrcpi.fit("mountain_car", seed=seed, progress=False, **then)
     assert result.attempts == len(result.history) >= 1
     assert 0.0 <= result.evaluation.success_rate <= 1.0
@@ -354,3 +354,16 @@ def test_preserve_policy_only_changes_runs_after_pi0():
     assert later
     for h in later:  # every probe state is labelled, for each action's classifier
         assert all(p + n == len(h.probe_states) for p, n in h.training_sizes)
+
+
+def test_noise_free_fraction_counts_trials_per_round_or_per_k():
+    from torchdrcpi.config import Config, noise_free_trials
+
+    assert noise_free_trials(Config(noise_free_fraction=0.2, rollouts="adaptive")) == 2
+    assert noise_free_trials(Config(noise_free_fraction=0.1, rollouts="adaptive")) == 1
+    assert noise_free_trials(Config(noise_free_fraction=0.2)) == 10  # of K = 50
+    small_rounds = Config(noise_free_fraction=0.2, rollouts="adaptive", round_size=1)
+    assert noise_free_trials(small_rounds) == 0
+    for bad in (1.0, -0.1, True, "0.2"):
+        with pytest.raises(ValueError, match="noise_free_fraction"):
+            Config(noise_free_fraction=bad)

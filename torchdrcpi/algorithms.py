@@ -48,6 +48,7 @@ from torchdrcpi.config import (  # noqa: F401  (re-exported: the loop's vocabula
     ROLLOUT_RULES,
     Config,
     config_fields,
+    noise_free_trials,
     score,
 )
 from torchdrcpi.domains import Domain
@@ -242,7 +243,7 @@ class _Run:
                 delta=c.confidence_delta,
                 resolution=c.tie_resolution,
                 z=c.dominance_z,
-                noise_free_trials=int(c.noise_free_trials),
+                noise_free_trials=noise_free_trials(c),
             )
         else:
             gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
@@ -254,7 +255,7 @@ class _Run:
                 c.horizon,
                 gens,
                 crn=c.crn,
-                noise_free_trials=int(c.noise_free_trials),
+                noise_free_trials=noise_free_trials(c),
             )
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est

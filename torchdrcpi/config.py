@@ -103,10 +103,10 @@ class Config:
         stopping there. 0 is the paper's stopping rule.
     restart_below : float
         The success rate under which a failed iteration may spend the restart budget.
-    noise_free_trials : int
-        Of the K rollouts of every (state, action) (of every round, with adaptive
-        allocation), the first ``noise_free_trials`` run without control noise, so the
-        estimates also see the noise-free dynamics; 0 is the paper's.
+    noise_free_fraction : float
+        In [0, 1): of the K rollouts of every (state, action) (of every round of
+        ``round_size``, with adaptive allocation), the first ⌊fraction · K⌋ run without
+        control noise, so the estimates also see the noise-free dynamics; 0 is the paper's.
     preserve_policy : bool
         After π0, probe states where no action dominates become examples of π_k's own
         action (see :func:`torchdrcpi.dominance.preserve_policy`): a candidate departs
@@ -143,7 +143,7 @@ class Config:
     recovery_attempts: int = 0
     restarts: int = 0
     restart_below: float = 0.9
-    noise_free_trials: int = 0
+    noise_free_fraction: float = 0.0
     preserve_policy: bool = False
 
     def __post_init__(self) -> None:
@@ -219,18 +219,28 @@ class Config:
         b = self.restart_below
         if isinstance(b, bool) or not isinstance(b, int | float | np.number) or not 0 <= b <= 1:
             raise ValueError(f"restart_below must be in [0, 1], got {b!r}")
-        q, per = (
-            self.noise_free_trials,
-            "round_size" if self.rollouts == "adaptive" else "n_rollouts",
-        )
-        if (
-            isinstance(q, bool)
-            or not isinstance(q, int | np.integer)
-            or not 0 <= q < getattr(self, per)
-        ):
-            raise ValueError(f"noise_free_trials must be an integer in [0, {per}), got {q!r}")
+        f = self.noise_free_fraction
+        if isinstance(f, bool) or not isinstance(f, int | float | np.number) or not 0 <= f < 1:
+            raise ValueError(f"noise_free_fraction must be a number in [0, 1), got {f!r}")
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
+
+
+def noise_free_trials(config: Config) -> int:
+    """The rollouts of every (state, action) — or adaptive round — that run noise-free.
+
+    Parameters
+    ----------
+    config : Config
+
+    Returns
+    -------
+    int
+        ⌊``noise_free_fraction`` · K⌋ (K: ``round_size`` with adaptive allocation, else
+        ``n_rollouts``).
+    """
+    per = config.round_size if config.rollouts == "adaptive" else config.n_rollouts
+    return math.floor(config.noise_free_fraction * per + 1e-9)
 
 
 def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool) -> tuple:

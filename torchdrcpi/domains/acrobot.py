@@ -130,7 +130,7 @@ class Acrobot(ContinuousDomain):
             "rollouts": "adaptive",
             "crn": True,
             "recovery_attempts": 1,
-            "noise_free_trials": 1,
+            "noise_free_fraction": 0.1,
         },
     }
 

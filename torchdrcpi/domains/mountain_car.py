@@ -84,7 +84,7 @@ class MountainCar(Domain):
             "rollouts": "adaptive",
             "crn": True,
             "recovery_attempts": 1,
-            "noise_free_trials": 2,
+            "noise_free_fraction": 0.2,
         },
     }
 
