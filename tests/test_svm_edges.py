@@ -331,7 +331,6 @@ def test_poly_ipm_numerical_breakdown_falls_back_to_the_right_optimum():
 @pytest.mark.parametrize("d, degree", [(2, 2), (2, 4), (4, 2)])
 def test_poly_decision_through_the_feature_map_equals_the_kernel_expansion(d, degree):
     from torchdrcpi.svm import OneVsRestSVC
-    from torchdrcpi.svm.classifier import _decision
 
     g = torch.Generator().manual_seed(d * 10 + degree)
     X = torch.rand(400, d, generator=g, dtype=torch.float64) * 2 - 1
@@ -341,8 +340,8 @@ def test_poly_decision_through_the_feature_map_equals_the_kernel_expansion(d, de
     assert clf.primal_coef_ is not None  # many support vectors: the primal path is used
     pts = (torch.rand(300, d, generator=g, dtype=torch.float64) * 2 - 1).requires_grad_(True)
     fast = clf.decision_function(pts)
-    slow = _decision(
-        pts, clf.support_vectors_, clf.coef_matrix_, clf.intercept_, clf._kernel_params()
+    slow = clf._kernel_params().expand(
+        pts, clf.support_vectors_, clf.coef_matrix_, clf.intercept_
     )
     torch.testing.assert_close(fast, slow, rtol=1e-10, atol=1e-10)
     (g_fast,) = torch.autograd.grad(fast[:, 0].sum(), pts)

@@ -1,6 +1,6 @@
 """Up-front checks of devices and memory, so that bad requests fail before any work.
 
-:func:`check_device` turns every way of naming an unusable device (a CUDA device on a
+:func:`check_device` (defined in the argument vocabulary, ``_validate``) turns every way of naming an unusable device (a CUDA device on a
 CPU-only build, ``"meta"``, a misspelling) into one ``ValueError`` that lists the devices
 this machine has. :func:`check_memory` compares an estimate with the memory available on
 the device and refuses work that cannot fit, with the estimate in the message.
@@ -12,64 +12,9 @@ import os
 
 import torch
 
+from torchdrcpi._validate import available_devices, check_device
+
 __all__ = ["available_devices", "available_memory", "check_device", "check_memory"]
-
-
-def available_devices() -> list[str]:
-    """Devices usable on this machine: ``"cpu"``, then ``"cuda:i"`` and ``"mps"`` if any.
-
-    Returns
-    -------
-    list of str
-    """
-    names = ["cpu"]
-    if torch.cuda.is_available():
-        names += [f"cuda:{i}" for i in range(torch.cuda.device_count())]
-    mps = getattr(torch.backends, "mps", None)
-    if mps is not None and mps.is_available():
-        names.append("mps")
-    return names
-
-
-def check_device(device: object) -> torch.device:
-    """``device`` as a usable :class:`torch.device`, or a ``ValueError`` naming the usable ones.
-
-    Parameters
-    ----------
-    device : str, torch.device or None
-        ``None`` means the CPU.
-
-    Returns
-    -------
-    torch.device
-
-    Raises
-    ------
-    TypeError
-        ``device`` is neither a string, a :class:`torch.device` nor None.
-    ValueError
-        The device does not exist on this machine (or this torch build).
-    """
-    if device is None:
-        return torch.device("cpu")
-    if not isinstance(device, str | torch.device):
-        raise TypeError(
-            f"device must be a string such as 'cpu' or 'cuda:0', a torch.device or None, "
-            f"got {type(device).__name__}"
-        )
-    usable = available_devices()
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, ValueError):
-        raise ValueError(f"unknown device {device!r}; available: {usable}") from None
-    if dev.type == "cpu":
-        return dev
-    if dev.type == "cuda" and torch.cuda.is_available():
-        if dev.index is None or dev.index < torch.cuda.device_count():
-            return dev
-    elif dev.type == "mps" and "mps" in usable:
-        return dev
-    raise ValueError(f"device {str(device)!r} is not available here; available: {usable}")
 
 
 def available_memory(device: torch.device) -> int | None:

@@ -26,7 +26,8 @@ import scipy.optimize
 import torch
 from torch import Tensor
 
-from torchdrcpi.svm.kernels import kernel as kernel_matrix
+from torchdrcpi import _validate as v
+from torchdrcpi.svm.kernels import KernelSpec
 
 if TYPE_CHECKING:
     from torchdrcpi.svm import OneVsRestSVC
@@ -79,25 +80,20 @@ class _Expansion:
         self.sv = torch.as_tensor(estimator.support_vectors_).detach().cpu().double()
         self.coef = torch.as_tensor(estimator.dual_coef_).detach().cpu().double().reshape(-1)
         self.b = float(estimator.intercept_)
-        self.gamma = float(classifier.gamma)
-        self.degree = int(classifier.degree)
-        self.coef0 = float(classifier.coef0)
-        self.name = classifier.kernel
+        self.spec = KernelSpec(
+            classifier.kernel, classifier.gamma, classifier.degree, classifier.coef0
+        )
         self.eye = torch.eye(self.sv.shape[1], dtype=torch.float64)
-        if derivatives == "closed_form" and self.name in ("rbf", "poly"):
+        v.one_of(derivatives, "derivatives", DERIVATIVES)
+        if derivatives == "closed_form":
             self.value_grad_hess = self._closed_form
-        elif derivatives in DERIVATIVES:
-            self.value_grad_hess = self._autograd
         else:
-            raise ValueError(f"unknown derivatives {derivatives!r}; allowed: {DERIVATIVES}")
+            self.value_grad_hess = self._autograd
 
     def f(self, u: Tensor) -> Tensor:
         """f at ``u`` of shape ``[d]`` (a scalar) or ``[n, d]`` (``[n]``)."""
         points = u if u.ndim == 2 else u[None]
-        k = kernel_matrix(
-            self.name, points, self.sv, gamma=self.gamma, degree=self.degree, coef0=self.coef0
-        )
-        f = k @ self.coef + self.b
+        f = self.spec.matrix(points, self.sv) @ self.coef + self.b
         return f if u.ndim == 2 else f[0]
 
     def _autograd(self, u: Tensor, hessian: bool) -> tuple[Tensor, Tensor, Tensor | None]:
@@ -111,28 +107,7 @@ class _Expansion:
         return f.detach(), g.detach(), h
 
     def _closed_form(self, u: Tensor, hessian: bool) -> tuple[Tensor, Tensor, Tensor | None]:
-        gamma, c = self.gamma, self.coef
-        if self.name == "rbf":
-            # g = 2γ Σ c_j k_j (x_j − u);  H = 4γ² Σ c_j k_j (x_j − u)(x_j − u)ᵀ − 2γ Σ c_j k_j I
-            diff = self.sv - u
-            ck = c * torch.exp(-gamma * (diff * diff).sum(dim=1))
-            f = ck.sum() + self.b
-            g = (2.0 * gamma) * (ck @ diff)
-            h = None
-            if hessian:
-                h = (4.0 * gamma**2) * (diff.T * ck) @ diff - (2.0 * gamma) * ck.sum() * self.eye
-            return f, g, h
-        # POLY, s_j = γ x_j·u + r:  g = pγ Σ c_j s_j^(p−1) x_j;
-        #                           H = p(p−1)γ² Σ c_j s_j^(p−2) x_j x_jᵀ
-        p = self.degree
-        s = gamma * (self.sv @ u) + self.coef0
-        f = c @ s**p + self.b
-        g = (p * gamma) * ((c * s ** (p - 1)) @ self.sv)
-        h = None
-        if hessian:
-            w = c * s ** (p - 2) if p >= 2 else torch.zeros_like(s)
-            h = (p * (p - 1) * gamma**2) * (self.sv.T * w) @ self.sv
-        return f, g, h
+        return self.spec.value_grad_hess(u, self.sv, self.coef, self.b, self.eye, hessian)
 
 
 def normals(classifier: OneVsRestSVC, action: int, points: Tensor) -> Tensor:
@@ -212,6 +187,9 @@ def project_support_vectors(
     BoundaryProjections
         The valid projections, with the counts of discarded solves.
     """
+    xtol = v.real(xtol, "xtol", low=0.0, low_open=True)
+    box_tol = v.real(box_tol, "box_tol", low=0.0)
+    v.one_of(derivatives, "derivatives", DERIVATIVES)
     rows_a, rows_x, rows_u, rows_g = [], [], [], []
     attempted = not_converged = outside = 0
     d = 0
@@ -277,8 +255,7 @@ def split_budget(weights: Tensor, budget: int) -> Tensor:
     Tensor
         ``[m]`` long tensor summing to ``budget``; zero weights everywhere split evenly.
     """
-    if budget < 0:
-        raise ValueError(f"budget must be >= 0, got {budget}")
+    budget = v.non_negative_int(budget, "budget")
     w = weights.detach().double().cpu().clamp_min(0)
     if w.numel() == 0:
         raise ValueError("cannot split a budget over zero items")
@@ -324,8 +301,9 @@ def sample_directed(
         ``[budget, d]`` probe states u_i + d_ij g_i, split over the projections in
         proportion to their spreads σ_i (:func:`split_budget`).
     """
-    if out_of_box not in OUT_OF_BOX_RULES:
-        raise ValueError(f"unknown out_of_box {out_of_box!r}; allowed: {OUT_OF_BOX_RULES}")
+    v.one_of(out_of_box, "out_of_box", OUT_OF_BOX_RULES)
+    budget = v.non_negative_int(budget, "budget")
+    max_redraws = v.non_negative_int(max_redraws, "max_redraws")
     if len(projections) == 0:
         raise ValueError("no valid projections to sample around")
     counts = split_budget(projections.spreads, budget)

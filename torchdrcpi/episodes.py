@@ -30,7 +30,8 @@ import torch
 from torch import Tensor
 
 from torchdrcpi.domains import Domain
-from torchdrcpi.policies import Policy, PolicySet, as_actor
+from torchdrcpi.policies.base import Policy, as_actor
+from torchdrcpi.policies.batch import PolicySet
 
 __all__ = ["Episodes", "NoiseStreams", "simulate"]
 

@@ -1,4 +1,4 @@
-"""Kernel access for the NumPy backend: Gram matrices, row caches and small dense algebra.
+"""Kernel access for the NumPy backend: Gram matrix and row caches, small dense algebra.
 
 Dense linear algebra goes through torch on zero-copy views: it obeys
 ``torch.set_num_threads``, whereas NumPy's OpenBLAS spins its own threads, which made
@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from torchdrcpi.svm.kernels import KernelSpec
+from torchdrcpi.svm.kernels import KernelSpec, gram_numpy
 
 
 def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -46,36 +46,6 @@ def spd_solve(S: np.ndarray, x: np.ndarray) -> np.ndarray:
     return t.numpy()
 
 
-def gram(X: np.ndarray, spec: KernelSpec) -> np.ndarray:
-    """Batched Gram matrices ``[B, n, n]`` in NumPy, in place.
-
-    NumPy here, not torch: on one CPU thread ``np.exp`` is ~8× faster than
-    ``torch.exp``, and in-place passes avoid allocating ``B n²`` temporaries.
-    """
-    K = mm(X, X.transpose(0, 2, 1))
-    if spec.name == "rbf":
-        xx = (X * X).sum(-1)
-        K *= -2.0
-        K += xx[:, :, None]
-        K += xx[:, None, :]
-        np.maximum(K, 0.0, out=K)
-        K *= -spec.gamma
-        np.exp(K, out=K)
-        return K
-    K *= spec.gamma
-    K += spec.coef0
-    p = spec.degree
-    if p > 1:  # square-and-multiply: far cheaper than np.power
-        base, K = K, None
-        while p:
-            if p & 1:
-                K = base.copy() if K is None else np.multiply(K, base, out=K)
-            p >>= 1
-            if p:
-                np.multiply(base, base, out=base)
-    return K
-
-
 class DenseRows:
     """Kernel rows from a ``[B, n, n]`` Gram matrix, computed on first use.
 
@@ -91,7 +61,7 @@ class DenseRows:
     def gram(self) -> np.ndarray:
         if self.K is None:
             if self.X.device.type == "cpu":
-                self.K = gram(self.X.numpy(), self.spec)
+                self.K = gram_numpy(self.X.numpy(), self.spec)
             else:
                 self.K = self.spec.matrix(self.X, self.X).cpu().numpy()
             if self.check is not None:

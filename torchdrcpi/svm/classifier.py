@@ -19,7 +19,7 @@ from torchdrcpi.svm.solver import BACKENDS, DEFAULT_MEMORY_BUDGET, solve_dual
 
 __all__ = ["KernelSVC", "OneVsRestSVC"]
 
-_CHUNK_ELEMENTS = 1 << 22  # kernel entries per decision-function chunk (32 MiB in float64)
+_CHUNK = 1 << 22  # kernel entries per decision-function chunk (32 MiB in float64)
 
 
 def _as_tensor(a: Any, name: str, dtype: torch.dtype, device: torch.device | None) -> Tensor:
@@ -49,20 +49,6 @@ def _check_xy(X: Any, y: Any, dtype, device, name: str = "") -> tuple[Tensor, Te
         bad = torch.unique(y[(y != 1) & (y != -1)])[:5].tolist()
         raise ValueError(f"labels y{sfx} must be -1 or +1, got {bad}")
     return X, y
-
-
-def _decision(X: Tensor, sv: Tensor, coef: Tensor, intercept: Tensor, spec: KernelSpec) -> Tensor:
-    """``k(X, sv) @ coef + intercept`` in row chunks that bound the kernel block's memory."""
-    if sv.shape[0] == 0:
-        out_shape = (X.shape[0],) + tuple(coef.shape[1:])
-        # 0 · X keeps the result attached to X's graph (a zero gradient, not an error).
-        zero = (X.sum(-1) * 0.0).reshape((X.shape[0],) + (1,) * (coef.ndim - 1))
-        return intercept.expand(out_shape) + zero
-    step = max(1, _CHUNK_ELEMENTS // sv.shape[0])
-    if X.shape[0] <= step:
-        return spec.matrix(X, sv) @ coef + intercept
-    parts = [spec.matrix(X[s : s + step], sv) @ coef for s in range(0, X.shape[0], step)]
-    return torch.cat(parts) + intercept
 
 
 class _Params:
@@ -281,8 +267,8 @@ class KernelSVC(_Params):
     def decision_function(self, X: Any) -> Tensor:
         """``f(X) = Σ_i y_i α_i k(x_i, X) + b``, shape ``[n]``; differentiable in ``X``."""
         X = self._input(X)
-        return _decision(
-            X, self.support_vectors_, self.dual_coef_, self.intercept_, self._kernel_params()
+        return self._kernel_params().expand(
+            X, self.support_vectors_, self.dual_coef_, self.intercept_, chunk_elements=_CHUNK
         )
 
     def predict(self, X: Any) -> Tensor:
@@ -389,22 +375,10 @@ class OneVsRestSVC(_Params):
         self.n_iter_ = torch.tensor([e.n_iter_ for e in est])
         # POLY with many support vectors: f(x) = φ(x)ᵀ (Σ_j c_j φ(x_j)) + b through the
         # explicit feature map costs rank·(degree + 1) per point instead of n_SV·(d + 2).
-        self.primal_coef_ = None
-        if self._primal_usable(uniq.shape[0], uniq.shape[1] if uniq.ndim == 2 else 0):
-            self.primal_coef_ = self._kernel_params().features(uniq).T @ W
-
-    def _primal_decision(self, X: Tensor) -> Tensor:
         spec = self._kernel_params()
-        P = self.primal_coef_
-        step = max(1, _CHUNK_ELEMENTS // (P.shape[0] * (spec.degree + 1)))
-        if X.shape[0] <= step:
-            return spec.features(X) @ P + self.intercept_
-        parts = [spec.features(X[i : i + step]) @ P for i in range(0, len(X), step)]
-        return torch.cat(parts) + self.intercept_
-
-    def _primal_usable(self, n_sv: int, d: int) -> bool:
-        rank = self._kernel_params().feature_rank(d)
-        return n_sv > 0 and rank is not None and rank * (int(self.degree) + 1) < n_sv
+        self.primal_coef_ = None
+        if spec.uses_features(uniq.shape[0], uniq.shape[1] if uniq.ndim == 2 else 0):
+            self.primal_coef_ = spec.primal_coef(uniq, W)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "estimators_"):
@@ -413,10 +387,13 @@ class OneVsRestSVC(_Params):
     def decision_function(self, X: Any) -> Tensor:
         """Decision values ``[n, n_classes]``: one kernel block against all support vectors."""
         X = self._input(X)
-        if self.primal_coef_ is not None:
-            return self._primal_decision(X)
-        return _decision(
-            X, self.support_vectors_, self.coef_matrix_, self.intercept_, self._kernel_params()
+        return self._kernel_params().expand(
+            X,
+            self.support_vectors_,
+            self.coef_matrix_,
+            self.intercept_,
+            primal=self.primal_coef_,
+            chunk_elements=_CHUNK,
         )
 
     def predict(self, X: Any) -> Tensor:

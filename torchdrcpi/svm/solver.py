@@ -159,6 +159,34 @@ def _check_finite_kernel(spec: KernelSpec, X: Tensor, mask: Tensor, C: float) ->
     return Kd
 
 
+def check_finite_expansion(spec: KernelSpec, support_vectors: Tensor, coef: Tensor, C: float) -> None:
+    """The overflow test of a fit, on a stored expansion ``Σ_j c_j k(x_j, ·) + b``.
+
+    Runs the test :func:`solve_dual` runs on its training set on the support vectors, with
+    the box bound ``max(C, max|c_j|)``: a classifier read from a file with finite but
+    extreme fields (``coef0 = 1e300``, ``degree = 10**6``, coefficients ``±1e308``) is
+    refused as a fit on such data would be.
+
+    Parameters
+    ----------
+    spec : KernelSpec
+    support_vectors : Tensor of shape (S, d)
+    coef : Tensor of shape (S,)
+    C : float
+
+    Raises
+    ------
+    KernelOverflowError
+        Naming the kernel parameters and the data scale.
+    """
+    if support_vectors.shape[0] == 0:
+        return
+    X = support_vectors.detach().to(torch.float64)[None]
+    bound = max(float(C), float(coef.detach().abs().max()) if coef.numel() else 0.0)
+    with torch.no_grad():
+        _check_finite_kernel(spec, X, torch.ones(X.shape[:2], dtype=torch.bool), bound)
+
+
 def _validate(X, y, C, spec: KernelSpec, tol, method, backend, max_iter) -> None:
     if X.ndim != 3 or y.shape != X.shape[:2]:
         raise ValueError(

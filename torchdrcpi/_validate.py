@@ -1,0 +1,215 @@
+"""The argument vocabulary: one check per kind of value, one error style.
+
+Every check takes the value and the name the user wrote it under, returns the value in
+canonical form (a Python ``int``/``float``, a :class:`torch.device`, a :class:`torch.dtype`)
+and raises ``TypeError`` for a value of the wrong kind or ``ValueError`` for one out of
+range, with the message ``"<name> must be <rule>, got <value>"``. Booleans are never
+numbers here, and complex numbers never reals.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Collection
+from typing import Any
+
+import torch
+
+__all__ = [
+    "FLOAT_DTYPES",
+    "available_devices",
+    "boolean",
+    "check_device",
+    "dtype",
+    "instance",
+    "integer",
+    "non_negative_int",
+    "one_of",
+    "positive_int",
+    "probability",
+    "real",
+]
+
+#: The floating dtypes the library computes in, by the names files and options use.
+FLOAT_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+_INT64_MAX = 2**63 - 1
+
+
+def _is_bool(value: Any) -> bool:
+    return isinstance(value, bool) or type(value).__name__ == "bool_"
+
+
+def instance(value: Any, name: str, types: type | tuple[type, ...]) -> Any:
+    """``value`` unchanged if it is an instance of ``types``, else a ``TypeError``."""
+    if not isinstance(value, types):
+        want = " or ".join(t.__name__ for t in (types if isinstance(types, tuple) else (types,)))
+        raise TypeError(f"{name} must be a {want}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def integer(
+    value: Any, name: str, *, low: int | None = None, high: int | None = _INT64_MAX
+) -> int:
+    """``value`` as an ``int`` in ``[low, high]`` (default ``high``: the int64 maximum).
+
+    Integral values of any kind (Python, NumPy) pass; bools, floats and strings do not.
+    """
+    if _is_bool(value) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be {_int_rule(low, high)}, got {value!r}")
+    v = int(value)
+    if (low is not None and v < low) or (high is not None and v > high):
+        raise ValueError(f"{name} must be {_int_rule(low, high)}, got {value!r}")
+    return v
+
+
+def _int_rule(low: int | None, high: int | None) -> str:
+    if low is not None and high not in (None, _INT64_MAX):
+        return f"an integer in [{low}, {high}]"
+    if low is not None:
+        return f"an integer >= {low}"
+    if high not in (None, _INT64_MAX):
+        return f"an integer <= {high}"
+    return "an integer"
+
+
+def positive_int(value: Any, name: str, *, high: int | None = _INT64_MAX) -> int:
+    """``value`` as an ``int >= 1`` (see :func:`integer`)."""
+    return integer(value, name, low=1, high=high)
+
+
+def non_negative_int(value: Any, name: str, *, high: int | None = _INT64_MAX) -> int:
+    """``value`` as an ``int >= 0`` (see :func:`integer`)."""
+    return integer(value, name, low=0, high=high)
+
+
+def real(
+    value: Any,
+    name: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a finite ``float`` within the given bounds (open or closed).
+
+    Real numbers of any kind (Python, NumPy) pass; bools, complex numbers and strings do
+    not; NaN and infinities do not.
+    """
+    rule = _real_rule(low, high, low_open, high_open)
+    if _is_bool(value) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be {rule}, got {value!r}")
+    v = float(value)
+    ok = math.isfinite(v)
+    if ok and low is not None:
+        ok = v > low if low_open else v >= low
+    if ok and high is not None:
+        ok = v < high if high_open else v <= high
+    if not ok:
+        raise ValueError(f"{name} must be {rule}, got {value!r}")
+    return v
+
+
+def _real_rule(low, high, low_open, high_open) -> str:
+    if low is not None and high is not None:
+        return f"a finite number in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    if low is not None:
+        return f"a finite number {'>' if low_open else '>='} {low:g}"
+    if high is not None:
+        return f"a finite number {'<' if high_open else '<='} {high:g}"
+    return "a finite number"
+
+
+def probability(value: Any, name: str, *, open_ends: bool = False) -> float:
+    """``value`` as a ``float`` in ``[0, 1]`` (``(0, 1)`` with ``open_ends``)."""
+    return real(value, name, low=0.0, high=1.0, low_open=open_ends, high_open=open_ends)
+
+
+def one_of(value: Any, name: str, allowed: Collection[Any]) -> Any:
+    """``value`` unchanged if it is one of ``allowed``, else a ``ValueError`` listing them."""
+    try:
+        ok = value in allowed
+    except TypeError:  # unhashable
+        ok = False
+    if not ok or _is_bool(value) != any(_is_bool(a) for a in allowed if a == value):
+        raise ValueError(f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}")
+    return value
+
+
+def boolean(value: Any, name: str) -> bool:
+    """``value`` as a ``bool``: ``True``/``False`` (Python or NumPy), nothing else."""
+    if not _is_bool(value):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def dtype(value: Any, name: str = "dtype") -> torch.dtype:
+    """``value`` as one of :data:`FLOAT_DTYPES`, given as a ``torch.dtype`` or its name."""
+    if isinstance(value, str) and value in FLOAT_DTYPES:
+        return FLOAT_DTYPES[value]
+    if isinstance(value, torch.dtype) and value in FLOAT_DTYPES.values():
+        return value
+    raise ValueError(
+        f"{name} must be torch.float32 or torch.float64 (or their names), got {value!r}"
+    )
+
+
+def available_devices() -> list[str]:
+    """The device names this machine and torch build can use, e.g. ``['cpu', 'cuda:0']``.
+
+    Returns
+    -------
+    list of str
+    """
+    names = ["cpu"]
+    if torch.cuda.is_available():
+        names += [f"cuda:{i}" for i in range(torch.cuda.device_count())]
+    mps = getattr(torch.backends, "mps", None)
+    if mps is not None and mps.is_available():
+        names.append("mps")
+    return names
+
+
+def check_device(device: object, name: str = "device") -> torch.device:
+    """``device`` as a usable :class:`torch.device`, or a ``ValueError`` naming the usable ones.
+
+    Parameters
+    ----------
+    device : str, torch.device or None
+        ``None`` means the CPU.
+    name : str
+        The argument's name, for the message.
+
+    Returns
+    -------
+    torch.device
+
+    Raises
+    ------
+    TypeError
+        ``device`` is neither a string, a :class:`torch.device` nor None.
+    ValueError
+        The device does not exist on this machine (or this torch build).
+    """
+    if device is None:
+        return torch.device("cpu")
+    if not isinstance(device, str | torch.device):
+        raise TypeError(
+            f"{name} must be a string such as 'cpu' or 'cuda:0', a torch.device or None, "
+            f"got {type(device).__name__}"
+        )
+    usable = available_devices()
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"unknown {name} {device!r}; available: {usable}") from None
+    if dev.type == "cpu" and dev.index in (None, 0):
+        return dev
+    if dev.type == "cuda" and torch.cuda.is_available():
+        if dev.index is None or dev.index < torch.cuda.device_count():
+            return dev
+    elif dev.type == "mps" and "mps" in usable:
+        return dev
+    raise ValueError(f"{name} {str(device)!r} is not available here; available: {usable}")
