@@ -340,9 +340,7 @@ def test_poly_decision_through_the_feature_map_equals_the_kernel_expansion(d, de
     assert clf.primal_coef_ is not None  # many support vectors: the primal path is used
     pts = (torch.rand(300, d, generator=g, dtype=torch.float64) * 2 - 1).requires_grad_(True)
     fast = clf.decision_function(pts)
-    slow = clf._kernel_params().expand(
-        pts, clf.support_vectors_, clf.coef_matrix_, clf.intercept_
-    )
+    slow = clf._kernel_params().expand(pts, clf.support_vectors_, clf.coef_matrix_, clf.intercept_)
     torch.testing.assert_close(fast, slow, rtol=1e-10, atol=1e-10)
     (g_fast,) = torch.autograd.grad(fast[:, 0].sum(), pts)
     (g_slow,) = torch.autograd.grad(slow[:, 0].sum(), pts)

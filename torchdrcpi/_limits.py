@@ -1,8 +1,9 @@
 """Up-front checks of devices and memory, so that bad requests fail before any work.
 
-:func:`check_device` (defined in the argument vocabulary, ``_validate``) turns every way of naming an unusable device (a CUDA device on a
-CPU-only build, ``"meta"``, a misspelling) into one ``ValueError`` that lists the devices
-this machine has. :func:`check_memory` compares an estimate with the memory available on
+:func:`check_device` (defined with the argument vocabulary in ``_validate``) turns every
+way of naming an unusable device (a CUDA device on a CPU-only build, ``"meta"``,
+``"cpu:1"``, a misspelling) into one ``ValueError`` that lists the devices this machine
+has. :func:`check_memory` compares an estimate with the memory available on
 the device and refuses work that cannot fit, with the estimate in the message.
 """
 

@@ -2,9 +2,10 @@
 
 Every check takes the value and the name the user wrote it under, returns the value in
 canonical form (a Python ``int``/``float``, a :class:`torch.device`, a :class:`torch.dtype`)
-and raises ``TypeError`` for a value of the wrong kind or ``ValueError`` for one out of
-range, with the message ``"<name> must be <rule>, got <value>"``. Booleans are never
-numbers here, and complex numbers never reals.
+and raises :class:`InvalidArgument` — both a ``ValueError`` and a ``TypeError``, as
+scikit-learn's ``InvalidParameterError`` is, so callers that catch either keep working —
+with the message ``"<name> must be <rule>, got <value>"``. Booleans are never numbers
+here, and complex numbers never reals.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 
 __all__ = [
     "FLOAT_DTYPES",
+    "InvalidArgument",
     "available_devices",
     "boolean",
     "check_device",
@@ -37,6 +39,10 @@ FLOAT_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 _INT64_MAX = 2**63 - 1
 
 
+class InvalidArgument(ValueError, TypeError):
+    """An argument of the wrong kind or out of range (the message names it and the rule)."""
+
+
 def _is_bool(value: Any) -> bool:
     return isinstance(value, bool) or type(value).__name__ == "bool_"
 
@@ -45,22 +51,20 @@ def instance(value: Any, name: str, types: type | tuple[type, ...]) -> Any:
     """``value`` unchanged if it is an instance of ``types``, else a ``TypeError``."""
     if not isinstance(value, types):
         want = " or ".join(t.__name__ for t in (types if isinstance(types, tuple) else (types,)))
-        raise TypeError(f"{name} must be a {want}, got {type(value).__name__} {value!r}")
+        raise InvalidArgument(f"{name} must be a {want}, got {type(value).__name__} {value!r}")
     return value
 
 
-def integer(
-    value: Any, name: str, *, low: int | None = None, high: int | None = _INT64_MAX
-) -> int:
+def integer(value: Any, name: str, *, low: int | None = None, high: int | None = _INT64_MAX) -> int:
     """``value`` as an ``int`` in ``[low, high]`` (default ``high``: the int64 maximum).
 
     Integral values of any kind (Python, NumPy) pass; bools, floats and strings do not.
     """
     if _is_bool(value) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be {_int_rule(low, high)}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}")
     v = int(value)
     if (low is not None and v < low) or (high is not None and v > high):
-        raise ValueError(f"{name} must be {_int_rule(low, high)}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}")
     return v
 
 
@@ -100,7 +104,7 @@ def real(
     """
     rule = _real_rule(low, high, low_open, high_open)
     if _is_bool(value) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be {rule}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {rule}, got {value!r}")
     v = float(value)
     ok = math.isfinite(v)
     if ok and low is not None:
@@ -108,13 +112,14 @@ def real(
     if ok and high is not None:
         ok = v < high if high_open else v <= high
     if not ok:
-        raise ValueError(f"{name} must be {rule}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {rule}, got {value!r}")
     return v
 
 
 def _real_rule(low, high, low_open, high_open) -> str:
     if low is not None and high is not None:
-        return f"a finite number in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        left, right = "(" if low_open else "[", ")" if high_open else "]"
+        return f"a finite number in {left}{low:g}, {high:g}{right}"
     if low is not None:
         return f"a finite number {'>' if low_open else '>='} {low:g}"
     if high is not None:
@@ -134,14 +139,14 @@ def one_of(value: Any, name: str, allowed: Collection[Any]) -> Any:
     except TypeError:  # unhashable
         ok = False
     if not ok or _is_bool(value) != any(_is_bool(a) for a in allowed if a == value):
-        raise ValueError(f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}")
+        raise InvalidArgument(f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}")
     return value
 
 
 def boolean(value: Any, name: str) -> bool:
     """``value`` as a ``bool``: ``True``/``False`` (Python or NumPy), nothing else."""
     if not _is_bool(value):
-        raise TypeError(f"{name} must be True or False, got {value!r}")
+        raise InvalidArgument(f"{name} must be True or False, got {value!r}")
     return bool(value)
 
 
@@ -151,7 +156,7 @@ def dtype(value: Any, name: str = "dtype") -> torch.dtype:
         return FLOAT_DTYPES[value]
     if isinstance(value, torch.dtype) and value in FLOAT_DTYPES.values():
         return value
-    raise ValueError(
+    raise InvalidArgument(
         f"{name} must be torch.float32 or torch.float64 (or their names), got {value!r}"
     )
 

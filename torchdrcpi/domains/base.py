@@ -51,14 +51,13 @@ and :meth:`Domain.unscale`. To reject bad parameter values, give the dataclass a
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate
 from torchdrcpi._limits import check_device
 
 __all__ = ["ContinuousDomain", "Domain", "check_common_params", "check_positive", "rk4"]
@@ -83,10 +82,8 @@ def check_common_params(params: Any) -> None:
     """
     for f in dataclasses.fields(params):
         v = getattr(params, f.name)
-        if f.type in (float, "float") and (isinstance(v, bool) or not isinstance(v, (int, float))):
-            raise ValueError(f"{type(params).__name__}.{f.name} must be a number, got {v!r}")
-        if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"{type(params).__name__}.{f.name} must be finite, got {v!r}")
+        if f.type in (float, "float") or isinstance(v, float):
+            _validate.real(v, f"{type(params).__name__}.{f.name}")
     if hasattr(params, "noise_std") and not params.noise_std >= 0.0:
         raise ValueError(f"noise_std must be >= 0 (0 = noise-free), got {params.noise_std!r}")
     if hasattr(params, "gamma") and not 0.0 < params.gamma <= 1.0:
@@ -94,9 +91,7 @@ def check_common_params(params: Any) -> None:
     if hasattr(params, "dt") and not params.dt > 0.0:
         raise ValueError(f"dt must be > 0, got {params.dt!r}")
     if hasattr(params, "substeps"):
-        s = params.substeps
-        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
-            raise ValueError(f"substeps must be an integer >= 1, got {s!r}")
+        _validate.positive_int(params.substeps, "substeps")
 
 
 def check_positive(params: Any, *names: str) -> None:
@@ -505,8 +500,7 @@ class Domain:
     def _uniform(
         self, low: Tensor, high: Tensor, n: int, generator: torch.Generator | None
     ) -> Tensor:
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
-            raise ValueError(f"n must be a non-negative integer, got {n!r}")
+        n = _validate.non_negative_int(n, "n")
         self._check_generator(generator)
         u = torch.rand(
             (int(n), self.state_dim), generator=generator, dtype=self.dtype, device=self.device

@@ -32,11 +32,9 @@ if TYPE_CHECKING:
         POLICY_FORMAT,
         POLICY_FORMAT_VERSION,
         READABLE_VERSIONS,
-        RANDOM_GRID_KIND,
-        _checksum,
         load_policy,
     )
-    from torchdrcpi.policies.batch import KernelActor, PolicySet
+    from torchdrcpi.policies.batch import PolicySet
     from torchdrcpi.policies.grid import RandomGridPolicy
     from torchdrcpi.policies.svm import SVMPolicy
 

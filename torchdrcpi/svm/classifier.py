@@ -6,7 +6,6 @@ autograd. Support vectors, dual coefficients and intercepts are plain tensors.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -14,6 +13,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
+from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.svm.kernels import KERNELS, KernelSpec
 from torchdrcpi.svm.solver import BACKENDS, DEFAULT_MEMORY_BUDGET, solve_dual
 
@@ -87,10 +88,10 @@ class _Params:
 
     def set_params(self, **params: Any):
         """Set constructor parameters (scikit-learn convention)."""
-        for k, v in params.items():
+        for k, value in params.items():
             if k not in self.get_params():
                 raise ValueError(f"invalid parameter {k!r}")
-            setattr(self, k, v)
+            setattr(self, k, value)
         return self
 
     def __repr__(self) -> str:
@@ -98,34 +99,18 @@ class _Params:
         return f"{type(self).__name__}({args})"
 
     def _validate(self) -> None:
-        if self.kernel not in KERNELS:
-            raise ValueError(f"unknown kernel {self.kernel!r}; expected one of {KERNELS}")
+        v.one_of(self.kernel, "kernel", KERNELS)
         for name in ("C", "gamma", "tol"):
-            v = getattr(self, name)
-            number = isinstance(v, (int, float, np.number)) and not isinstance(v, (bool, np.bool_))
-            if not number or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            v.real(getattr(self, name), name, low=0.0, low_open=True)
         if self.kernel == "poly":
-            if (
-                isinstance(self.degree, bool)
-                or not isinstance(self.degree, (int, np.integer))
-                or self.degree < 1
-            ):
-                raise ValueError(f"degree must be an integer >= 1, got {self.degree!r}")
-            if (
-                isinstance(self.coef0, bool)
-                or not isinstance(self.coef0, (int, float, np.number))
-                or not math.isfinite(self.coef0)
-            ):
-                raise ValueError(f"coef0 must be a finite number, got {self.coef0!r}")
-        if self.max_iter is not None and (
-            not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1
-        ):
-            raise ValueError(f"max_iter must be None or a positive integer, got {self.max_iter!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"unknown backend {self.backend!r}; expected one of {BACKENDS}")
-        if self.dtype not in (None, torch.float32, torch.float64):
+            v.positive_int(self.degree, "degree")
+            v.real(self.coef0, "coef0")
+        if self.max_iter is not None:
+            v.positive_int(self.max_iter, "max_iter")
+        v.one_of(self.backend, "backend", BACKENDS)
+        if self.dtype not in (None, *FLOAT_DTYPES.values()):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {self.dtype!r}")
+        v.check_device(self.device, "device")
 
     @property
     def _dtype(self) -> torch.dtype:
@@ -143,9 +128,7 @@ class _Params:
     def _input(self, X: Any) -> Tensor:
         """``X`` as a ``[n, n_features_in_]`` tensor on the fitted device and dtype."""
         self._check_fitted()
-        if not isinstance(X, Tensor):
-            X = torch.as_tensor(np.asarray(X))
-        X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
+        X = _as_tensor(X, "X", self.intercept_.dtype, self.intercept_.device)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
         if not bool(torch.isfinite(X).all()):

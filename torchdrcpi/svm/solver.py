@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
 from torchdrcpi.svm import _ipm, _smo
 from torchdrcpi.svm._rows import DenseRows, OnDemandRows
 from torchdrcpi.svm.kernels import KERNELS, KernelSpec, polynomial_features
@@ -61,6 +62,10 @@ __all__ = [
 
 BACKENDS = ("auto", "numpy", "torch")
 MAX_IPM_RANK = 400
+#: The smallest gap the solver aims for: a gap is a difference of gradient entries of order
+#: one, which float64 resolves to a few ulps; below this no iteration can make progress.
+TOL_FLOOR = 100 * float(np.finfo(np.float64).eps)
+METHODS = ("auto", "smo", "ipm")
 DEFAULT_MEMORY_BUDGET = 1 << 30  # bytes for a precomputed float64 kernel matrix
 _LOG_MAX = math.log(np.finfo(np.float64).max)
 
@@ -159,7 +164,28 @@ def _check_finite_kernel(spec: KernelSpec, X: Tensor, mask: Tensor, C: float) ->
     return Kd
 
 
-def check_finite_expansion(spec: KernelSpec, support_vectors: Tensor, coef: Tensor, C: float) -> None:
+def default_max_iter(n: int) -> int:
+    """SMO's default iteration budget for ``n`` points: ``max(10⁵, 1000 n)``.
+
+    libsvm allows ``max(10⁷, 100 n)``; a well-posed problem here takes a few times ``n``
+    iterations, and ill-conditioned ones (data scaled by 1e6 in one feature and 1e-6 in
+    another) would spin for minutes before warning. The budget scales with ``n`` instead.
+
+    Parameters
+    ----------
+    n : int
+        Points per problem.
+
+    Returns
+    -------
+    int
+    """
+    return max(100_000, 1000 * int(n))
+
+
+def check_finite_expansion(
+    spec: KernelSpec, support_vectors: Tensor, coef: Tensor, C: float
+) -> None:
     """The overflow test of a fit, on a stored expansion ``Σ_j c_j k(x_j, ·) + b``.
 
     Runs the test :func:`solve_dual` runs on its training set on the support vectors, with
@@ -187,23 +213,25 @@ def check_finite_expansion(spec: KernelSpec, support_vectors: Tensor, coef: Tens
         _check_finite_kernel(spec, X, torch.ones(X.shape[:2], dtype=torch.bool), bound)
 
 
-def _validate(X, y, C, spec: KernelSpec, tol, method, backend, max_iter) -> None:
+def _validate(X, y, C, spec: KernelSpec, tol, method, backend, max_iter) -> float:
+    """Check the arguments of :func:`solve_dual`; returns ``C`` as a float."""
+    for name, t in (("X", X), ("y", y)):
+        v.instance(t, name, Tensor)
+        if t.dtype == torch.bool or t.is_complex():
+            raise ValueError(f"{name} must hold real numbers, got dtype {t.dtype}")
     if X.ndim != 3 or y.shape != X.shape[:2]:
         raise ValueError(
             f"expected X [B, n, d] and y [B, n], got {tuple(X.shape)}, {tuple(y.shape)}"
         )
-    if not (isinstance(C, int | float) and math.isfinite(C) and C > 0):
-        raise ValueError(f"C must be a finite number > 0, got {C!r}")
-    if not (isinstance(tol, int | float) and tol > 0):
-        raise ValueError(f"tol must be > 0, got {tol!r}")
-    if method not in ("auto", "smo", "ipm"):
-        raise ValueError(f"unknown method {method!r}")
+    C = v.real(C, "C", low=0.0, low_open=True)
+    v.real(tol, "tol", low=0.0, low_open=True)
+    v.one_of(method, "method", METHODS)
     if method == "ipm" and not spec.has_features:
         raise ValueError("method='ipm' needs a polynomial kernel with gamma > 0, coef0 >= 0")
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
-    if max_iter is not None and (isinstance(max_iter, bool) or int(max_iter) < 0):
-        raise ValueError(f"max_iter must be None or an integer >= 0, got {max_iter!r}")
+    v.one_of(backend, "backend", BACKENDS)
+    if max_iter is not None:
+        v.non_negative_int(max_iter, "max_iter")
+    return C
 
 
 def resolve_backend(backend: str, device: torch.device) -> str:
@@ -245,10 +273,13 @@ def solve_dual(
     gamma, degree, coef0
         Kernel parameters (see :mod:`torchdrcpi.svm.kernels`).
     tol : float
-        Stop when the maximal violating pair gap is ``≤ tol`` (libsvm's ``eps``).
+        Stop when the maximal violating pair gap is ``≤ tol`` (libsvm's ``eps``); a
+        ``tol`` below :data:`TOL_FLOOR` (what float64 gaps resolve) is raised to it, with a
+        :class:`ConvergenceWarning`.
     max_iter : int, optional
-        SMO iteration limit per problem (default ``max(10⁷, 100 n)`` as libsvm);
-        reaching it warns with :class:`ConvergenceWarning`.
+        SMO iteration limit per problem (default :func:`default_max_iter`: ``max(10⁵,
+        1000 n)``); reaching it warns with :class:`ConvergenceWarning`, giving the gap
+        reached.
     method : {"auto", "smo", "ipm"}
     memory_budget : int
         Bytes allowed for the precomputed float64 kernel matrix; beyond it, rows are
@@ -278,7 +309,15 @@ def solve_dual(
         if isinstance(kernel, KernelSpec)
         else KernelSpec(kernel if kernel in KERNELS else str(kernel), gamma, degree, coef0)
     )
-    _validate(X, y, C, spec, tol, method, backend, max_iter)
+    C = _validate(X, y, C, spec, tol, method, backend, max_iter)
+    tol = float(tol)
+    if tol < TOL_FLOOR:
+        warnings.warn(
+            f"tol={tol:g} is below what float64 gaps can resolve; using {TOL_FLOOR:g}",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+        tol = TOL_FLOOR
     device = X.device
     X = X.detach().to(torch.float64)
     y = y.detach().to(device=device, dtype=torch.float64)
@@ -288,7 +327,7 @@ def solve_dual(
     X = X.masked_fill(~mask[..., None], 0.0)  # padding is never read, whatever it holds
     B, n, d = X.shape
     if max_iter is None:
-        max_iter = max(10_000_000, 100 * n)
+        max_iter = default_max_iter(n)
     if method == "auto":
         rank = spec.feature_rank(d)
         method = "ipm" if rank is not None and rank <= min(n, MAX_IPM_RANK) else "smo"
