@@ -1,3 +1,5 @@
+import re
+
 import pytest
 import torch
 
@@ -107,3 +109,118 @@ def test_policies_reject_non_tensors():
     pi, _, _ = _svm_policy(mc)
     with pytest.raises(ValueError, match="must be a tensor"):
         pi([[0.0, 0.0]])
+
+
+# ------------------------------------------------------------------ batching, type, files
+def test_policies_batched_together_scale_by_their_own_state_box():
+    """Two mountain-car domains that differ only in the state box: one classifier, so the
+    scaled states alone decide the actions. Batched in one PolicySet, each block must act as
+    its policy does alone (the batch used to scale every member with the first's box)."""
+    from torchdrcpi.policies import PolicySet
+
+    wide = domains.make("mountain_car")
+    narrow = domains.make("mountain_car", x_min=-0.9, v_max=0.05)
+    assert narrow.name == wide.name
+    pi_wide, _, _ = _svm_policy(wide)
+    pi_narrow = SVMPolicy(narrow, pi_wide.classifier)
+    gen = torch.Generator().manual_seed(3)
+    states = narrow.sample_uniform(400, gen)
+    alone = [pi_wide(states), pi_narrow(states)]
+    assert not torch.equal(alone[0], alone[1])  # the boxes matter for these states
+    actor = PolicySet([pi_wide, pi_narrow]).actor(400, "cpu")
+    together = actor(torch.cat([states, states]))
+    assert torch.equal(together, torch.cat(alone))
+
+
+def test_policy_type_and_repr():
+    from torchdrcpi.policies import Policy
+
+    mc = domains.make("mountain_car")
+    pi, _, _ = _svm_policy(mc)
+    grid = RandomGridPolicy(mc, seed=0, resolution=3)
+    assert isinstance(pi, Policy) and isinstance(grid, Policy)
+    n_sv = pi.n_support_vectors
+    assert repr(pi) == f"SVMPolicy(domain='mountain_car', kernel='rbf', support_vectors={n_sv})"
+    assert repr(grid) == "RandomGridPolicy(domain='mountain_car', resolution=3)"
+    assert len(n_sv) == 3 and all(n > 0 for n in n_sv)
+
+
+def _tamper(path, tmp_path, edit):
+    from torchdrcpi.policies import _checksum
+
+    payload = torch.load(path, weights_only=True)
+    edit(payload)
+    payload["checksum"] = _checksum(payload)  # a forger who knows the format
+    out = tmp_path / "tampered.pt"
+    torch.save(payload, out)
+    return out
+
+
+def _poly_policy(domain):
+    gen = torch.Generator().manual_seed(1)
+    z = domain.scale(domain.sample_uniform(200, gen))
+    y = torch.where(z[:, 0] > 0, 1.0, -1.0).double()
+    sets = [(z, y if a == 0 else -y) for a in range(domain.n_actions)]
+    clf = OneVsRestSVC(kernel="poly", degree=2, gamma=1.0, coef0=1.0).fit(sets)
+    return SVMPolicy(domain, clf)
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda p: p["classifier"]["config"].update(coef0=1e300), "classifier.estimators[0]"),
+        (lambda p: p["classifier"]["config"].update(degree=10**6), "classifier.estimators[0]"),
+        (lambda p: p["classifier"]["config"].update(gamma=1e300), "classifier.estimators[0]"),
+        (
+            lambda p: p["classifier"]["estimators"][1]["dual_coef"].fill_(1e308),
+            "classifier.estimators[1]",
+        ),
+    ],
+)
+def test_loader_refuses_a_kernel_that_overflows(tmp_path, edit, field):
+    """Finite fields can still overflow every decision value: the loader runs the fit's test."""
+    mc = domains.make("mountain_car")
+    path = tmp_path / "p.pt"
+    _poly_policy(mc).save(path)
+    load_policy(path)  # the untouched file loads
+    with pytest.raises(ValueError, match=re.escape(field) + " overflows"):
+        load_policy(_tamper(path, tmp_path, edit))
+
+
+def test_the_episode_engine_imports_the_policy_protocol_only():
+    """Static import graph: the engine's module-level imports reach no classifier code, and
+    svm/ and domains/ import no RL module."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "torchdrcpi"
+
+    def module_imports(path):
+        tree = ast.parse(path.read_text())
+        for node in tree.body:  # module level only: lazy imports inside functions are fine
+            if isinstance(node, ast.ImportFrom) and node.module:
+                yield node.module
+            elif isinstance(node, ast.Import):
+                yield from (a.name for a in node.names)
+
+    def reach(module, seen):
+        if module in seen or not module.startswith("torchdrcpi"):
+            return seen
+        seen.add(module)
+        if module.count(".") > 1:  # importing a.b.c runs a.b's __init__ first
+            reach(module.rsplit(".", 1)[0], seen)
+        rel = module.removeprefix("torchdrcpi").lstrip(".").replace(".", "/")
+        for candidate in (root / f"{rel}.py", root / rel / "__init__.py"):
+            if rel and candidate.exists():
+                for m in module_imports(candidate):
+                    reach(m, seen)
+        return seen
+
+    engine = reach("torchdrcpi.episodes", set())
+    assert not any(m.startswith("torchdrcpi.svm") for m in engine), sorted(engine)
+    assert "torchdrcpi.policies.svm" not in engine
+    rl = ("episodes", "rollouts", "evaluation", "algorithms", "api", "policies", "boundary")
+    for floor in ("svm", "domains"):
+        for path in (root / floor).glob("*.py"):
+            for m in module_imports(path):
+                assert not any(m.startswith(f"torchdrcpi.{r}") for r in rl), (path.name, m)

@@ -36,7 +36,6 @@ TINY = dict(
     K=4, U=20, L=1, evaluation_episodes=5, evaluation_steps=50, max_iterations=1, progress=False
 )
 TINY_SET = [f"{k}={v}" for k, v in TINY.items() if k != "progress"]  # the same, as --set items
-QUICK_S = 3.0  # a refusal must come this fast: no training, no simulation
 
 
 def _sets(items=TINY_SET):
@@ -550,28 +549,28 @@ def _ids():
 
 
 @pytest.mark.parametrize("case", CASES, ids=_ids())
-def test_bad_input_is_refused_quickly_by_name(case, tmp_path, pend, policy):
+def test_bad_input_is_refused_quickly_by_name(case, tmp_path, pend, policy, request):
     saved = tmp_path / "policy.pt"
     policy.save(saved)
     keep = tmp_path / "keep.txt"
     keep.write_text("previous content\n")
     before = {p: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
-    t0 = time.perf_counter()
+    request.getfixturevalue("no_work")  # no simulation, no solver iteration before the check
     with pytest.raises(case.error, match=case.match):
         case.run(Ctx(tmp_path, pend, policy, saved))
-    elapsed = time.perf_counter() - t0
-    assert elapsed < QUICK_S, f"refused after {elapsed:.1f} s: work ran before the check"
     for p, data in before.items():  # existing files untouched
         assert p.read_bytes() == data, f"{p.name} changed"
 
 
 def test_svm_refuses_boolean_C():
+    X = torch.randn(6, 2, generator=torch.Generator().manual_seed(0)).double()
     with pytest.raises(ValueError, match="C"):
-        KernelSVC(C=True).fit(torch.randn(6, 2).double(), torch.tensor([1.0, -1.0] * 3).double())
+        KernelSVC(C=True).fit(X, torch.tensor([1.0, -1.0] * 3).double())
 
 
 def test_svm_predict_refuses_nan():
-    m = KernelSVC().fit(torch.randn(6, 2).double(), torch.tensor([1.0, -1.0] * 3).double())
+    X = torch.randn(6, 2, generator=torch.Generator().manual_seed(1)).double()
+    m = KernelSVC().fit(X, torch.tensor([1.0, -1.0] * 3).double())
     with pytest.raises(ValueError, match="NaN"):
         m.predict(torch.full((1, 2), NAN).double())
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tests.conftest import problem_torch as problem
 from torchdrcpi.svm import ConvergenceWarning, KernelSVC, solve_dual
 from torchdrcpi.svm import _torch as torch_backend
 
@@ -16,16 +17,6 @@ DEVICES = [
         "cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
     ),
 ]
-
-
-def problem(n: int, d: int = 2, seed: int = 0):
-    g = torch.Generator().manual_seed(seed)
-    X = torch.rand(n, d, generator=g, dtype=torch.float64) * 2 - 1
-    f = torch.sin(3 * X[:, 0]) + X[:, -1] ** 2 - 0.3
-    y = torch.where(
-        f + 0.3 * torch.randn(n, generator=g, dtype=torch.float64) > 0, 1.0, -1.0
-    ).double()
-    return X, y
 
 
 def padded(sizes, d=2, at_end=True):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.conftest import problem_np as problem
 from torchdrcpi.svm import (
     ConvergenceWarning,
     KernelSVC,
@@ -20,13 +21,7 @@ from torchdrcpi.svm import (
 )
 from torchdrcpi.svm.solver import poly_feature_map
 
-
-def problem(n, d=2, seed=0, noise=0.3):
-    rng = np.random.default_rng(seed)
-    X = rng.uniform(-1, 1, (n, d))
-    f = np.sin(3 * X[:, 0]) + X[:, 1] ** 2 - 0.3
-    y = np.where(f + noise * rng.normal(size=n) > 0, 1.0, -1.0)
-    return torch.as_tensor(X), torch.as_tensor(y)
+GEN = torch.Generator  # every draw below takes a seeded generator
 
 
 def kkt_gap(m: KernelSVC, X, y, C):
@@ -60,7 +55,7 @@ def test_kernels_match_direct_formulas():
 
 @pytest.mark.parametrize(("d", "degree"), [(2, 2), (2, 4), (4, 4)])
 def test_poly_feature_map_is_exact(d, degree):
-    X = torch.rand(30, d, dtype=torch.float64) * 2 - 1
+    X = torch.rand(30, d, generator=GEN().manual_seed(1), dtype=torch.float64) * 2 - 1
     F = poly_feature_map(X, 1.0, 1.0, degree)
     assert F.shape[1] == {(2, 2): 6, (2, 4): 15, (4, 4): 70}[(d, degree)]
     torch.testing.assert_close(F @ F.T, polynomial_kernel(X, X, 1.0, 1.0, degree))
@@ -72,7 +67,9 @@ def test_poly_feature_map_is_exact(d, degree):
 def test_rbf_gradient_matches_closed_form():
     X, y = problem(300, seed=1)
     m = KernelSVC(kernel="rbf", gamma=1.0).fit(X, y)
-    x = (torch.rand(50, 2, dtype=torch.float64) * 2 - 1).requires_grad_()
+    x = (
+        torch.rand(50, 2, generator=GEN().manual_seed(2), dtype=torch.float64) * 2 - 1
+    ).requires_grad_()
     (g,) = torch.autograd.grad(m.decision_function(x).sum(), x)
     sv, c = m.support_vectors_, m.dual_coef_
     k = rbf_kernel(x.detach(), sv, 1.0)  # [50, nSV]
@@ -84,7 +81,9 @@ def test_poly_gradient_matches_closed_form():
     X, y = problem(300, seed=2)
     deg = 4
     m = KernelSVC(kernel="poly", degree=deg, gamma=1.0, coef0=1.0).fit(X, y)
-    x = (torch.rand(50, 2, dtype=torch.float64) * 2 - 1).requires_grad_()
+    x = (
+        torch.rand(50, 2, generator=GEN().manual_seed(3), dtype=torch.float64) * 2 - 1
+    ).requires_grad_()
     (g,) = torch.autograd.grad(m.decision_function(x).sum(), x)
     sv, c = m.support_vectors_, m.dual_coef_
     base = x.detach() @ sv.T + 1.0
@@ -193,7 +192,7 @@ def test_one_vs_rest_empty_and_single_class_actions():
 def test_batched_equals_separate():
     data = [problem(n, seed=s) for s, n in ((0, 300), (1, 120), (2, 500))]
     ovr = OneVsRestSVC().fit(data)
-    Xt = torch.rand(500, 2, dtype=torch.float64) * 2 - 1
+    Xt = torch.rand(500, 2, generator=GEN().manual_seed(4), dtype=torch.float64) * 2 - 1
     for (X, y), e in zip(data, ovr.estimators_, strict=True):
         single = KernelSVC().fit(X, y)
         assert single.objective_ == pytest.approx(e.objective_, rel=1e-6)
@@ -235,7 +234,7 @@ def test_float32_and_numpy_inputs():
 def test_decision_function_chunks_large_inputs():
     data = [problem(300, seed=s) for s in range(3)]
     ovr = OneVsRestSVC().fit(data)
-    X = torch.rand(30_000, 2, dtype=torch.float64) * 2 - 1
+    X = torch.rand(30_000, 2, generator=GEN().manual_seed(5), dtype=torch.float64) * 2 - 1
     F = ovr.decision_function(X)
     torch.testing.assert_close(F[-100:], ovr.decision_function(X[-100:]))
 
@@ -298,7 +297,7 @@ def test_to_dict_round_trip_weights_only():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         restored = OneVsRestSVC.from_dict(torch.load(buf, weights_only=True))
-    X = torch.rand(300, 2, dtype=torch.float64) * 2 - 1
+    X = torch.rand(300, 2, generator=GEN().manual_seed(6), dtype=torch.float64) * 2 - 1
     assert torch.equal(restored.decision_function(X), ovr.decision_function(X))
     assert restored.get_params() == ovr.get_params()
     for a, b in zip(restored.estimators_, ovr.estimators_, strict=True):
@@ -372,3 +371,104 @@ def test_solve_dual_validates_its_arguments(kwargs, match):
         solve_dual(X[None], y[None], **args)
     with pytest.raises(ValueError, match="y must hold"):
         solve_dual(X[None], 2 * y[None], C=1.0)
+
+
+# ------------------------------------------------------- devices, input kinds, work bound
+@pytest.mark.parametrize("device", ["meta", "cpu:1", "nodevice"])
+def test_classifiers_check_the_device_up_front(device, no_work):
+    X, y = problem(20)
+    for make in (
+        lambda: KernelSVC(device=device).fit(X, y),
+        lambda: OneVsRestSVC(device=device).fit([(X, y)]),
+    ):
+        with pytest.raises(ValueError, match="available"):
+            make()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_classifiers_refuse_cuda_without_a_driver(no_work):
+    X, y = problem(20)
+    with pytest.raises(ValueError, match=r"not available here; available: \['cpu'"):
+        KernelSVC(device="cuda").fit(X, y)
+
+
+def test_complex_and_bool_inputs_are_refused_not_cast():
+    X, y = problem(30)
+    m = KernelSVC().fit(X, y)
+    with pytest.raises(ValueError, match="real numbers"):
+        m.predict(X.numpy().astype(complex) + 1j)
+    with pytest.raises(ValueError, match="real numbers"):
+        m.decision_function(X > 0)
+    with pytest.raises(ValueError, match="real numbers"):
+        solve_dual(X.to(torch.complex128)[None], y[None], C=1.0)
+    with pytest.raises(ValueError, match="real numbers"):
+        solve_dual((X > 0)[None], y[None], C=1.0)
+
+
+@pytest.mark.parametrize("max_iter", ["5", 2**63, 5.0, True, -1])
+def test_solve_dual_refuses_a_max_iter_that_is_not_an_int64(max_iter, no_work):
+    X, y = problem(20)
+    with pytest.raises((ValueError, TypeError), match="max_iter must be an integer"):
+        solve_dual(X[None], y[None], C=1.0, max_iter=max_iter)
+    with pytest.raises((ValueError, TypeError), match="max_iter must be an integer"):
+        KernelSVC(max_iter=max_iter).fit(X, y)
+
+
+def test_an_ill_conditioned_problem_answers_within_the_iteration_bound():
+    """Features scaled by 1e6 and 1e-6 (a poly kernel of degree 3): the gap cannot fall to
+    tol in float64. SMO used to spin towards 10⁷ iterations; it now stops at a budget
+    scaled to n and says which gap it reached."""
+    from torchdrcpi.svm.solver import default_max_iter
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(40, 2))
+    y = np.where(X[:, 0] + X[:, 1] > 0, 1.0, -1.0)
+    Xi = np.c_[X[:, :1] * 1e6, X[:, 1:] * 1e-6]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        m = KernelSVC(kernel="poly", degree=3).fit(Xi, y)
+    assert m.n_iter_ <= default_max_iter(40) < 10_000_000
+    if m.n_iter_ >= default_max_iter(40):  # the bound was hit: a warning with the gap
+        assert any(
+            issubclass(w.category, ConvergenceWarning) and "gaps" in str(w.message) for w in caught
+        )
+
+
+def test_a_tol_below_float64_resolution_is_floored_with_a_warning():
+    from torchdrcpi.svm.solver import TOL_FLOOR
+
+    X, y = problem(40)
+    with pytest.warns(ConvergenceWarning, match="below what float64"):
+        sol = solve_dual(X[None], y[None], C=1.0, tol=1e-300)
+    assert bool(sol.converged.all()) and float(sol.gap[0]) <= TOL_FLOOR
+    # a normal tol is untouched: the same numbers as before the floor existed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        a = solve_dual(X[None], y[None], C=1.0, tol=1e-3)
+    assert float(a.gap[0]) <= 1e-3
+
+
+def test_rbf_does_not_depend_on_a_shift_of_the_data():
+    """‖x‖² + ‖y‖² − 2x·y cancels catastrophically far from the origin: the kernel centres
+    such data first. Reference: scikit-learn's SVC on the unshifted data."""
+    svm = pytest.importorskip("sklearn.svm")
+    X, y = problem(40, seed=3)
+    shift = 1e8
+    ours = KernelSVC(kernel="rbf", gamma=1.0, C=10.0).fit(X + shift, y)
+    ref = svm.SVC(kernel="rbf", gamma=1.0, C=10.0, tol=1e-3).fit(X.numpy(), y.numpy())
+    f = ours.decision_function(X + shift)
+    f_ref = torch.as_tensor(ref.decision_function(X.numpy()))
+    torch.testing.assert_close(f, f_ref, rtol=1e-2, atol=1e-2)
+    assert (ours.predict(X + shift) == y.long()).double().mean() == ref.score(X.numpy(), y.numpy())
+
+
+def test_centring_is_exactly_a_no_op_for_data_in_the_scaled_box():
+    """The library's inputs lie in [−1, 1]^d: there the distances are the plain expansion's,
+    bit for bit (the fits' results do not change)."""
+    from torchdrcpi.svm.kernels import squared_distances
+
+    g = torch.Generator().manual_seed(7)
+    X = torch.rand(50, 3, generator=g, dtype=torch.float64) * 2 - 1
+    Y = torch.rand(20, 3, generator=g, dtype=torch.float64) * 2 - 1
+    plain = ((X * X).sum(-1, keepdim=True) + (Y * Y).sum(-1)[None] - 2.0 * (X @ Y.T)).clamp_min(0)
+    assert torch.equal(squared_distances(X, Y), plain)

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import torch
 
+from tests.conftest import problem_torch
 from torchdrcpi.svm import KernelSVC, OneVsRestSVC, solve_dual
 from torchdrcpi.svm.kernels import KernelSpec
 
 
 def problem(n: int = 60, d: int = 2, seed: int = 0):
-    g = torch.Generator().manual_seed(seed)
-    X = torch.rand(n, d, generator=g, dtype=torch.float64) * 2 - 1
-    y = torch.where(X[:, 0] + 0.3 * torch.randn(n, generator=g, dtype=torch.float64) > 0, 1.0, -1.0)
-    return X, y
+    return problem_torch(n, d, seed, rule="linear")
 
 
 BACKENDS = ["numpy", "torch"]
@@ -32,14 +28,12 @@ BACKENDS = ["numpy", "torch"]
         (dict(kernel="poly", degree=3), 1e120, "rescale the data"),
     ],
 )
-def test_overflowing_kernels_raise_quickly(backend, params, scale, match):
-    X, y = problem()
-    t = time.perf_counter()
+def test_overflowing_kernels_raise_quickly(backend, params, scale, match, no_work):
+    X, y = problem()  # no_work: refused before any solver iteration
     with pytest.raises(ValueError, match=match):
         KernelSVC(backend=backend, **params).fit(X * scale, y)
     with pytest.raises(ValueError, match="overflows float64"):
         OneVsRestSVC(backend=backend, **params).fit([(X * scale, y), (X * scale, -y)])
-    assert time.perf_counter() - t < 5.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -74,9 +68,8 @@ def test_large_but_finite_scale_still_solves():
     assert float(sol.objective[0]) == pytest.approx(obj_ref, rel=1e-3)
 
 
-def test_fit_refuses_an_overflowing_kernel_quickly():
-    torchdrcpi = pytest.importorskip("torchdrcpi")
-    t = time.perf_counter()
+def test_fit_refuses_an_overflowing_kernel_quickly(no_work):
+    torchdrcpi = pytest.importorskip("torchdrcpi")  # no_work: refused before any simulation
     with pytest.raises(ValueError, match="overflows float64"):
         torchdrcpi.fit(
             "pendulum",
@@ -92,4 +85,3 @@ def test_fit_refuses_an_overflowing_kernel_quickly():
             evaluation_steps=10,
             progress=False,
         )
-    assert time.perf_counter() - t < 5.0
