@@ -55,9 +55,9 @@ from torchdrcpi.evaluation import Evaluation, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
 from torchdrcpi.svm import OneVsRestSVC
+from torchdrcpi.svm.kernels import KERNELS
 
 ALGORITHMS = ("rcpi", "drcpi")
-KERNELS = ("rbf", "poly")
 ACCEPTANCE_RULES = ("return", "success")
 ROLLOUT_RULES = ("fixed", "adaptive")
 

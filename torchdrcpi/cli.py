@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi.svm.kernels import KERNELS
 
 # fit() keywords that have their own option: --set must not give them a second time.
 _OWN_OPTIONS = {
@@ -44,7 +45,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p_fit = sub.add_parser("fit", help="learn a policy on a domain and print a summary")
     p_fit.add_argument("domain", choices=names)
     p_fit.add_argument("--algorithm", choices=("drcpi", "rcpi"), default="drcpi")
-    p_fit.add_argument("--kernel", choices=("rbf", "poly"), default="rbf")
+    p_fit.add_argument("--kernel", choices=KERNELS, default="rbf")
     p_fit.add_argument("--seed", type=int, default=0)
     p_fit.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda")
     p_fit.add_argument("--dtype", choices=("float64", "float32"), default="float64")
@@ -74,7 +75,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "table", help="reproduce Table I: many seeded RCPI and DRCPI runs, aggregated"
     )
     p_table.add_argument("--domain", choices=(*names, "all"), default="all")
-    p_table.add_argument("--kernel", choices=("rbf", "poly", "all"), default="all")
+    p_table.add_argument("--kernel", choices=(*KERNELS, "all"), default="all")
     p_table.add_argument("--runs", type=int, default=10, help="seeds per algorithm (default 10)")
     p_table.add_argument("--seed", type=int, default=0, help="first seed")
     p_table.add_argument("--workers", type=int, default=1, help="worker processes")
@@ -206,7 +207,7 @@ def _cmd_table(args: argparse.Namespace) -> int:
     from torchdrcpi import experiments
 
     names = domains.available() if args.domain == "all" else [args.domain]
-    kernels = ["rbf", "poly"] if args.kernel == "all" else [args.kernel]
+    kernels = list(KERNELS) if args.kernel == "all" else [args.kernel]
     if args.executor == "ray" and not experiments.ray_available():
         hint = experiments.RAY_INSTALL_HINT
         print(f"torchdrcpi: error: --executor ray needs Ray: {hint}", file=sys.stderr)

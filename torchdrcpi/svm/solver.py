@@ -334,39 +334,17 @@ def solve_dual(
     with torch.no_grad():
         Kd = _check_finite_kernel(spec, X, mask, C)
         backend = resolve_backend(backend, device)
+        settings = (C, spec, tol, int(max_iter), method, memory_budget, shrinking, finish)
+
+        def fail(what: str) -> KernelOverflowError:
+            return overflow_error(spec, X, mask, what)
+
         if backend == "torch":
             from torchdrcpi.svm import _torch
 
-            res = _torch.solve(
-                X,
-                y,
-                mask,
-                Kd,
-                C,
-                spec,
-                tol,
-                int(max_iter),
-                method,
-                memory_budget,
-                shrinking,
-                finish,
-                fail=lambda what: overflow_error(spec, X, mask, what),
-            )
+            res = _torch.solve(X, y, mask, Kd, *settings, fail=fail)
         else:
-            res = _solve_numpy(
-                X,
-                y,
-                Kd,
-                C,
-                spec,
-                tol,
-                int(max_iter),
-                method,
-                memory_budget,
-                shrinking,
-                finish,
-                fail=lambda what: overflow_error(spec, X, mask, what),
-            )
+            res = _solve_numpy(X, y, Kd, *settings, fail=fail)
     alpha, rho, objective, gap, n_iter, converged = res
     if not bool(converged.all()):
         bad = torch.nonzero(~converged).flatten().tolist()
