@@ -427,10 +427,14 @@ def test_an_ill_conditioned_problem_answers_within_the_iteration_bound():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         m = KernelSVC(kernel="poly", degree=3).fit(Xi, y)
-    assert m.n_iter_ <= default_max_iter(40) < 10_000_000
+    # n_iter_ counts SMO iterations (bounded) plus the few IPM / active-set steps
+    assert m.n_iter_ < 2 * default_max_iter(40) < 10_000_000
     if m.n_iter_ >= default_max_iter(40):  # the bound was hit: a warning with the gap
         assert any(
-            issubclass(w.category, ConvergenceWarning) and "gaps" in str(w.message) for w in caught
+            issubclass(w.category, ConvergenceWarning)
+            and f"max_iter={default_max_iter(40)}" in str(w.message)
+            and "gaps" in str(w.message)
+            for w in caught
         )
 
 

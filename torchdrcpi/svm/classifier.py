@@ -128,7 +128,11 @@ class _Params:
     def _input(self, X: Any) -> Tensor:
         """``X`` as a ``[n, n_features_in_]`` tensor on the fitted device and dtype."""
         self._check_fitted()
-        X = _as_tensor(X, "X", self.intercept_.dtype, self.intercept_.device)
+        if not isinstance(X, Tensor):  # a tensor keeps its graph: f is differentiable in X
+            X = _as_tensor(X, "X", self.intercept_.dtype, self.intercept_.device)
+        elif X.dtype == torch.bool or X.is_complex():
+            raise ValueError(f"X must hold real numbers, got dtype {X.dtype}")
+        X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
         if not bool(torch.isfinite(X).all()):
