@@ -335,7 +335,7 @@ def test_early_stop_bounds_survive_an_underflowing_discount():
 
 
 def test_batched_policies_beyond_the_chunk_size_and_a_float32_domain(monkeypatch, tmp_path):
-    import torchdrcpi.policies as P
+    import torchdrcpi.policies.batch as P
 
     kw = {"K": 4, "U": 40, "L": 2, "evaluation_episodes": 10, "evaluation_steps": 60}
     result = torchdrcpi.fit("pendulum", algorithm="rcpi", progress=False, max_iterations=1, **kw)
