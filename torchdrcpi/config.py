@@ -15,9 +15,9 @@ import numpy as np
 from torchdrcpi.boundary import OUT_OF_BOX_RULES
 from torchdrcpi.dominance import DOMINANCE_RULES
 from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.svm.kernels import KERNELS
 
 ALGORITHMS = ("rcpi", "drcpi")
-KERNELS = ("rbf", "poly")
 ACCEPTANCE_RULES = ("return", "success", "robust")
 ROLLOUT_RULES = ("fixed", "adaptive")
 _MAX_INT = 2**63 - 1

@@ -6,7 +6,6 @@ autograd. Support vectors, dual coefficients and intercepts are plain tensors.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -14,12 +13,14 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
+from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.svm.kernels import KERNELS, KernelSpec
 from torchdrcpi.svm.solver import BACKENDS, DEFAULT_MEMORY_BUDGET, solve_dual
 
 __all__ = ["KernelSVC", "OneVsRestSVC"]
 
-_CHUNK_ELEMENTS = 1 << 22  # kernel entries per decision-function chunk (32 MiB in float64)
+_CHUNK = 1 << 22  # kernel entries per decision-function chunk (32 MiB in float64)
 
 
 def _as_tensor(a: Any, name: str, dtype: torch.dtype, device: torch.device | None) -> Tensor:
@@ -49,20 +50,6 @@ def _check_xy(X: Any, y: Any, dtype, device, name: str = "") -> tuple[Tensor, Te
         bad = torch.unique(y[(y != 1) & (y != -1)])[:5].tolist()
         raise ValueError(f"labels y{sfx} must be -1 or +1, got {bad}")
     return X, y
-
-
-def _decision(X: Tensor, sv: Tensor, coef: Tensor, intercept: Tensor, spec: KernelSpec) -> Tensor:
-    """``k(X, sv) @ coef + intercept`` in row chunks that bound the kernel block's memory."""
-    if sv.shape[0] == 0:
-        out_shape = (X.shape[0],) + tuple(coef.shape[1:])
-        # 0 · X keeps the result attached to X's graph (a zero gradient, not an error).
-        zero = (X.sum(-1) * 0.0).reshape((X.shape[0],) + (1,) * (coef.ndim - 1))
-        return intercept.expand(out_shape) + zero
-    step = max(1, _CHUNK_ELEMENTS // sv.shape[0])
-    if X.shape[0] <= step:
-        return spec.matrix(X, sv) @ coef + intercept
-    parts = [spec.matrix(X[s : s + step], sv) @ coef for s in range(0, X.shape[0], step)]
-    return torch.cat(parts) + intercept
 
 
 class _Params:
@@ -101,10 +88,10 @@ class _Params:
 
     def set_params(self, **params: Any):
         """Set constructor parameters (scikit-learn convention)."""
-        for k, v in params.items():
+        for k, value in params.items():
             if k not in self.get_params():
                 raise ValueError(f"invalid parameter {k!r}")
-            setattr(self, k, v)
+            setattr(self, k, value)
         return self
 
     def __repr__(self) -> str:
@@ -112,34 +99,18 @@ class _Params:
         return f"{type(self).__name__}({args})"
 
     def _validate(self) -> None:
-        if self.kernel not in KERNELS:
-            raise ValueError(f"unknown kernel {self.kernel!r}; expected one of {KERNELS}")
+        v.one_of(self.kernel, "kernel", KERNELS)
         for name in ("C", "gamma", "tol"):
-            v = getattr(self, name)
-            number = isinstance(v, (int, float, np.number)) and not isinstance(v, (bool, np.bool_))
-            if not number or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            v.real(getattr(self, name), name, low=0.0, low_open=True)
         if self.kernel == "poly":
-            if (
-                isinstance(self.degree, bool)
-                or not isinstance(self.degree, (int, np.integer))
-                or self.degree < 1
-            ):
-                raise ValueError(f"degree must be an integer >= 1, got {self.degree!r}")
-            if (
-                isinstance(self.coef0, bool)
-                or not isinstance(self.coef0, (int, float, np.number))
-                or not math.isfinite(self.coef0)
-            ):
-                raise ValueError(f"coef0 must be a finite number, got {self.coef0!r}")
-        if self.max_iter is not None and (
-            not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1
-        ):
-            raise ValueError(f"max_iter must be None or a positive integer, got {self.max_iter!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"unknown backend {self.backend!r}; expected one of {BACKENDS}")
-        if self.dtype not in (None, torch.float32, torch.float64):
+            v.positive_int(self.degree, "degree")
+            v.real(self.coef0, "coef0")
+        if self.max_iter is not None:
+            v.positive_int(self.max_iter, "max_iter")
+        v.one_of(self.backend, "backend", BACKENDS)
+        if self.dtype not in (None, *FLOAT_DTYPES.values()):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {self.dtype!r}")
+        v.check_device(self.device, "device")
 
     @property
     def _dtype(self) -> torch.dtype:
@@ -157,8 +128,10 @@ class _Params:
     def _input(self, X: Any) -> Tensor:
         """``X`` as a ``[n, n_features_in_]`` tensor on the fitted device and dtype."""
         self._check_fitted()
-        if not isinstance(X, Tensor):
-            X = torch.as_tensor(np.asarray(X))
+        if not isinstance(X, Tensor):  # a tensor keeps its graph: f is differentiable in X
+            X = _as_tensor(X, "X", self.intercept_.dtype, self.intercept_.device)
+        elif X.dtype == torch.bool or X.is_complex():
+            raise ValueError(f"X must hold real numbers, got dtype {X.dtype}")
         X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
@@ -281,8 +254,8 @@ class KernelSVC(_Params):
     def decision_function(self, X: Any) -> Tensor:
         """``f(X) = Σ_i y_i α_i k(x_i, X) + b``, shape ``[n]``; differentiable in ``X``."""
         X = self._input(X)
-        return _decision(
-            X, self.support_vectors_, self.dual_coef_, self.intercept_, self._kernel_params()
+        return self._kernel_params().expand(
+            X, self.support_vectors_, self.dual_coef_, self.intercept_, chunk_elements=_CHUNK
         )
 
     def predict(self, X: Any) -> Tensor:
@@ -389,22 +362,10 @@ class OneVsRestSVC(_Params):
         self.n_iter_ = torch.tensor([e.n_iter_ for e in est])
         # POLY with many support vectors: f(x) = φ(x)ᵀ (Σ_j c_j φ(x_j)) + b through the
         # explicit feature map costs rank·(degree + 1) per point instead of n_SV·(d + 2).
-        self.primal_coef_ = None
-        if self._primal_usable(uniq.shape[0], uniq.shape[1] if uniq.ndim == 2 else 0):
-            self.primal_coef_ = self._kernel_params().features(uniq).T @ W
-
-    def _primal_decision(self, X: Tensor) -> Tensor:
         spec = self._kernel_params()
-        P = self.primal_coef_
-        step = max(1, _CHUNK_ELEMENTS // (P.shape[0] * (spec.degree + 1)))
-        if X.shape[0] <= step:
-            return spec.features(X) @ P + self.intercept_
-        parts = [spec.features(X[i : i + step]) @ P for i in range(0, len(X), step)]
-        return torch.cat(parts) + self.intercept_
-
-    def _primal_usable(self, n_sv: int, d: int) -> bool:
-        rank = self._kernel_params().feature_rank(d)
-        return n_sv > 0 and rank is not None and rank * (int(self.degree) + 1) < n_sv
+        self.primal_coef_ = None
+        if spec.uses_features(uniq.shape[0], uniq.shape[1] if uniq.ndim == 2 else 0):
+            self.primal_coef_ = spec.primal_coef(uniq, W)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "estimators_"):
@@ -413,10 +374,13 @@ class OneVsRestSVC(_Params):
     def decision_function(self, X: Any) -> Tensor:
         """Decision values ``[n, n_classes]``: one kernel block against all support vectors."""
         X = self._input(X)
-        if self.primal_coef_ is not None:
-            return self._primal_decision(X)
-        return _decision(
-            X, self.support_vectors_, self.coef_matrix_, self.intercept_, self._kernel_params()
+        return self._kernel_params().expand(
+            X,
+            self.support_vectors_,
+            self.coef_matrix_,
+            self.intercept_,
+            primal=self.primal_coef_,
+            chunk_elements=_CHUNK,
         )
 
     def predict(self, X: Any) -> Tensor:
