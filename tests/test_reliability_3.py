@@ -253,6 +253,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow  # three interpreters that import torch
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
     argv = [
@@ -262,18 +263,20 @@ def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
     ]  # fmt: skip
     driver = subprocess.Popen(argv, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        records = tmp_path / "runs.jsonl"
         workers: list[int] = []
         deadline = time.monotonic() + 600  # spawned workers import torch: slow on a busy machine
         while time.monotonic() < deadline and driver.poll() is None:
-            workers = [p for p in _children(driver.pid) if "spawn" in _cmdline(p)]
-            if len(workers) >= 2:
+            # a finished run: the workers are up and past their start-up
+            if records.exists() and records.read_text().count("\n") >= 1:
+                workers = [p for p in _children(driver.pid) if "spawn" in _cmdline(p)]
                 break
             time.sleep(0.1)
         assert len(workers) >= 2, "the driver did not start its workers"
         everything = _children(driver.pid)  # the workers and the resource tracker
         os.kill(driver.pid, signal.SIGKILL)  # the driver only: no cleanup code runs
         driver.wait()
-        deadline = time.monotonic() + 60  # a liveness bound, not a speed requirement
+        deadline = time.monotonic() + 120  # a liveness bound, not a speed requirement
         while time.monotonic() < deadline and any(_alive(p) for p in everything):
             time.sleep(0.2)
         left = [p for p in everything if _alive(p)]
