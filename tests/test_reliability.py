@@ -590,8 +590,14 @@ def test_saved_policy_round_trips_and_carries_a_checksum(policy, saved):
     assert torch.equal(load_policy(saved)(s), policy(s))
 
 
-def test_a_failing_plot_still_saves_the_policy(tmp_path, capsys):
-    save, plot = tmp_path / "p.pt", tmp_path / "figure.nosuchformat"
+def test_a_failing_plot_still_saves_the_policy(tmp_path, capsys, monkeypatch):
+    from matplotlib.figure import Figure
+
+    def fail(*args, **kwargs):  # the write fails after training (a bad format is refused before)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", fail)
+    save, plot = tmp_path / "p.pt", tmp_path / "figure.png"
     argv = ["fit", "pendulum", "--quiet", "--save", str(save), "--plot", str(plot), *_sets()]
     code = main(argv)
     err = capsys.readouterr().err
