@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 import os
-import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -32,6 +32,13 @@ import torch
 from torchdrcpi import domains
 from torchdrcpi._io import check_output_path
 from torchdrcpi._limits import check_memory
+from torchdrcpi._progress import (
+    RunTimeEstimator,
+    SweepProgress,
+    format_duration,
+    format_performance,
+    format_success,
+)
 from torchdrcpi.algorithms import ALGORITHMS, KERNELS
 from torchdrcpi.api import DTYPES, estimate_memory, fit, resolve_config
 
@@ -345,8 +352,113 @@ def sweep(
             finished = _ray_runs(todo, params, address)
         else:
             finished = _local_runs(todo, params, workers)
-        _drive(finished, len(jobs), len(results), results, records_path, progress)
+        estimator = RunTimeEstimator(workers=workers if executor == "local" else 1)
+        for r in results.values():
+            estimator.add(_kind(r), float(r["time_s"]))
+        _drive(
+            finished, [j.key for j in todo], len(jobs), results, records_path, progress, estimator
+        )
     return [results[j.key] for j in jobs]
+
+
+def plan(
+    jobs: Sequence[Job],
+    *,
+    params: dict[str, Any] | None = None,
+    workers: int = 1,
+    records_path: str | os.PathLike | None = None,
+    executor: str = "local",
+) -> tuple[list[dict[str, Any]], float]:
+    """What :func:`sweep` would run and how long it would take, without running anything.
+
+    The parameters are checked as :func:`sweep` checks them. Runs already in
+    ``records_path`` are counted as recorded, and their times teach the estimate
+    (:class:`~torchdrcpi._progress.RunTimeEstimator`).
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+    params, workers, records_path, executor :
+        As in :func:`sweep`.
+
+    Returns
+    -------
+    rows : list of dict
+        One per (domain, kernel, algorithm): ``runs``, ``recorded``, ``to_run``,
+        ``seconds_per_run`` (estimated) and ``seconds`` (their total, one worker).
+    seconds : float
+        Estimated wall time of the whole sweep with ``workers`` workers.
+    """
+    params = dict(params or {})
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_executor(executor, None, workers)
+    check_params(jobs, params, local=executor == "local")
+    previous = read_records(records_path) if records_path else []
+    done = {_key(r): r for r in previous if r.get("status") == "ok" and r.get("params") == params}
+    estimator = RunTimeEstimator(workers=workers if executor == "local" else 1)
+    for r in done.values():
+        estimator.add(_kind(r), float(r["time_s"]))
+    rows: dict[tuple[str, str, str], dict[str, Any]] = {}
+    todo = []
+    for j in jobs:
+        kind = j.key[:3]
+        row = rows.setdefault(
+            kind,
+            {
+                "domain": j.domain,
+                "kernel": j.kernel,
+                "algorithm": j.algorithm,
+                "runs": 0,
+                "recorded": 0,
+                "to_run": 0,
+            },
+        )
+        row["runs"] += 1
+        if j.key in done:
+            row["recorded"] += 1
+        else:
+            row["to_run"] += 1
+            todo.append(kind)
+    for kind, row in rows.items():
+        row["seconds_per_run"] = estimator.run_seconds(kind)
+        row["seconds"] = row["seconds_per_run"] * row["to_run"]
+    return list(rows.values()), estimator.remaining(todo)
+
+
+def format_plan(rows: list[dict[str, Any]], seconds: float, workers: int = 1) -> str:
+    """:func:`plan`'s result as a few readable lines.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`plan` rows.
+    seconds : float
+        :func:`plan`'s estimated wall time.
+    workers : int
+        Worker processes, for the last line.
+
+    Returns
+    -------
+    str
+    """
+    lines = [
+        f"{'domain':<13} {'kernel':<6} {'algorithm':<9} {'runs':>5} {'to run':>7} "
+        f"{'s/run':>7} {'time':>8}"
+    ]
+    for r in rows:
+        lines.append(
+            f"{r['domain']:<13} {r['kernel']:<6} {r['algorithm']:<9} {r['runs']:>5} "
+            f"{r['to_run']:>7} {r['seconds_per_run']:>7.1f} {format_duration(r['seconds']):>8}"
+        )
+    to_run = sum(r["to_run"] for r in rows)
+    recorded = sum(r["recorded"] for r in rows)
+    lines.append(
+        f"{to_run} runs to do ({recorded} already recorded), estimated "
+        f"{format_duration(seconds)} with {workers} worker{'s' if workers != 1 else ''} "
+        "(typical times of a 2-core CPU, or of the recorded runs)"
+    )
+    return "\n".join(lines) + "\n"
 
 
 def _check_recorded_configs(records, params: dict[str, Any], records_path) -> None:
@@ -408,31 +520,41 @@ def check_executor(executor: str, address: str | None, workers: int = 1) -> None
 
 def _drive(
     finished: Iterator[dict[str, Any]],
+    todo: list[tuple[str, str, str, int]],
     total: int,
-    already: int,
     results: dict[tuple[str, str, str, int], dict[str, Any]],
     records_path: str | os.PathLike | None,
     progress: bool | Callable[[int, int, dict[str, Any]], None],
+    estimator: RunTimeEstimator,
 ) -> None:
     """The executor-independent part of a sweep: record, collect and report each run."""
-    t0, ran = time.perf_counter(), 0
+    left = {k: 1 for k in todo}
+    reporter = SweepProgress(total, total - len(todo)) if progress is True else None
     try:
         for record in finished:
-            ran += 1
             if records_path:
                 _append_line(records_path, json.dumps(record) + "\n")
             results[_key(record)] = record
-            done = already + ran
-            if progress is True:
-                eta = (time.perf_counter() - t0) / ran * (total - done)
-                print(_progress_line(done, total, record, eta), file=sys.stderr, flush=True)
+            left.pop(_key(record), None)
+            done = total - len(left)
+            if record.get("status") == "ok":
+                estimator.add(_kind(record), float(record["time_s"]))
+            if reporter is not None:
+                eta = estimator.remaining(k[:3] for k in left) if left else None
+                reporter.update(_progress_line(done, total, record), eta)
             elif callable(progress):
                 progress(done, total, record)
     finally:
+        if reporter is not None:
+            reporter.close()
         # An interrupted driver (Ctrl-C, an error in a progress callback) stops its workers.
         close = getattr(finished, "close", None)
         if close is not None:
             close()
+
+
+def _kind(record: dict[str, Any]) -> tuple[str, str, str]:
+    return (record["domain"], record["kernel"], record["algorithm"])
 
 
 def _append_line(path: str | os.PathLike, line: str) -> None:
@@ -614,25 +736,21 @@ def _drop_torn_tail(path: str | os.PathLike) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
-def _progress_line(done: int, total: int, r: dict[str, Any], eta_s: float | None = None) -> str:
+def _progress_line(done: int, total: int, r: dict[str, Any]) -> str:
     head = f"[{done}/{total}] {r['domain']} {r['kernel']} {r['algorithm']} seed {r['seed']}"
-    tail = f", ETA {_duration(eta_s)}" if eta_s is not None and done < total else ""
     if r["status"] != "ok":
-        return f"{head}: FAILED {r['error']}{tail}"
-    run = f"{r['time_s']:.1f} s, success {r['success']:.0%}"
+        return f"{head}: FAILED {r['error']}"
+    steps = r.get("steps", math.nan)
+    run = format_performance(r["success"], steps, r["return"], _is_goal(r["domain"]))
     if "success_noise_free" in r:
-        run += f" ({r['success_noise_free']:.0%} noise-free)"
-    run += f", return {r['return']:.4f}"
-    return f"{head}: {run}{tail}"
+        run += f"; noise-free success {format_success(r['success_noise_free'])}"
+    return f"{head}: {run} ({r['time_s']:.1f} s)"
 
 
-def _duration(seconds: float) -> str:
-    s = round(seconds)
-    if s < 60:
-        return f"{s}s"
-    if s < 3600:
-        return f"{s // 60}m{s % 60:02d}s"
-    return f"{s // 3600}h{s % 3600 // 60:02d}m"
+@functools.cache
+def _is_goal(domain_name: str) -> bool:
+    """Whether the domain's episodes succeed by terminating (a goal) or by not doing so."""
+    return bool(domains.make(domain_name).termination_is_success)
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
