@@ -16,6 +16,8 @@ import torchdrcpi  # noqa: E402
 from torchdrcpi import experiments, plotting  # noqa: E402
 
 OUT = Path(__file__).with_name("results")
+# Two panels per row: each map and its title stay legible at the docs' page width.
+COLUMNS = 2
 
 
 def main() -> None:
@@ -26,13 +28,13 @@ def main() -> None:
     for domain in ("pendulum", "mountain_car"):
         for algorithm in ("drcpi", "rcpi"):
             r = torchdrcpi.fit(domain, algorithm=algorithm, seed=0, progress=False)
-            r.plot(OUT / f"{domain}_{algorithm}_iterations.png")
+            r.plot(OUT / f"{domain}_{algorithm}_iterations.png", columns=COLUMNS)
             print(domain, algorithm, r.iterations, "iterations")
     r = torchdrcpi.fit("acrobot", seed=0, progress=False)
     plotting.plot_policy_slices(
         r.policy, r.domain, path=OUT / "acrobot_drcpi_slices.png", probes=r.history[-1].probe_states
     )
-    r.plot(OUT / "acrobot_drcpi_iterations.png")
+    r.plot(OUT / "acrobot_drcpi_iterations.png", columns=COLUMNS)
     records = experiments.read_records(args.records)
     for domain in ("pendulum", "mountain_car", "acrobot"):
         if any(x["domain"] == domain and x.get("status") == "ok" for x in records):

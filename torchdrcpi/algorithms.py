@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi._progress import format_performance
 from torchdrcpi.boundary import (
     OUT_OF_BOX_RULES,
     BoundaryProjections,
@@ -255,6 +256,22 @@ class AttemptRecord:
     boundary: BoundaryProjections | None = None
     candidate: SVMPolicy | None = field(default=None, repr=False)
 
+    def __repr__(self) -> str:
+        # shapes, not tensors: a history of 30 attempts stays readable
+        e = self.evaluation
+        perf = (
+            "None"
+            if e is None
+            else f"<success {100 * e.success_rate:.3g}%, steps {e.mean_steps:.0f}>"
+        )
+        return (
+            f"AttemptRecord(iteration={self.iteration}, attempt={self.attempt}, "
+            f"probe_kind={self.probe_kind!r}, probe_states=<{list(self.probe_states.shape)}>, "
+            f"training_sizes={self.training_sizes}, support_vectors={self.support_vectors}, "
+            f"evaluation={perf}, accepted={self.accepted}, rollouts={self.rollouts}, "
+            f"seconds={self.seconds:.2f})"
+        )
+
 
 @dataclass
 class SpeculativeWork:
@@ -365,12 +382,15 @@ class _Streams:
         return torch.Generator(device=device).manual_seed(self.seed_of(purpose, *key))
 
 
-def format_record(r: AttemptRecord) -> str:
-    """One progress line for an attempt.
+def format_record(r: AttemptRecord, goal: bool = True) -> str:
+    """One progress line for an attempt: success, steps, then the return.
 
     Parameters
     ----------
     r : AttemptRecord
+    goal : bool
+        The domain's ``termination_is_success``: steps to the goal (True) or balanced
+        steps (False, the pendulum).
 
     Returns
     -------
@@ -378,23 +398,21 @@ def format_record(r: AttemptRecord) -> str:
     """
     pos = sum(p for p, _ in r.training_sizes)
     neg = sum(n for _, n in r.training_sizes)
-    head = (
-        f"iteration {r.iteration} attempt {r.attempt}: {len(r.probe_states)} {r.probe_kind} "
-        f"probes, data +{pos}/-{neg}"
-    )
+    head = f"iteration {r.iteration} attempt {r.attempt}"
+    where = f"{len(r.probe_states)} {r.probe_kind} probes, data +{pos}/-{neg}"
     if r.evaluation is None:
-        return f"{head}, no training data ({r.seconds:.1f} s)"
+        return f"{head}: no training data ({where}, {r.seconds:.1f} s)"
     e = r.evaluation
+    perf = format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
     return (
-        f"{head}, SVs {r.support_vectors}, return {e.mean_return:.4f}, "
-        f"success {100 * e.success_rate:.0f}%, steps {e.mean_steps:.0f}"
-        f"{' ACCEPTED' if r.accepted else ''} ({r.seconds:.1f} s)"
+        f"{head}: {perf}{' ACCEPTED' if r.accepted else ''} "
+        f"({where}, SVs {r.support_vectors}, {r.seconds:.1f} s)"
     )
 
 
-def _reporter(progress) -> Callable[[AttemptRecord], None]:
+def _reporter(progress, goal: bool = True) -> Callable[[AttemptRecord], None]:
     if progress is True:
-        return lambda r: print(format_record(r), file=sys.stderr, flush=True)
+        return lambda r: print(format_record(r, goal), file=sys.stderr, flush=True)
     if progress is False or progress is None:
         return lambda r: None
     if callable(progress):
@@ -761,7 +779,7 @@ def policy_iteration(
     -------
     RunOutcome
     """
-    report = _reporter(progress)
+    report = _reporter(progress, domain.termination_is_success)
     run = _Run(domain, config, seed)
     policy: Policy = RandomGridPolicy(
         domain, run.streams.seed_of("initial_policy"), config.initial_resolution

@@ -14,6 +14,7 @@ from torch import Tensor
 
 from torchdrcpi import domains
 from torchdrcpi._limits import check_memory
+from torchdrcpi._progress import format_performance
 from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
@@ -165,13 +166,13 @@ class FitResult:
             f"  wall time {self.wall_time_s:.1f} s, evaluation steps {self.evaluation_steps:,}",
         ]
         noisy = self.domain.noise_std > 0
+        goal = self.domain.termination_is_success
         for label, ev in (("with noise", e), ("noise-free", q)) if noisy else (("", e),):
             where = f" {label}" if label else ""
-            lines.append(
-                f"  final policy on {ev.episodes} episodes{where}: success "
-                f"{100 * ev.success_rate:.1f}%, mean steps {ev.mean_steps:.1f}, return "
-                f"{ev.mean_return:.4f} (± {ev.std_return:.4f})"
+            perf = format_performance(
+                ev.success_rate, ev.mean_steps, ev.mean_return, goal, return_std=ev.std_return
             )
+            lines.append(f"  final policy on {ev.episodes} episodes{where}: {perf}")
         return "\n".join(lines)
 
     def plot(self, path=None, **kwargs):

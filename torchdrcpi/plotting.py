@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
+from torchdrcpi._progress import format_performance
 from torchdrcpi.domains import Domain
 
 if TYPE_CHECKING:
@@ -155,10 +156,11 @@ def _overlay(
             )
 
 
-def _perf(evaluation) -> str:
+def _perf(evaluation, goal: bool = True) -> str:
     if evaluation is None:
         return "no evaluation"
-    return f"return {evaluation.mean_return:.4g}, success {100 * evaluation.success_rate:.0f}%"
+    e = evaluation
+    return format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
 
 
 def _slice_note(domain: Domain, fixed: Sequence[float] | None, dims=(0, 1)) -> str:
@@ -179,6 +181,7 @@ def plot_iterations(
     max_panels: int = 8,
     fixed: Sequence[float] | None = None,
     resolution: int = 150,
+    columns: int = 4,
 ) -> Figure:
     """Figures 1–2: per iteration, the policy map, its support vectors and the probe states
     that trained it (uniform at iteration 1, directed later for DRCPI).
@@ -203,11 +206,15 @@ def plot_iterations(
         ignored); default the centre of the state box.
     resolution : int
         Grid points per axis of each map.
+    columns : int
+        Panels per row at most (1 puts one per row: legible on a narrow page).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
+    if isinstance(columns, bool) or not isinstance(columns, int) or columns < 1:
+        raise ValueError(f"columns must be an integer >= 1, got {columns!r}")
     plt = _plt()
     accepted = [r for r in result.history if r.accepted][:max_panels]
     # The last iteration improved on nothing; its first directed attempt still shows where
@@ -216,8 +223,9 @@ def plot_iterations(
     tail = [last[0]] if last and last[0].probe_kind == "directed" and not last[0].accepted else []
     domain = result.domain
     slice_note = _slice_note(domain, fixed)
+    goal = domain.termination_is_success
     panels = max(1, len(accepted) + len(tail))
-    cols = min(panels, 4)
+    cols = min(panels, columns)
     rows = math.ceil(panels / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
     for ax in axes.flat[panels:]:
@@ -225,7 +233,7 @@ def plot_iterations(
     if not accepted:
         policy_map(result.policy, domain, ax=axes[0, 0], fixed=fixed, resolution=resolution)
         axes[0, 0].set_title(
-            f"initial policy (no attempt improved)\n{_perf(result.evaluation)}{slice_note}",
+            f"initial policy (no attempt improved)\n{_perf(result.evaluation, goal)}{slice_note}",
             fontsize=8,
         )
     for ax, r in zip(axes.flat, accepted, strict=False):
@@ -233,7 +241,7 @@ def plot_iterations(
         _overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
         ax.set_title(
             f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
-            f"SVs {sum(r.support_vectors)}\n{_perf(r.evaluation)}{slice_note}",
+            f"SVs {sum(r.support_vectors)}\n{_perf(r.evaluation, goal)}{slice_note}",
             fontsize=8,
         )
     for r in tail:
@@ -242,7 +250,7 @@ def plot_iterations(
         _overlay(ax, domain, result.policy, r.probe_states, (0, 1))
         ax.set_title(
             f"final policy and the next {len(r.probe_states)} directed probes (not improving)"
-            f"\nfinal evaluation: {_perf(result.evaluation)}{slice_note}",
+            f"\nfinal evaluation: {_perf(result.evaluation, goal)}{slice_note}",
             fontsize=8,
         )
     handles = _action_handles(domain)
@@ -377,9 +385,10 @@ def plot_learning_curve(
     ax_c.grid(alpha=0.3)
     ax_c.legend(fontsize=7, loc="lower right")
     c = result.config
+    goal = result.domain.termination_is_success
     fig.suptitle(
         f"{c.algorithm.upper()} on {result.domain.name} ({c.kernel}), seed {result.seed}: "
-        f"{result.iterations} iterations, {result.attempts} attempts"
+        f"{_perf(final, goal)}\n{result.iterations} iterations, {result.attempts} attempts"
     )
     fig.tight_layout()
     return _finish(fig, path)
