@@ -28,22 +28,22 @@ __all__ = [
     "format_success",
 ]
 
-# Seconds of one run with the library's defaults, single-threaded, on a 2-core CPU shared
-# with other work (median of docs/results/*.jsonl's ``time_s`` and of one fresh run per key
-# with the current defaults; see docs/getting_started.md). A first estimate only: the
-# estimator replaces it with this machine's times as soon as runs finish.
+# Seconds of one single-threaded run with the library's defaults on a 2-core CPU: the median
+# ``time_s`` of the 10 seeds per key recorded in docs/results/runs_library_defaults.jsonl
+# (DRCPI on mountain car and the acrobot) and docs/results/runs.jsonl (the others). A first
+# estimate only: the estimator replaces it with this machine's times as runs finish.
 TYPICAL_RUN_SECONDS: dict[tuple[str, str, str], float] = {
-    ("pendulum", "rbf", "rcpi"): 6.5,
-    ("pendulum", "rbf", "drcpi"): 3.5,
+    ("pendulum", "rbf", "rcpi"): 6.4,
+    ("pendulum", "rbf", "drcpi"): 3.3,
     ("pendulum", "poly", "rcpi"): 4.2,
     ("pendulum", "poly", "drcpi"): 2.2,
     ("mountain_car", "rbf", "rcpi"): 7.5,
-    ("mountain_car", "rbf", "drcpi"): 2.0,
-    ("mountain_car", "poly", "rcpi"): 12.5,
+    ("mountain_car", "rbf", "drcpi"): 1.8,
+    ("mountain_car", "poly", "rcpi"): 12.4,
     ("mountain_car", "poly", "drcpi"): 3.2,
-    ("acrobot", "rbf", "rcpi"): 60.0,
-    ("acrobot", "rbf", "drcpi"): 9.2,
-    ("acrobot", "poly", "rcpi"): 50.0,
+    ("acrobot", "rbf", "rcpi"): 63.0,
+    ("acrobot", "rbf", "drcpi"): 9.1,
+    ("acrobot", "poly", "rcpi"): 51.4,
     ("acrobot", "poly", "drcpi"): 9.1,
 }
 # A run of a kind the table does not know (e.g. a user's domain), before any run finished.

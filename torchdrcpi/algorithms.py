@@ -87,16 +87,24 @@ class Config:
         perf(π): ``"return"`` compares the mean discounted return from D (the paper);
         ``"success"`` compares the success rate first, then (goal domains) fewer steps to
         the goal, then the return.
-    C, kernel_gamma, degree, coef0 : float, float, int, float
-        SVM cost, kernel γ (the paper's β for RBF; 1 for POLY), POLY degree d and r.
+    C : float
+        SVM cost.
+    kernel_gamma : float
+        Kernel γ: the paper's β for RBF; 1 for POLY.
+    degree : int
+        d, the POLY kernel's degree.
+    coef0 : float
+        r, the POLY kernel's constant term.
     n_uniform : int
         U, uniform probe states.
     n_directed : int
         M, directed probe states (DRCPI after the first iteration).
     max_iterations : int
         Guard on the number of policy improvements.
-    evaluation_episodes, evaluation_steps : int
-        Episodes from D and their length for perf(π) and success (3000 steps).
+    evaluation_episodes : int
+        Episodes from D for perf(π) and success.
+    evaluation_steps : int
+        Their length (3000 steps): the success criterion.
     svm_tol : float
         Stopping tolerance of the dual solver.
     initial_resolution : int

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import textwrap
 import warnings
 from collections.abc import Sequence
 
 from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi.algorithms import ALGORITHMS, KERNELS
+from torchdrcpi.api import RECIPES
 
 # fit() keywords that have their own option: --set must not give them a second time.
 _OWN_OPTIONS = {
@@ -18,11 +22,29 @@ _OWN_OPTIONS = {
     "device": "--device",
     "dtype": "--dtype",
     "progress": "--quiet",
+    "threads": "--threads",
     "domain": "the DOMAIN argument",
 }
 # The errors a bad command line, a bad file or a failing output produce: reported in one
 # line with exit code 2, never as a traceback.
 _EXPECTED_ERRORS = (ValueError, TypeError, OSError)
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Every option's help ends with its default; epilogs keep their line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "(default" in text or action.default in (None, argparse.SUPPRESS):
+            return text
+        if isinstance(action, argparse._StoreTrueAction | argparse._AppendAction):
+            return text + " (default: off)" if action.default in (False, []) else text
+        return super()._get_help_string(action) or text
+
+
+_SET_EPILOG = (
+    "Every --set NAME, its paper letter, type, default and meaning: torchdrcpi params DOMAIN"
+)
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -33,32 +55,91 @@ def _build_parser() -> argparse.ArgumentParser:
             "Classification-based rollout policy iteration (RCPI) and directed exploration "
             f"(DRCPI) with kernel SVM policies. Domains: {', '.join(names)}."
         ),
+        epilog="Help on a command: torchdrcpi COMMAND --help",
+        formatter_class=_HelpFormatter,
     )
     from torchdrcpi import __version__
 
     parser.add_argument("--version", action="version", version=f"torchdrcpi {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p_domains = sub.add_parser("domains", help="list the domains and their parameters")
+    p_domains = sub.add_parser(
+        "domains", help="list the domains and their parameters", formatter_class=_HelpFormatter
+    )
     p_domains.set_defaults(handler=_cmd_domains)
 
-    p_fit = sub.add_parser("fit", help="learn a policy on a domain and print a summary")
-    p_fit.add_argument("domain", choices=names)
-    p_fit.add_argument("--algorithm", choices=("drcpi", "rcpi"), default="drcpi")
-    p_fit.add_argument("--kernel", choices=("rbf", "poly"), default="rbf")
-    p_fit.add_argument("--seed", type=int, default=0)
-    p_fit.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda")
-    p_fit.add_argument("--dtype", choices=("float64", "float32"), default="float64")
-    p_fit.add_argument("--save", metavar="FILE", help="write the final policy to FILE")
+    p_params = sub.add_parser(
+        "params",
+        help="list every --set parameter: name, paper letter, type, default, meaning",
+        description="The parameters --set accepts (fit and table), with the defaults fit "
+        "uses for DOMAIN (the library's defaults; --recipe paper for the paper's).",
+        formatter_class=_HelpFormatter,
+    )
+    p_params.add_argument(
+        "domain",
+        nargs="?",
+        choices=names,
+        default=None,
+        help="show this domain's defaults (default: the defaults shared by every domain)",
+    )
+    p_params.add_argument(
+        "--algorithm", choices=ALGORITHMS, default="drcpi", help="defaults for this algorithm"
+    )
+    p_params.add_argument(
+        "--recipe", choices=RECIPES, default="library", help="library defaults or the paper's"
+    )
+    p_params.set_defaults(handler=_cmd_params)
+
+    p_fit = sub.add_parser(
+        "fit",
+        help="learn a policy on a domain and print a summary",
+        description="Learn a policy with DRCPI or RCPI and print one line per attempt, "
+        "then a summary. With the default parameters a fit takes seconds (pendulum, "
+        "mountain car) to a minute or two (acrobot) on a laptop CPU.",
+        epilog=_SET_EPILOG,
+        formatter_class=_HelpFormatter,
+    )
+    p_fit.add_argument("domain", choices=names, help="the domain to learn")
     p_fit.add_argument(
-        "--plot", metavar="FILE.png", help="draw the policy map per iteration (Figures 1-2)"
+        "--algorithm",
+        choices=ALGORITHMS,
+        default="drcpi",
+        help="drcpi: directed probes around the policy's boundaries; rcpi: uniform probes",
+    )
+    p_fit.add_argument(
+        "--kernel", choices=KERNELS, default="rbf", help="the SVM kernel (rbf, or poly of degree d)"
+    )
+    p_fit.add_argument(
+        "--seed", type=int, default=0, help="seed of every random draw of the run (>= 0)"
+    )
+    p_fit.add_argument(
+        "--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)"
+    )
+    p_fit.add_argument(
+        "--dtype", choices=("float64", "float32"), default="float64", help="floating point type"
+    )
+    p_fit.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads during the run on a CPU (default: 1, as fast on a quiet machine "
+        "and robust on a busy one)",
+    )
+    p_fit.add_argument(
+        "--save", metavar="FILE", help="write the final policy to FILE (default: not saved)"
+    )
+    p_fit.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="draw the policy map per iteration, Figures 1-2 (default: no figure)",
     )
     p_fit.add_argument(
         "--set",
         metavar="NAME=VALUE",
         action="append",
         default=[],
-        help="override a parameter (e.g. --set K=20 --set dominance=statistical); repeatable",
+        help="override a parameter (e.g. --set K=20 --set dominance=statistical); "
+        "repeatable; the names: torchdrcpi params",
     )
     p_fit.add_argument(
         "--domain-param",
@@ -72,11 +153,21 @@ def _build_parser() -> argparse.ArgumentParser:
     p_fit.set_defaults(handler=_cmd_fit)
 
     p_table = sub.add_parser(
-        "table", help="reproduce Table I: many seeded RCPI and DRCPI runs, aggregated"
+        "table",
+        help="reproduce Table I: many seeded RCPI and DRCPI runs, aggregated",
+        description="Run RCPI and DRCPI for every domain, kernel and seed, and print Table "
+        "I. The full table (--runs 10) takes about an hour on a 2-core CPU with 2 workers; "
+        "--dry-run prints the plan and its estimated time without running anything.",
+        epilog=_SET_EPILOG,
+        formatter_class=_HelpFormatter,
     )
-    p_table.add_argument("--domain", choices=(*names, "all"), default="all")
-    p_table.add_argument("--kernel", choices=("rbf", "poly", "all"), default="all")
-    p_table.add_argument("--runs", type=int, default=10, help="seeds per algorithm (default 10)")
+    p_table.add_argument(
+        "--domain", choices=(*names, "all"), default="all", help="one domain, or all"
+    )
+    p_table.add_argument(
+        "--kernel", choices=(*KERNELS, "all"), default="all", help="one kernel, or both"
+    )
+    p_table.add_argument("--runs", type=int, default=10, help="seeds per algorithm")
     p_table.add_argument("--seed", type=int, default=0, help="first seed")
     p_table.add_argument("--workers", type=int, default=1, help="worker processes")
     p_table.add_argument(
@@ -96,13 +187,27 @@ def _build_parser() -> argparse.ArgumentParser:
         "--records",
         metavar="FILE",
         default="torchdrcpi_runs.jsonl",
-        help="JSON-lines file of finished runs; rerunning resumes from it "
-        "(default: torchdrcpi_runs.jsonl)",
+        help="JSON-lines file of finished runs; rerunning resumes from it",
     )
-    p_table.add_argument("--json", metavar="FILE", help="write the aggregated table as JSON")
-    p_table.add_argument("--markdown", metavar="FILE", help="write the table as markdown")
-    p_table.add_argument("--set", metavar="NAME=VALUE", action="append", default=[])
-    p_table.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    p_table.add_argument(
+        "--json", metavar="FILE", help="write the aggregated table as JSON (default: not written)"
+    )
+    p_table.add_argument(
+        "--markdown", metavar="FILE", help="write the table as markdown (default: not written)"
+    )
+    p_table.add_argument(
+        "--set",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="override a parameter of every run; repeatable; the names: torchdrcpi params",
+    )
+    p_table.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the runs to do and their estimated time, then exit without running",
+    )
+    p_table.add_argument("--quiet", action="store_true", help="no per-run progress")
     p_table.set_defaults(handler=_cmd_table)
     return parser
 
@@ -126,6 +231,134 @@ def _cmd_domains(args: argparse.Namespace) -> int:
     return 0
 
 
+def config_parameters(domain: str | None = None, algorithm: str = "drcpi", recipe: str = "library"):
+    """Every parameter ``--set`` (and :func:`torchdrcpi.fit`) accepts, described.
+
+    The meanings are those of the :class:`~torchdrcpi.algorithms.Config` docstring (one
+    source for the API reference and the command line).
+
+    Parameters
+    ----------
+    domain : str, optional
+        Give this domain's defaults (the library's per-domain values); default: the
+        defaults shared by every domain.
+    algorithm : {"drcpi", "rcpi"}
+        The algorithm whose defaults to give.
+    recipe : {"library", "paper"}
+        The library's defaults or the paper's.
+
+    Returns
+    -------
+    list of dict
+        One per parameter, in ``Config`` order: ``name``, ``alias`` (the paper's letter or
+        ``""``), ``type``, ``default`` and ``meaning``.
+    """
+    import dataclasses
+
+    from torchdrcpi.algorithms import Config
+    from torchdrcpi.api import PAPER_ALIASES, domain_defaults
+
+    meanings = _config_meanings()
+    defaults = {f.name: f.default for f in dataclasses.fields(Config)}
+    if domain is not None:
+        defaults.update(domain_defaults(domain, algorithm, recipe))
+    elif recipe not in RECIPES:
+        raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
+    letters = {v: k for k, v in PAPER_ALIASES.items()}
+    rows = []
+    for f in dataclasses.fields(Config):
+        meaning = meanings.get(f.name, "")
+        if f.name in ("algorithm", "kernel"):
+            meaning = f"set with --{f.name} (fit(..., {f.name}=...))"
+        rows.append(
+            {
+                "name": f.name,
+                "alias": letters.get(f.name, ""),
+                "type": str(f.type),
+                "default": defaults[f.name],
+                "meaning": meaning,
+            }
+        )
+    rows.append(
+        {
+            "name": "recipe",
+            "alias": "",
+            "type": "str",
+            "default": recipe,
+            "meaning": '"library" (the library\'s measured departures from the paper) or '
+            '"paper" (the paper\'s method exactly)',
+        }
+    )
+    return rows
+
+
+def _config_meanings() -> dict[str, str]:
+    """Field name -> its text in ``Config``'s numpy-style Attributes section.
+
+    An entry may name several fields (``C, kernel_gamma : float, float``): they share the
+    text.
+    """
+    import inspect
+
+    from torchdrcpi.algorithms import Config
+
+    doc = inspect.getdoc(Config) or ""
+    lines = doc.split("Attributes\n----------\n", 1)[-1].splitlines()
+    out: dict[str, str] = {}
+    names: list[str] = []
+    for line in lines:
+        if line and not line.startswith(" "):
+            names = [n.strip() for n in line.split(":", 1)[0].split(",")]
+            for n in names:
+                out[n] = ""
+        elif line.strip():
+            for n in names:
+                out[n] = f"{out[n]} {line.strip()}".strip()
+    return {k: _plain(v) for k, v in out.items()}
+
+
+def _plain(text: str) -> str:
+    """Docstring markup as plain text: ``x`` -> x, :mod:`~a.b` -> b, :func:`a.b` -> a.b."""
+
+    def role(m: re.Match) -> str:
+        target = m.group(1)
+        return target[1:].split(".")[-1] if target.startswith("~") else target
+
+    return re.sub(r":\w+:`([^`]+)`", role, text).replace("``", "")
+
+
+def _cmd_params(args: argparse.Namespace) -> int:
+    rows = config_parameters(args.domain, args.algorithm, args.recipe)
+    where = (
+        f"for {args.domain} ({args.algorithm}, {args.recipe} recipe)"
+        if args.domain
+        else ("shared by every domain (torchdrcpi params DOMAIN for a domain's)")
+    )
+    print(f"--set NAME=VALUE parameters, defaults {where}:")
+    print("(letters: the paper's names, accepted as aliases; recipe=paper: the paper's method)")
+    for r in rows:
+        alias = f" ({r['alias']})" if r["alias"] else ""
+        print(f"  {r['name']}{alias}: {r['type']}, default {r['default']!r}")
+        for chunk in textwrap.wrap(r["meaning"], 84):
+            print(f"      {chunk}")
+    return 0
+
+
+def _typed_names(typed: Sequence[str]) -> dict[str, str]:
+    """Canonical parameter name -> the alias the user typed for it (``n_rollouts`` -> ``K``)."""
+    from torchdrcpi.api import PAPER_ALIASES
+
+    return {PAPER_ALIASES[k]: k for k in typed if k in PAPER_ALIASES}
+
+
+def _as_typed(exc: Exception, typed: Sequence[str]) -> Exception:
+    """``exc`` with each parameter the user gave by its letter named by that letter."""
+    text = str(exc)
+    for name, alias in _typed_names(typed).items():
+        text = re.sub(rf"\b{re.escape(name)}\b", f"{alias} ({name})", text)
+    return type(exc)(text) if text != str(exc) else exc
+
+
 def _parse_set(items: list[str], own: dict[str, str] | None = None) -> dict:
     own = _OWN_OPTIONS if own is None else own
     params = {}
@@ -144,10 +377,14 @@ def _output_failed(what: str, path: str, exc: BaseException) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from torchdrcpi.api import PoorPolicyWarning, fit
+    from torchdrcpi.api import PoorPolicyWarning, fit, resolve_config
 
     params = _parse_set(args.set)
     domain_params = _parse_set(args.domain_param) or None
+    try:  # the parameters, in the user's words, before anything else
+        resolve_config(args.domain, args.algorithm, args.kernel, params)
+    except ValueError as exc:
+        raise _as_typed(exc, list(params)) from None
     # Every output is checked before the (long) training, not after it.
     if args.save:
         check_output_path(args.save, "--save")
@@ -163,6 +400,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             device=args.device,
             dtype=args.dtype,
             progress=not args.quiet,
+            threads=args.threads,
             domain_params=domain_params,
             **params,
         )
@@ -214,6 +452,21 @@ def _cmd_table(args: argparse.Namespace) -> int:
         return 2
     own = {"seed": "--seed", "progress": "--quiet", "domain": "--domain", "kernel": "--kernel"}
     params = _parse_set(args.set, own)
+    jobs = experiments.make_jobs(names, kernels, args.runs, args.seed)
+    try:  # the parameters, in the user's words, before anything else
+        experiments.check_params(jobs, params, local=args.executor == "local")
+    except ValueError as exc:
+        raise _as_typed(exc, list(params)) from None
+    if args.dry_run:
+        rows, seconds = experiments.plan(
+            jobs,
+            params=params,
+            workers=args.workers,
+            records_path=args.records,
+            executor=args.executor,
+        )
+        print(experiments.format_plan(rows, seconds, args.workers), end="")
+        return 0
     # Every output is checked before the sweep, not after it.
     if args.records:
         check_output_path(args.records, "--records")
