@@ -66,6 +66,8 @@ python_display_short_literal_types = True
 html_theme = "pydata_sphinx_theme"
 html_title = f"torchdrcpi {release}"
 html_static_path = ["_static"]
+html_css_files = ["custom.css"]  # tables and code scroll instead of being cut off
+templates_path = ["_templates"]
 html_favicon = "_static/favicon.png"
 html_context = {"default_mode": "light"}
 html_theme_options = {
@@ -74,6 +76,8 @@ html_theme_options = {
     "navbar_align": "left",
     # no external icons, fonts or analytics: the site works offline
 }
-html_sidebars = {"**": ["sidebar-nav-bs"]}
+# The whole site's navigation on every page (docs/_templates/sidebar-site-nav.html): the
+# theme's section navigation is empty on top-level pages without sub-pages.
+html_sidebars = {"**": ["sidebar-site-nav"]}
 html_show_sourcelink = False
 suppress_warnings = ["mystnb.unknown_mime_type"]

@@ -207,6 +207,17 @@ CHROMIUM_ARGS = [
 ]
 
 
+# Tables and code blocks whose box reaches past the right edge of the article column.
+OVERFLOW_JS = """() => {
+  const article = document.querySelector('.bd-article') || document.querySelector('main');
+  if (!article) return [];
+  const right = article.getBoundingClientRect().right + 1;
+  return [...article.querySelectorAll('table, pre')]
+    .filter(e => e.getBoundingClientRect().right > right)
+    .map(e => e.tagName + ' ' + (e.textContent || '').trim().slice(0, 40));
+}"""
+
+
 def _chromium() -> str | None:
     for name in ("chromium", "chromium-browser", "google-chrome"):
         path = shutil.which(name)
@@ -287,6 +298,27 @@ def test_site_in_a_headless_browser(built_site):
                     if not path.exists():
                         broken.append(f"{rel} -> {href}")
             assert not broken, broken
+
+            # every top-level page has a sidebar with links; no table or code block is
+            # wider than its column (they scroll inside it instead of being cut off)
+            index = (built_site / "index.html").read_text()
+            top = sorted(
+                set(re.findall(r'class="reference internal" href="([a-z_]+\.html)"', index))
+            )
+            assert {"getting_started.html", "results.html"} <= set(top), top
+            empty, overflowing = [], []
+            for rel in top:
+                page.goto(f"{base}/{rel}")
+                links = page.locator(".bd-sidebar-primary nav.bd-links a").count()
+                if links == 0:
+                    empty.append(rel)
+            for html in pages:
+                rel = html.relative_to(built_site).as_posix()
+                page.goto(f"{base}/{rel}")
+                wide = page.evaluate(OVERFLOW_JS)
+                overflowing += [f"{rel}: {w}" for w in wide]
+            assert not empty, f"pages with an empty sidebar: {empty}"
+            assert not overflowing, overflowing
             browser.close()
     finally:
         server.shutdown()

@@ -6,7 +6,7 @@
 """
 
 from torchdrcpi import domains
-from torchdrcpi.api import FitResult, PoorPolicyWarning, fit
+from torchdrcpi.api import FitResult, PoorPolicyWarning, fit, load_result
 from torchdrcpi.evaluation import Evaluation, evaluate
 from torchdrcpi.policies import RandomGridPolicy, SVMPolicy, load_policy
 
@@ -23,4 +23,5 @@ __all__ = [
     "evaluate",
     "fit",
     "load_policy",
+    "load_result",
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numbers
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -10,7 +11,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from torch import Tensor
 
 from torchdrcpi import domains
 from torchdrcpi._limits import check_memory
@@ -24,6 +24,7 @@ from torchdrcpi.algorithms import (
 )
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.policies import Policy
 from torchdrcpi.threads import thread_policy
 
 # The paper's parameters that differ per domain.
@@ -98,9 +99,9 @@ class FitResult:
 
     Attributes
     ----------
-    policy : callable
-        The final policy (an :class:`~torchdrcpi.policies.SVMPolicy`, or π0 if no attempt
-        ever improved on it).
+    policy : Policy
+        The final policy (an :class:`~torchdrcpi.policies.SVMPolicy`, or π0, a
+        :class:`~torchdrcpi.policies.RandomGridPolicy`, if no attempt ever improved on it).
     domain : Domain
     config : Config
     seed : int
@@ -131,7 +132,7 @@ class FitResult:
         ``"no improvement"`` (the algorithm's own stop) or ``"max_iterations"``.
     """
 
-    policy: Callable[[Tensor], Tensor]
+    policy: Policy
     domain: Domain
     config: Config
     seed: int
@@ -234,8 +235,39 @@ class FitResult:
 
         return plot_trajectory(self.policy, self.domain, path, **kwargs)
 
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the whole result (policy, history, config, evaluations) to ``path``.
+
+        :func:`torchdrcpi.load_result` reads it back, to plot or compare later without
+        refitting. The write is atomic and the file carries a checksum, as policy files do;
+        it holds plain tensors and JSON only. The candidates of attempts that were not
+        accepted are not stored (their ``candidate`` is None after loading).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; its folder must exist.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``path`` cannot be written.
+        OSError
+            The write failed (a previous file at ``path`` is untouched).
+        """
+        from torchdrcpi._result_file import save_result
+
+        save_result(self, path)
+
+    def __str__(self) -> str:
+        return self.summary()
+
     def __repr__(self) -> str:
-        return f"FitResult(\n{self.summary()}\n)"
+        # the summary, and what else there is to look at: no tensors
+        return (
+            f"FitResult(\n{self.summary()}\n  history: {len(self.history)} AttemptRecord "
+            f"(result.history), policy: {type(self.policy).__name__}\n)"
+        )
 
 
 def resolve_config(domain_name: str, algorithm: str, kernel: str, params: dict) -> Config:
@@ -494,3 +526,38 @@ def _warn_if_poor(result: FitResult) -> None:
             PoorPolicyWarning,
             stacklevel=3,
         )
+
+
+def load_result(path: str | os.PathLike, *, domain: Domain | None = None) -> FitResult:
+    """Read a :class:`FitResult` written by :meth:`FitResult.save`.
+
+    The file is read with ``torch.load(weights_only=True)`` (no code runs), its checksum
+    verified and every field checked before anything is built from it.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    domain : Domain, optional
+        The domain to attach; required for a user-defined domain, otherwise rebuilt from
+        the name and parameters stored in the file.
+
+    Returns
+    -------
+    FitResult
+        The saved result; ``plot``, ``plot_learning_curve`` and ``summary`` work as on the
+        original.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    TypeError
+        ``path`` is not a path.
+    ValueError
+        The file is not a torchdrcpi result, is truncated, damaged or edited (checksum),
+        has another format version, or a field is invalid; the message names the field.
+    """
+    from torchdrcpi._result_file import read_result
+
+    return read_result(path, domain=domain)

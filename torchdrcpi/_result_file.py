@@ -1,0 +1,364 @@
+"""Result files: a whole :class:`~torchdrcpi.FitResult` saved and loaded without refitting.
+
+A result file is a ``torch.save`` dict of plain data only: JSON text for the numbers and
+names, named tensors for the probe states and boundary projections, and policy files (as
+:meth:`~torchdrcpi.SVMPolicy.save` writes them, as bytes) for the final policy and every
+accepted candidate. It carries a SHA-256 checksum over all of it. Loading reads it with
+``torch.load(weights_only=True)`` (no code runs), verifies the checksum, then checks every
+field (types, ranges, shapes) before anything is built; the policies go through
+:func:`~torchdrcpi.load_policy`'s own checks.
+
+The candidates of attempts that were *not* accepted are not stored (they are never the
+policy of any iteration); after loading, their ``candidate`` is None. Everything
+:meth:`~torchdrcpi.FitResult.plot`, :meth:`~torchdrcpi.FitResult.plot_learning_curve` and
+:meth:`~torchdrcpi.FitResult.summary` read is stored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import tempfile
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import Tensor
+
+from torchdrcpi._io import atomic_write, check_output_path
+
+if TYPE_CHECKING:
+    from torchdrcpi.api import FitResult
+    from torchdrcpi.domains import Domain
+
+RESULT_FORMAT = "torchdrcpi-result"
+RESULT_FORMAT_VERSION = 1
+_EVALUATIONS = ("evaluation", "evaluation_noise_free", "initial_evaluation")
+_COUNTS = ("seed", "iterations", "attempts", "rollouts", "simulation_steps", "evaluation_steps")
+_BOUNDARY_TENSORS = ("actions", "support_vectors", "projections", "normals", "spreads")
+_BOUNDARY_COUNTS = ("n_attempted", "n_not_converged", "n_outside")
+
+
+def _policy_bytes(policy: Any, folder: str) -> Tensor:
+    """The policy's own file format, as a uint8 tensor (validated again on loading)."""
+    path = os.path.join(folder, "policy.pt")
+    policy.save(path)
+    with open(path, "rb") as f:
+        data = f.read()
+    return torch.frombuffer(bytearray(data), dtype=torch.uint8).clone()
+
+
+def _evaluation_dict(e: Any) -> dict[str, Any] | None:
+    return None if e is None else dataclasses.asdict(e)
+
+
+def _checksum(meta: str, tensors: dict[str, Tensor], policies: dict[str, Tensor]) -> str:
+    h = hashlib.sha256(meta.encode("utf-8"))
+    for group, items in (("t", tensors), ("p", policies)):
+        for name in sorted(items):
+            t = items[name].detach().cpu().contiguous()
+            h.update(f"|{group}:{name}:{t.dtype}:{list(t.shape)}|".encode())
+            if t.numel():
+                h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def save_result(result: FitResult, path: str | os.PathLike) -> None:
+    """Write ``result`` to ``path`` atomically; :func:`load_result` reads it back.
+
+    Parameters
+    ----------
+    result : FitResult
+        What :func:`torchdrcpi.fit` returned.
+    path : str or os.PathLike
+        The file; its folder must exist.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``path`` cannot be written, or the domain's parameters are not JSON-serialisable.
+    OSError
+        The write failed (a previous file at ``path`` is untouched).
+    """
+    check_output_path(path, "result file")
+    tensors: dict[str, Tensor] = {}
+    policies: dict[str, Tensor] = {}
+    history = []
+    with tempfile.TemporaryDirectory(prefix="torchdrcpi-result-") as folder:
+        policies["policy"] = _policy_bytes(result.policy, folder)
+        for i, r in enumerate(result.history):
+            tensors[f"history.{i}.probe_states"] = r.probe_states.detach().cpu()
+            entry: dict[str, Any] = {
+                "iteration": r.iteration,
+                "attempt": r.attempt,
+                "probe_kind": r.probe_kind,
+                "training_sizes": [list(p) for p in r.training_sizes],
+                "support_vectors": list(r.support_vectors),
+                "evaluation": _evaluation_dict(r.evaluation),
+                "accepted": r.accepted,
+                "rollouts": r.rollouts,
+                "simulation_steps": r.simulation_steps,
+                "evaluation_steps": r.evaluation_steps,
+                "seconds": r.seconds,
+                "boundary": None,
+                "candidate": False,
+            }
+            b = r.boundary
+            if b is not None:
+                entry["boundary"] = {k: int(getattr(b, k)) for k in _BOUNDARY_COUNTS}
+                for k in _BOUNDARY_TENSORS:
+                    tensors[f"history.{i}.boundary.{k}"] = getattr(b, k).detach().cpu()
+            if r.accepted and r.candidate is not None:  # the policy of an iteration
+                policies[f"candidate.{i}"] = _policy_bytes(r.candidate, folder)
+                entry["candidate"] = True
+            history.append(entry)
+    meta = {
+        "domain": result.domain.name,
+        "config": dataclasses.asdict(result.config),
+        **{k: int(getattr(result, k)) for k in _COUNTS},
+        "wall_time_s": float(result.wall_time_s),
+        "stopped_by": result.stopped_by,
+        "speculative": dataclasses.asdict(result.speculative),
+        **{k: _evaluation_dict(getattr(result, k)) for k in _EVALUATIONS},
+        "history": history,
+    }
+    meta_json = json.dumps(meta, sort_keys=True)
+    payload = {
+        "format": RESULT_FORMAT,
+        "version": RESULT_FORMAT_VERSION,
+        "meta": meta_json,
+        "tensors": tensors,
+        "policies": policies,
+        "checksum": _checksum(meta_json, tensors, policies),
+    }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    atomic_write(path, buffer.getvalue(), "result file")
+
+
+class _Check:
+    """Field checks of a loaded result file; every failure names the file and the field."""
+
+    def __init__(self, shown: str) -> None:
+        self.shown = shown
+
+    def fail(self, field: str, problem: str) -> ValueError:
+        return ValueError(f"{self.shown!r} is not a valid torchdrcpi result: {field} {problem}")
+
+    def get(self, data: Any, key: str, field: str, kinds: type | tuple[type, ...]) -> Any:
+        if not isinstance(data, dict) or key not in data:
+            raise self.fail(field, "is missing")
+        value = data[key]
+        kinds = kinds if isinstance(kinds, tuple) else (kinds,)
+        if (isinstance(value, bool) and bool not in kinds) or not isinstance(value, kinds):
+            names = " or ".join("null" if k is type(None) else k.__name__ for k in kinds)
+            raise self.fail(field, f"must be {names}, got {value!r}")
+        return value
+
+    def count(self, data: Any, key: str, field: str) -> int:
+        value = self.get(data, key, field, int)
+        if value < 0:
+            raise self.fail(field, f"must be >= 0, got {value!r}")
+        return value
+
+    def number(self, data: Any, key: str, field: str) -> float:
+        value = self.get(data, key, field, (int, float))
+        if math.isinf(value):
+            raise self.fail(field, f"must be a finite number, got {value!r}")
+        return float(value)
+
+    def tensor(self, items: dict, key: str, floating: bool, rows: int | None = None) -> Tensor:
+        if key not in items:
+            raise self.fail(f"tensor {key}", "is missing")
+        t = items[key]
+        if floating and t.dtype not in (torch.float32, torch.float64):
+            raise self.fail(f"tensor {key}", f"must be float32 or float64, got {t.dtype}")
+        if not floating and t.dtype not in (torch.int64, torch.int32):
+            raise self.fail(f"tensor {key}", f"must be an integer tensor, got {t.dtype}")
+        if rows is not None and (t.ndim < 1 or t.shape[0] != rows):
+            raise self.fail(f"tensor {key}", f"must have {rows} rows, got shape {list(t.shape)}")
+        return t
+
+    def evaluation(self, data: Any, key: str, field: str, optional: bool = False) -> Any:
+        from torchdrcpi.evaluation import Evaluation
+
+        e = self.get(data, key, field, (dict, type(None)) if optional else dict)
+        if e is None:
+            return None
+        floats = {k: self.number(e, k, f"{field}.{k}") for k in ("mean_return", "std_return")}
+        rate = self.number(e, "success_rate", f"{field}.success_rate")
+        if not 0 <= rate <= 1:
+            raise self.fail(f"{field}.success_rate", f"must be in [0, 1], got {rate!r}")
+        extra = sorted(set(e) - {f.name for f in dataclasses.fields(Evaluation)})
+        if extra:
+            raise self.fail(field, f"has unknown fields {extra}")
+        return Evaluation(
+            success_rate=rate,
+            mean_steps=self.number(e, "mean_steps", f"{field}.mean_steps"),
+            episodes=self.count(e, "episodes", f"{field}.episodes"),
+            steps=self.count(e, "steps", f"{field}.steps"),
+            **floats,
+        )
+
+
+def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
+    if isinstance(path, bool) or not isinstance(path, str | bytes | os.PathLike):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    shown = os.fsdecode(os.fspath(path))
+    if os.path.isdir(shown):
+        raise ValueError(f"{shown!r} is a directory, not a result file")
+    try:
+        payload = torch.load(shown, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # torch raises several types for truncated or foreign files
+        raise ValueError(f"{shown!r} is not a readable torchdrcpi result: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
+        raise ValueError(f"{shown!r} is not a torchdrcpi result file")
+    version = payload.get("version")
+    if isinstance(version, bool) or version != RESULT_FORMAT_VERSION:
+        raise ValueError(
+            f"{shown!r} has result format version {version!r}; this torchdrcpi reads "
+            f"version {RESULT_FORMAT_VERSION}"
+        )
+    c = _Check(shown)
+    meta_json = c.get(payload, "meta", "meta", str)
+    for group in ("tensors", "policies"):
+        items = c.get(payload, group, group, dict)
+        if not all(isinstance(k, str) and isinstance(v, Tensor) for k, v in items.items()):
+            raise c.fail(group, "must map names to tensors")
+    if any(t.dtype != torch.uint8 or t.ndim != 1 for t in payload["policies"].values()):
+        raise c.fail("policies", "must be 1-D uint8 tensors (policy files)")
+    stored = c.get(payload, "checksum", "checksum", str)
+    if stored != _checksum(meta_json, payload["tensors"], payload["policies"]):
+        raise ValueError(
+            f"{shown!r} fails its checksum: the file was modified after it was saved "
+            "(or is damaged)"
+        )
+    try:
+        meta = json.loads(meta_json)
+    except json.JSONDecodeError as exc:
+        raise c.fail("meta", f"is not JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise c.fail("meta", f"must be a JSON object, got {type(meta).__name__}")
+    return shown, {**payload, "meta": meta}
+
+
+def _load_policy(data: Tensor, folder: str, domain: Domain | None, shown: str, what: str):
+    from torchdrcpi.policies import load_policy
+
+    path = os.path.join(folder, "policy.pt")
+    with open(path, "wb") as f:
+        f.write(data.numpy().tobytes())
+    try:
+        return load_policy(path, domain=domain)
+    except ValueError as exc:
+        text = str(exc).replace(repr(path), f"{what} of {shown!r}")
+        raise ValueError(text) from None
+
+
+def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> FitResult:
+    """The body of :func:`torchdrcpi.load_result` (see there)."""
+    from torchdrcpi.algorithms import AttemptRecord, Config, SpeculativeWork
+    from torchdrcpi.api import FitResult
+    from torchdrcpi.boundary import BoundaryProjections
+
+    shown, payload = _read(path)
+    meta, tensors, policies = payload["meta"], payload["tensors"], payload["policies"]
+    c = _Check(shown)
+    if "policy" not in policies:
+        raise c.fail("policies.policy", "is missing")
+    with tempfile.TemporaryDirectory(prefix="torchdrcpi-result-") as folder:
+        policy = _load_policy(policies["policy"], folder, domain, shown, "the policy")
+        dom = policy.domain
+        name = c.get(meta, "domain", "domain", str)
+        if name != dom.name:
+            raise c.fail("domain", f"is {name!r}, but the policy's domain is {dom.name!r}")
+        config_dict = c.get(meta, "config", "config", dict)
+        try:
+            config = Config(**config_dict)
+        except (TypeError, ValueError) as exc:
+            raise c.fail("config", f"is invalid: {exc}") from None
+        spec = c.get(meta, "speculative", "speculative", dict)
+        speculative = SpeculativeWork(
+            **{
+                f.name: c.count(spec, f.name, f"speculative.{f.name}")
+                for f in dataclasses.fields(SpeculativeWork)
+            }
+        )
+        history = []
+        for i, h in enumerate(c.get(meta, "history", "history", list)):
+            base = f"history[{i}]"
+            if not isinstance(h, dict):
+                raise c.fail(base, f"must be an object, got {type(h).__name__}")
+            probes = c.tensor(tensors, f"history.{i}.probe_states", True)
+            if probes.ndim != 2 or probes.shape[1] != dom.state_dim:
+                raise c.fail(
+                    f"tensor history.{i}.probe_states",
+                    f"must have shape [n, {dom.state_dim}], got {list(probes.shape)}",
+                )
+            sizes = c.get(h, "training_sizes", f"{base}.training_sizes", list)
+            ok = all(
+                isinstance(p, list)
+                and len(p) == 2
+                and all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in p)
+                for p in sizes
+            )
+            svs = c.get(h, "support_vectors", f"{base}.support_vectors", list)
+            if not ok:
+                raise c.fail(f"{base}.training_sizes", "must be [positives, negatives] pairs")
+            if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in svs):
+                raise c.fail(f"{base}.support_vectors", "must be counts >= 0")
+            boundary = None
+            b = c.get(h, "boundary", f"{base}.boundary", (dict, type(None)))
+            if b is not None:
+                key = f"history.{i}.boundary"
+                boundary = BoundaryProjections(
+                    **{
+                        k: c.tensor(tensors, f"{key}.{k}", k != "actions").to(dom.device)
+                        for k in _BOUNDARY_TENSORS
+                    },
+                    **{k: c.count(b, k, f"{base}.boundary.{k}") for k in _BOUNDARY_COUNTS},
+                )
+            accepted = c.get(h, "accepted", f"{base}.accepted", bool)
+            candidate = None
+            if c.get(h, "candidate", f"{base}.candidate", bool):
+                if f"candidate.{i}" not in policies:
+                    raise c.fail(f"policies.candidate.{i}", "is missing")
+                candidate = _load_policy(
+                    policies[f"candidate.{i}"], folder, dom, shown, f"the candidate of {base}"
+                )
+            kind = c.get(h, "probe_kind", f"{base}.probe_kind", str)
+            history.append(
+                AttemptRecord(
+                    iteration=c.count(h, "iteration", f"{base}.iteration"),
+                    attempt=c.count(h, "attempt", f"{base}.attempt"),
+                    probe_kind=kind,
+                    probe_states=probes.to(dom.device),
+                    training_sizes=[(p[0], p[1]) for p in sizes],
+                    support_vectors=list(svs),
+                    evaluation=c.evaluation(h, "evaluation", f"{base}.evaluation", True),
+                    accepted=accepted,
+                    rollouts=c.count(h, "rollouts", f"{base}.rollouts"),
+                    simulation_steps=c.count(h, "simulation_steps", f"{base}.simulation_steps"),
+                    evaluation_steps=c.count(h, "evaluation_steps", f"{base}.evaluation_steps"),
+                    seconds=c.number(h, "seconds", f"{base}.seconds"),
+                    boundary=boundary,
+                    candidate=candidate,
+                )
+            )
+    stopped_by = c.get(meta, "stopped_by", "stopped_by", str)
+    return FitResult(
+        policy=policy,
+        domain=dom,
+        config=config,
+        history=history,
+        **{k: c.count(meta, k, k) for k in _COUNTS},
+        speculative=speculative,
+        wall_time_s=c.number(meta, "wall_time_s", "wall_time_s"),
+        stopped_by=stopped_by,
+        **{k: c.evaluation(meta, k, k) for k in _EVALUATIONS},
+    )
