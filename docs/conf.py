@@ -46,7 +46,9 @@ myst_heading_anchors = 3
 nb_execution_mode = "force" if os.environ.get("TORCHDRCPI_DOCS_EXECUTE") == "1" else "off"
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True
-nb_merge_streams = True
+# Outputs in the order they were written: merging puts all of stdout before all of stderr,
+# which shows fit's summary (stdout) above its progress lines (stderr).
+nb_merge_streams = False
 
 # --- autodoc / napoleon (numpy-style docstrings) ------------------------------------------
 autodoc_default_options = {"members": True, "member-order": "bysource", "show-inheritance": True}
