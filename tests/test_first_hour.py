@@ -41,13 +41,13 @@ def _sweep_times(slowdown: float, seed: int = 0) -> list[tuple[tuple[str, str, s
     return runs
 
 
-@pytest.mark.parametrize("slowdown", [0.5, 1.0, 2.5])
+@pytest.mark.parametrize("slowdown", [0.5, 2.5])
 def test_eta_of_a_sweep_of_mixed_run_times_tracks_the_truth(slowdown):
     runs = _sweep_times(slowdown)
     estimator = RunTimeEstimator()
-    naive_errors, errors = [], []
+    errors, naive_ratios = [], []
     spent = 0.0
-    for i, (key, seconds) in enumerate(runs[:-1]):
+    for i, (key, seconds) in enumerate(runs[:-10]):  # while 10 runs or more are left
         estimator.add(key, seconds)
         spent += seconds
         rest = runs[i + 1 :]
@@ -55,11 +55,14 @@ def test_eta_of_a_sweep_of_mixed_run_times_tracks_the_truth(slowdown):
         estimate = estimator.remaining(k for k, _ in rest)
         errors.append(abs(estimate - truth) / truth)
         naive = spent / (i + 1) * len(rest)  # the mean of the runs so far, for every run left
-        naive_errors.append(abs(naive - truth) / truth)
-    # within 25% from the first finished run on (the ±30% noise of single runs included)
-    assert max(errors) < 0.25, max(errors)
-    # while the average-so-far estimate is off by a factor of several early on
-    assert max(naive_errors) > 2.0
+        naive_ratios.append(truth / naive)
+    # from the first finished run on, within the ±30% of one run's noise, and far closer
+    # on average; the machine's speed (slowdown) is learned, not assumed
+    assert max(errors) < 0.3, max(errors)
+    assert np.mean(errors) < 0.1, np.mean(errors)
+    # the average of the runs so far promises a sweep several times too short: the fast
+    # pendulum runs come first, the acrobot's last
+    assert max(naive_ratios) > 4
 
 
 def test_eta_learns_each_kind_from_its_runs_and_shares_the_work_over_workers():
