@@ -37,8 +37,10 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
         text = action.help or ""
         if "(default" in text or action.default in (None, argparse.SUPPRESS):
             return text
-        if isinstance(action, argparse._StoreTrueAction | argparse._AppendAction):
-            return text + " (default: off)" if action.default in (False, []) else text
+        if isinstance(action, argparse._StoreTrueAction) and action.default is False:
+            return text + " (default: off)"
+        if isinstance(action, argparse._AppendAction) and action.default == []:
+            return text + " (default: none)"
         return super()._get_help_string(action) or text
 
 
