@@ -43,7 +43,7 @@ def test_fit_prints_summary_and_saves_a_loadable_policy(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["fit", "pendulum", "--set", "K=0"], "n_rollouts must be"),
+        (["fit", "pendulum", "--set", "K=0"], "K (n_rollouts) must be"),
         (["fit", "pendulum", "--set", "K"], "NAME=VALUE"),
         (["fit", "pendulum", "--set", "frobs=2"], "unknown parameter"),
     ],

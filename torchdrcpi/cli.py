@@ -358,7 +358,7 @@ def _as_typed(exc: Exception, typed: Sequence[str]) -> Exception:
     text = str(exc)
     for name, alias in _typed_names(typed).items():
         text = re.sub(rf"\b{re.escape(name)}\b", f"{alias} ({name})", text)
-    return type(exc)(text) if text != str(exc) else exc
+    return ValueError(text) if text != str(exc) and type(exc) is ValueError else exc
 
 
 def _parse_set(items: list[str], own: dict[str, str] | None = None) -> dict:
