@@ -1,4 +1,4 @@
-"""Command line: ``torchdrcpi fit DOMAIN ...`` and ``torchdrcpi domains``."""
+"""Command line: ``torchdrcpi fit DOMAIN``, ``table``, ``params [DOMAIN]`` and ``domains``."""
 
 from __future__ import annotations
 
