@@ -46,9 +46,38 @@ myst_heading_anchors = 3
 nb_execution_mode = "force" if os.environ.get("TORCHDRCPI_DOCS_EXECUTE") == "1" else "off"
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True
-# Outputs in the order they were written: merging puts all of stdout before all of stderr,
-# which shows fit's summary (stdout) above its progress lines (stderr).
-nb_merge_streams = False
+# Stream outputs merged, but in the order they were written: myst-nb's own merge puts all
+# of stdout before all of stderr, which shows fit's summary (stdout) above its progress
+# lines (stderr). Only consecutive outputs of the same stream are joined here.
+nb_merge_streams = True
+
+
+def _merge_consecutive_streams(outputs):
+    merged = []
+    for output in outputs:
+        last = merged[-1] if merged else None
+        if (
+            output.get("output_type") == "stream"
+            and last is not None
+            and last.get("output_type") == "stream"
+            and last.get("name") == output.get("name")
+        ):
+            last["text"] = last["text"] + output["text"]
+        else:
+            merged.append(output)
+    for output in merged:  # no empty lines left by print()'s separate newline writes
+        if output.get("output_type") == "stream":
+            output["text"] = "\n".join(x for x in output["text"].split("\n") if x.strip()) + "\n"
+    return merged
+
+
+try:
+    import myst_nb.core.render as _nb_render
+
+    if hasattr(_nb_render, "coalesce_streams"):
+        _nb_render.coalesce_streams = _merge_consecutive_streams
+except ImportError:  # building without myst-nb fails elsewhere, with its own message
+    pass
 
 # --- autodoc / napoleon (numpy-style docstrings) ------------------------------------------
 autodoc_default_options = {"members": True, "member-order": "bysource", "show-inheritance": True}

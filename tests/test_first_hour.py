@@ -119,8 +119,8 @@ def test_table_dry_run_prints_the_plan_and_runs_nothing(tmp_path, capsys):
                  "--records", str(records)]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert "5 runs to do (1 already recorded)" in out
-    rcpi = next(line for line in out.splitlines() if line.startswith("pendulum rbf    rcpi"))
-    assert rcpi.split()[-2] == "20.0"
+    rcpi = next(r.split() for r in out.splitlines() if r.split()[:3] == ["pendulum", "rbf", "rcpi"])
+    assert rcpi[3:] == ["3", "2", "20.0", "40s"]  # runs, to run, s/run (learned), time
 
 
 def test_sweep_progress_prints_lines_when_not_a_terminal():
@@ -287,7 +287,9 @@ def test_fit_threads_reach_fit(monkeypatch):
 
 @pytest.fixture(scope="module")
 def small_result():
-    return torchdrcpi.fit("mountain_car", seed=0, progress=False, max_iterations=2, **TINY)
+    # the pendulum: a few short episodes tell a balancing policy from the falling π0
+    params = {**TINY, "U": 60, "evaluation_episodes": 10}
+    return torchdrcpi.fit("pendulum", seed=0, progress=False, max_iterations=2, **params)
 
 
 def _same_evaluation(a, b):
