@@ -147,10 +147,29 @@ def test_sweep_progress_bar_with_tqdm():
     assert "2/4" in text and "ETA 30s" in text and "[2/4] run" in text
 
 
-def test_tqdm_is_imported_only_for_a_bar():
-    code = "import sys, torchdrcpi.experiments, torchdrcpi.cli; print('tqdm' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+def test_without_tqdm_a_forced_bar_falls_back_to_lines(monkeypatch):
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # as if it were not installed
+    monkeypatch.setitem(sys.modules, "tqdm.auto", None)
+    stream = io.StringIO()
+    bar = SweepProgress(total=2, stream=stream, bar=True)
+    assert not bar.uses_bar
+    bar.update("[1/2] run", 5.0)
+    assert stream.getvalue() == "[1/2] run, ETA 5s\n"
+
+
+def test_tqdm_is_imported_lazily():
+    """No module of the library imports tqdm at import time (it is an optional extra)."""
+    import ast
+
+    for path in sorted((ROOT / "torchdrcpi").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in tree.body:
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            assert not any(n.split(".")[0] == "tqdm" for n in names), path
 
 
 # --- numbers that speak -----------------------------------------------------------------------
