@@ -46,7 +46,38 @@ myst_heading_anchors = 3
 nb_execution_mode = "force" if os.environ.get("TORCHDRCPI_DOCS_EXECUTE") == "1" else "off"
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True
+# Stream outputs merged, but in the order they were written: myst-nb's own merge puts all
+# of stdout before all of stderr, which shows fit's summary (stdout) above its progress
+# lines (stderr). Only consecutive outputs of the same stream are joined here.
 nb_merge_streams = True
+
+
+def _merge_consecutive_streams(outputs):
+    merged = []
+    for output in outputs:
+        last = merged[-1] if merged else None
+        if (
+            output.get("output_type") == "stream"
+            and last is not None
+            and last.get("output_type") == "stream"
+            and last.get("name") == output.get("name")
+        ):
+            last["text"] = last["text"] + output["text"]
+        else:
+            merged.append(output)
+    for output in merged:  # no empty lines left by print()'s separate newline writes
+        if output.get("output_type") == "stream":
+            output["text"] = "\n".join(x for x in output["text"].split("\n") if x.strip()) + "\n"
+    return merged
+
+
+try:
+    import myst_nb.core.render as _nb_render
+
+    if hasattr(_nb_render, "coalesce_streams"):
+        _nb_render.coalesce_streams = _merge_consecutive_streams
+except ImportError:  # building without myst-nb fails elsewhere, with its own message
+    pass
 
 # --- autodoc / napoleon (numpy-style docstrings) ------------------------------------------
 autodoc_default_options = {"members": True, "member-order": "bysource", "show-inheritance": True}
@@ -66,6 +97,8 @@ python_display_short_literal_types = True
 html_theme = "pydata_sphinx_theme"
 html_title = f"torchdrcpi {release}"
 html_static_path = ["_static"]
+html_css_files = ["custom.css"]  # tables and code scroll instead of being cut off
+templates_path = ["_templates"]
 html_favicon = "_static/favicon.png"
 html_context = {"default_mode": "light"}
 html_theme_options = {
@@ -74,6 +107,8 @@ html_theme_options = {
     "navbar_align": "left",
     # no external icons, fonts or analytics: the site works offline
 }
-html_sidebars = {"**": ["sidebar-nav-bs"]}
+# The whole site's navigation on every page (docs/_templates/sidebar-site-nav.html): the
+# theme's section navigation is empty on top-level pages without sub-pages.
+html_sidebars = {"**": ["sidebar-site-nav"]}
 html_show_sourcelink = False
 suppress_warnings = ["mystnb.unknown_mime_type"]

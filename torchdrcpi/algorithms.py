@@ -26,7 +26,6 @@ depend on the batching.
 
 from __future__ import annotations
 
-import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -36,6 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi._progress import format_performance, format_success, record_printer
 from torchdrcpi.boundary import (
     BoundaryProjections,
     project_support_vectors,
@@ -87,12 +87,15 @@ class _Streams:
         return torch.Generator(device=device).manual_seed(self.seed_of(purpose, *key))
 
 
-def format_record(r: AttemptRecord) -> str:
-    """One progress line for an attempt.
+def format_record(r: AttemptRecord, goal: bool = True) -> str:
+    """One progress line for an attempt: success (and noise-free success), steps, return.
 
     Parameters
     ----------
     r : AttemptRecord
+    goal : bool
+        The domain's ``termination_is_success``: steps to the goal (True) or balanced
+        steps (False, the pendulum).
 
     Returns
     -------
@@ -100,25 +103,25 @@ def format_record(r: AttemptRecord) -> str:
     """
     pos = sum(p for p, _ in r.training_sizes)
     neg = sum(n for _, n in r.training_sizes)
-    head = (
-        f"iteration {r.iteration} attempt {r.attempt}: {len(r.probe_states)} {r.probe_kind} "
-        f"probes, data +{pos}/-{neg}"
-    )
+    head = f"iteration {r.iteration} attempt {r.attempt}"
+    where = f"{len(r.probe_states)} {r.probe_kind} probes, data +{pos}/-{neg}"
     if r.evaluation is None:
-        return f"{head}, no training data ({r.seconds:.1f} s)"
+        return f"{head}: no training data ({where}, {r.seconds:.1f} s)"
     e = r.evaluation
+    perf = format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
+    if e.noise_free is not None:
+        perf = perf.replace(",", f" ({format_success(e.noise_free.success_rate)} noise-free),", 1)
     return (
-        f"{head}, SVs {r.support_vectors}, return {e.mean_return:.4f}, "
-        f"success {100 * e.success_rate:.0f}%"
-        + (f" ({100 * e.noise_free.success_rate:.0f}% noise-free)" if e.noise_free else "")
-        + f", steps {e.mean_steps:.0f}"
-        f"{' ACCEPTED' if r.accepted else ''} ({r.seconds:.1f} s)"
+        f"{head}: {perf}{' ACCEPTED' if r.accepted else ''} "
+        f"({where}, SVs {r.support_vectors}, {r.seconds:.1f} s)"
     )
 
 
-def _reporter(progress) -> Callable[[AttemptRecord], None]:
+def _reporter(progress, goal: bool = True) -> Callable[[AttemptRecord], None]:
+    """Where records go: ``True`` prints them (through :mod:`torchdrcpi._progress`; the loop
+    itself never prints), a callable receives them, ``False``/``None`` drops them."""
     if progress is True:
-        return lambda r: print(format_record(r), file=sys.stderr, flush=True)
+        return record_printer(lambda r: format_record(r, goal))
     if progress is False or progress is None:
         return lambda r: None
     if callable(progress):
@@ -605,7 +608,7 @@ def policy_iteration(
     -------
     RunOutcome
     """
-    report = _reporter(progress)
+    report = _reporter(progress, domain.termination_is_success)
     run = _Run(domain, config, seed)
     policy: Policy = RandomGridPolicy(
         domain, run.streams.seed_of("initial_policy"), config.initial_resolution

@@ -50,16 +50,24 @@ class Config:
         the domain's noise and without it (the same initial states), and compares the worse
         of the two success rates first, then the mean return over both: a candidate is
         accepted only if it does not lose success where nothing shakes the system.
-    C, kernel_gamma, degree, coef0 : float, float, int, float
-        SVM cost, kernel γ (the paper's β for RBF; 1 for POLY), POLY degree d and r.
+    C : float
+        SVM cost.
+    kernel_gamma : float
+        Kernel γ: the paper's β for RBF; 1 for POLY.
+    degree : int
+        d, the POLY kernel's degree.
+    coef0 : float
+        r, the POLY kernel's constant term.
     n_uniform : int
         U, uniform probe states.
     n_directed : int
         M, directed probe states (DRCPI after the first iteration).
     max_iterations : int
         Guard on the number of policy improvements.
-    evaluation_episodes, evaluation_steps : int
-        Episodes from D and their length for perf(π) and success (3000 steps).
+    evaluation_episodes : int
+        Episodes from D for perf(π) and success.
+    evaluation_steps : int
+        Their length (3000 steps): the success criterion.
     svm_tol : float
         Stopping tolerance of the dual solver.
     initial_resolution : int

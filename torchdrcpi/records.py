@@ -42,6 +42,22 @@ class AttemptRecord:
     boundary: BoundaryProjections | None = None
     candidate: SVMPolicy | None = field(default=None, repr=False)
 
+    def __repr__(self) -> str:
+        # shapes, not tensors: a history of 30 attempts stays readable
+        e = self.evaluation
+        perf = (
+            "None"
+            if e is None
+            else f"<success {100 * e.success_rate:.3g}%, steps {e.mean_steps:.0f}>"
+        )
+        return (
+            f"AttemptRecord(iteration={self.iteration}, attempt={self.attempt}, "
+            f"probe_kind={self.probe_kind!r}, probe_states=<{list(self.probe_states.shape)}>, "
+            f"training_sizes={self.training_sizes}, support_vectors={self.support_vectors}, "
+            f"evaluation={perf}, accepted={self.accepted}, rollouts={self.rollouts}, "
+            f"seconds={self.seconds:.2f})"
+        )
+
 
 @dataclass
 class SpeculativeWork:
