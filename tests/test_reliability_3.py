@@ -272,7 +272,8 @@ def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
                 workers = [p for p in _children(driver.pid) if "spawn" in _cmdline(p)]
                 break
             time.sleep(0.1)
-        assert len(workers) >= 2, "the driver did not start its workers"
+        assert driver.poll() is None, f"the driver ended early (exit code {driver.returncode})"
+        assert len(workers) >= 2, "no run finished within the bound, or fewer than 2 workers"
         everything = _children(driver.pid)  # the workers and the resource tracker
         os.kill(driver.pid, signal.SIGKILL)  # the driver only: no cleanup code runs
         driver.wait()
