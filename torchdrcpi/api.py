@@ -20,7 +20,7 @@ from torchdrcpi.algorithms import (
     config_fields,
     policy_iteration,
 )
-from torchdrcpi.domains import Domain
+from torchdrcpi.domains import Domain, gym_ids
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.threads import thread_policy
 
@@ -331,7 +331,10 @@ def fit(
     Parameters
     ----------
     domain : str or Domain
-        A registered name (see :func:`torchdrcpi.domains.available`) or a domain object.
+        A registered name (see :func:`torchdrcpi.domains.available`), a gymnasium id of
+        :mod:`torchdrcpi.domains.gym_ids` (``"MountainCar-v0"``, ``"Acrobot-v1"``,
+        ``"CartPole-v1"``: the domain configured as that environment, with the task's
+        settings; ``domain_params`` and ``**params`` replace them) or a domain object.
     algorithm : {"drcpi", "rcpi"}
     kernel : {"rbf", "poly"}
     seed : int
@@ -390,6 +393,11 @@ def fit(
         raise ValueError(f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}")
     if domain_params is not None and not isinstance(domain_params, dict):
         raise TypeError(f"domain_params must be a dict, got {type(domain_params).__name__}")
+    task = gym_ids.get(domain)
+    if task is not None:  # a gymnasium id: its domain, configured as the environment
+        domain, domain_params = task.domain, {**dict(task.domain_params), **(domain_params or {})}
+        given = {PAPER_ALIASES.get(k, k) for k in params}
+        params = {**{k: v for k, v in task.defaults().items() if k not in given}, **params}
     if isinstance(domain, str):
         domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
     elif isinstance(domain, Domain):

@@ -11,6 +11,7 @@ does *not* terminate (fall) during ``max_steps`` steps (3000 steps = 5 minutes).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -47,12 +48,21 @@ class Evaluation:
     steps: int
 
 
+def _check_seed(seed, name: str = "seed") -> int:
+    """``seed`` as an int; ``ValueError`` unless a non-negative integer (not bool or float)."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
 def evaluate(
     domain: Domain,
     policy: Policy,
     episodes: int = 100,
     max_steps: int = 3000,
     generator: torch.Generator | None = None,
+    *,
+    seed: int | None = None,
 ) -> Evaluation:
     """Run ``episodes`` episodes from D under ``policy``, batched.
 
@@ -66,12 +76,27 @@ def evaluate(
     max_steps : int
         Episode length limit (≥ 1), also the success criterion.
     generator : torch.Generator, optional
-        Draws the initial states, then the control noise.
+        The advanced form of ``seed``: draws the initial states, then the control noise
+        (and is advanced by them).
+    seed : int, optional
+        Seed of a fresh generator on the domain's device (the same as
+        ``generator=torch.Generator(device).manual_seed(seed)``); give ``seed`` or
+        ``generator``, not both. Neither: torch's global generator.
 
     Returns
     -------
     Evaluation
+
+    Raises
+    ------
+    ValueError
+        Both ``seed`` and ``generator``, or a seed that is not a non-negative integer.
     """
+    if seed is not None:
+        if generator is not None:
+            raise ValueError("give seed or generator, not both")
+        seed = _check_seed(seed)
+        generator = torch.Generator(device=domain.device).manual_seed(seed)
     return evaluate_many(domain, [policy], episodes, max_steps, [generator])[0]
 
 
@@ -135,6 +160,8 @@ def _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_whe
     on_blocks = None
     if stop_when is not None and len(policies) > 1:
         r_min, r_max = domain.reward_range or (-math.inf, math.inf)
+        # an episode that terminates earns 0 from then on: the bounds must cover 0 too
+        r_min, r_max = min(r_min, 0.0), max(r_max, 0.0)
         # tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s: the most discounting left after step t, in
         # closed form (γ^(max_steps) may underflow to 0, which is then truly negligible)
         g = domain.gamma

@@ -8,28 +8,58 @@ number of episodes and returns an :class:`~torchdrcpi.evaluation.Evaluation`.
 domain            gymnasium environment
 ================  =====================================================================
 ``mountain_car``  ``MountainCar-v0`` (``MountainCarEnv``): observation ``(x, ẋ)``
-``acrobot``       ``Acrobot-v1`` (``AcrobotEnv``) with ``dt`` and ``book_or_nips`` set to
-                  the domain's (``dt = 0.05``; ``"nips"`` for ``variant="paper"``,
-                  ``"book"`` for ``variant="book"``): the observation ``(cos θ1, sin θ1,
-                  cos θ2, sin θ2, θ̇1, θ̇2)`` is mapped to ``(θ, θ̇, ψ, ψ̇)``
+``acrobot``       ``Acrobot-v1`` (``AcrobotEnv``) with ``dt`` and ``book_or_nips`` equal to
+                  the domain's (``fit("Acrobot-v1")`` builds ``dt = 0.2``, ``"book"``; the
+                  paper's domain is ``dt = 0.05``, ``"nips"``): the observation
+                  ``(cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2)`` is mapped to ``(θ, θ̇, ψ, ψ̇)``
+``cartpole``      ``CartPole-v1`` / ``CartPole-v0`` (``CartPoleEnv``): observation
+                  ``(x, ẋ, θ, θ̇)``
 ================  =====================================================================
 
-Anything else is refused with a ``ValueError`` that names the difference. gymnasium is
-imported only when these functions are called (install it with the ``gym`` extra).
+Anything else is refused with a ``ValueError`` that names the difference, and so is a
+wrapper that changes observations or actions (any ``ObservationWrapper`` or
+``ActionWrapper``, frame stacking, action repeats, ...): only the wrappers of
+:data:`ALLOWED_WRAPPERS`, and reward wrappers, may sit between the policy and the
+environment. gymnasium is imported only when these functions are called (install it with
+the ``gym`` extra).
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from torchdrcpi.domains import Domain
-from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.evaluation import Evaluation, _check_seed
 
-__all__ = ["GymAgent", "agent", "evaluate", "observation_to_state"]
+__all__ = [
+    "ALLOWED_WRAPPERS",
+    "GymAgent",
+    "GymEvaluation",
+    "agent",
+    "evaluate",
+    "observation_to_state",
+]
+
+#: Wrappers that leave observations, actions and dynamics alone (episode limits, checks,
+#: statistics, rendering); reward wrappers are allowed too. Any other wrapper is refused.
+ALLOWED_WRAPPERS = (
+    "TimeLimit",
+    "OrderEnforcing",
+    "PassiveEnvChecker",
+    "RecordEpisodeStatistics",
+    "RecordVideo",
+    "HumanRendering",
+    "RenderCollection",
+    "AddWhiteNoise",
+    "ObstructView",
+    "NormalizeReward",
+)
 
 GYM_INSTALL_HINT = 'install the gym extra: python -m pip install "torchdrcpi[gym]"'
 
@@ -105,39 +135,101 @@ def _acrobot_differences(env: Any, domain: Domain) -> list[str]:
     return diffs
 
 
+def _cartpole_differences(env: Any, domain: Domain) -> list[str]:
+    p = domain.params
+    kinematics = "euler" if env.kinematics_integrator == "euler" else "semi-implicit"
+    diffs = _differences(
+        [
+            ("gravity", env.gravity, p.gravity),
+            ("masscart", env.masscart, p.masscart),
+            ("masspole", env.masspole, p.masspole),
+            ("length", env.length, p.length),
+            ("force_mag", env.force_mag, p.force),
+            ("tau", env.tau, p.tau),
+            ("kinematics_integrator", kinematics, p.kinematics),
+            ("x_threshold", env.x_threshold, p.x_max),
+            ("theta_threshold_radians", env.theta_threshold_radians, p.theta_max),
+        ]
+    )
+    if getattr(env, "_sutton_barto_reward", False):
+        diffs.append("sutton_barto_reward: environment True, domain False (1 per step)")
+    return diffs
+
+
+def _observation(observation: Any, size: int) -> np.ndarray:
+    o = np.asarray(observation)
+    if o.dtype.kind not in "fiu":  # complex, bool, strings, objects: not a state
+        raise TypeError(f"observation must be real numbers, got dtype {o.dtype}")
+    if o.size != size:
+        raise ValueError(f"observation must have {size} values, got shape {list(o.shape)}")
+    return o.astype(np.float64).reshape(size)
+
+
 def _mountain_car_state(observation: np.ndarray) -> np.ndarray:
-    return np.asarray(observation, dtype=np.float64).reshape(2)
+    return _observation(observation, 2)
+
+
+def _cartpole_state(observation: np.ndarray) -> np.ndarray:
+    return _observation(observation, 4)
 
 
 def _acrobot_state(observation: np.ndarray) -> np.ndarray:
-    o = np.asarray(observation, dtype=np.float64).reshape(6)
+    o = _observation(observation, 6)
     return np.array([math.atan2(o[1], o[0]), o[4], math.atan2(o[3], o[2]), o[5]], dtype=np.float64)
+
+
+def _check_wrappers(env: Any, env_id: str) -> None:
+    """Refuse any wrapper that may change what the policy sees or does."""
+    gymnasium = _gymnasium()
+    e = env
+    while isinstance(e, gymnasium.Wrapper):
+        name = type(e).__name__
+        changes = isinstance(e, gymnasium.ObservationWrapper | gymnasium.ActionWrapper)
+        if changes or not (name in ALLOWED_WRAPPERS or isinstance(e, gymnasium.RewardWrapper)):
+            raise ValueError(
+                f"environment {env_id!r} is wrapped in {name}, which may change its "
+                "observations or actions: the policy must see the simulator's own state and "
+                f"act on it; allowed wrappers: {', '.join(ALLOWED_WRAPPERS)} and reward "
+                "wrappers"
+            )
+        e = e.env
+
+
+def _env_id(env: Any) -> str:
+    base = getattr(env, "unwrapped", env)
+    return getattr(getattr(env, "spec", None), "id", None) or type(base).__name__
 
 
 def _match(env: Any, domain: Domain) -> Callable[[np.ndarray], np.ndarray]:
     """The observation → state map for ``env``, or ``ValueError`` naming the difference."""
     _gymnasium()
     from gymnasium.envs.classic_control.acrobot import AcrobotEnv
+    from gymnasium.envs.classic_control.cartpole import CartPoleEnv
     from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 
     base = getattr(env, "unwrapped", env)
-    env_id = getattr(getattr(env, "spec", None), "id", None) or type(base).__name__
-    supported = {MountainCarEnv: "mountain_car", AcrobotEnv: "acrobot"}
+    env_id = _env_id(env)
+    supported = {MountainCarEnv: "mountain_car", AcrobotEnv: "acrobot", CartPoleEnv: "cartpole"}
     env_domain = next((name for cls, name in supported.items() if isinstance(base, cls)), None)
     if env_domain is None:
         raise ValueError(
             f"environment {env_id!r} matches no torchdrcpi domain; supported: "
-            "MountainCar-v0 (mountain_car) and Acrobot-v1-style AcrobotEnv (acrobot)"
+            "MountainCar-v0 (mountain_car), Acrobot-v1-style AcrobotEnv (acrobot) and "
+            "CartPole-v1 (cartpole)"
         )
     if env_domain != domain.name:
         raise ValueError(
             f"environment {env_id!r} simulates {env_domain!r}, the policy's domain is "
             f"{domain.name!r}"
         )
-    if env_domain == "mountain_car":
-        diffs, to_state = _mountain_car_differences(base, domain), _mountain_car_state
-    else:
-        diffs, to_state = _acrobot_differences(base, domain), _acrobot_state
+    _check_wrappers(env, env_id)
+    checks = {
+        "mountain_car": (_mountain_car_differences, _mountain_car_state),
+        "acrobot": (_acrobot_differences, _acrobot_state),
+        "cartpole": (_cartpole_differences, _cartpole_state),
+    }
+    differences, to_state = checks[env_domain]
+    diffs = differences(base, domain)
     n = getattr(getattr(env, "action_space", None), "n", None)
     if n is not None and int(n) != domain.n_actions:
         diffs.append(f"actions: environment {int(n)}, domain {domain.n_actions}")
@@ -237,35 +329,69 @@ def agent(policy: Any, env: Any) -> GymAgent:
         read.
     env : gymnasium.Env
         ``MountainCar-v0`` for a mountain-car policy; an ``AcrobotEnv`` (``Acrobot-v1``)
-        whose ``dt`` and ``book_or_nips`` match the acrobot domain's for an acrobot policy.
+        whose ``dt`` and ``book_or_nips`` match the acrobot domain's for an acrobot policy
+        (``gymnasium.make("Acrobot-v1")`` unchanged for a policy of
+        ``fit("Acrobot-v1")``); ``CartPole-v1`` for a cart-pole policy. Wrapped only in
+        :data:`ALLOWED_WRAPPERS` or reward wrappers.
 
     Returns
     -------
     GymAgent
-        Call it on an observation to get the action for ``env.step``.
+        Call it on an observation to get the action for ``env.step``; it raises
+        ``TypeError`` for a complex, boolean or non-numeric observation and ``ValueError``
+        for one of the wrong size.
 
     Raises
     ------
     ValueError
-        If ``env`` is not the policy's domain, or its dynamics differ (the message names
-        each difference).
+        If ``env`` is not the policy's domain, its dynamics differ (the message names
+        each difference), or a wrapper may change its observations or actions.
     TypeError
         If ``policy`` does not carry a domain.
     """
     domain = _domain_of(policy)
     to_state = _match(env, domain)
-    env_id = getattr(getattr(env, "spec", None), "id", None) or type(env.unwrapped).__name__
-    return GymAgent(policy, to_state, env_id)
+    return GymAgent(policy, to_state, _env_id(env))
+
+
+@dataclass(frozen=True)
+class GymEvaluation(Evaluation):
+    """An :class:`~torchdrcpi.evaluation.Evaluation` in gymnasium's terms too.
+
+    Attributes
+    ----------
+    mean_reward, std_reward : float
+        Undiscounted episode reward, the sum of the environment's rewards per episode:
+        mean and standard deviation (``ddof=0``), as stable-baselines3's
+        ``evaluate_policy`` reports them and gymnasium's ``reward_threshold`` is read.
+    episode_rewards : tuple of float
+        Each episode's reward, in order.
+    """
+
+    mean_reward: float
+    std_reward: float
+    episode_rewards: tuple[float, ...]
+
+
+def _has_time_limit(env: Any) -> bool:
+    gymnasium = _gymnasium()
+    e = env
+    while isinstance(e, gymnasium.Wrapper):
+        if isinstance(e, gymnasium.wrappers.TimeLimit):
+            return True
+        e = e.env
+    return False
 
 
 def evaluate(
     policy: Any, env: Any, episodes: int = 100, seed: int = 0, max_steps: int | None = None
-) -> Evaluation:
+) -> GymEvaluation:
     """Run ``policy`` in ``env`` for ``episodes`` episodes and summarise them.
 
-    Episodes start from ``env.reset(seed=seed)``, then ``env.reset()`` (gymnasium's own
-    stream). gymnasium's classic-control environments are deterministic, so this measures
-    the policy's noise-free performance.
+    Episode ``k`` starts from ``env.reset(seed=seed + k)``: with the default ``seed=0``,
+    100 episodes use reset seeds 0–99, and each episode is reproducible on its own.
+    gymnasium's classic-control environments are deterministic, so this measures the
+    policy's noise-free performance.
 
     Parameters
     ----------
@@ -273,38 +399,58 @@ def evaluate(
         The policy.
     env : gymnasium.Env
         A matching environment (see :func:`agent`). Its time limit (``TimeLimit``
-        wrapper, e.g. 200 steps for ``MountainCar-v0``) applies; build it with
-        ``gymnasium.make(id, max_episode_steps=3000)`` to match the library's
-        evaluations.
+        wrapper: 200 steps for ``MountainCar-v0``, 500 for ``Acrobot-v1`` and
+        ``CartPole-v1``) applies; build it with ``gymnasium.make(id,
+        max_episode_steps=3000)`` to match the paper's evaluations. Without a time
+        limit, ``max_steps`` is required.
     episodes : int
         Number of episodes (≥ 1).
     seed : int
-        Seed of the first reset.
+        Reset seed of the first episode (≥ 0); episode ``k`` uses ``seed + k``.
     max_steps : int, optional
         Stop an episode after this many steps even if the environment has not; default
         no limit beyond the environment's own.
 
     Returns
     -------
-    Evaluation
-        ``mean_return`` / ``std_return``: the environment's rewards discounted with the
-        domain's γ (gymnasium's mountain car pays −1 per step, not the paper's 1 at the
-        goal); ``success_rate``: fraction of episodes that terminated (reached the goal)
-        before being truncated; ``mean_steps`` and ``steps``: steps taken.
+    GymEvaluation
+        ``mean_reward`` / ``std_reward``: the undiscounted episode reward (gymnasium's
+        yardstick); ``mean_return`` / ``std_return``: the environment's rewards discounted
+        with the domain's γ (gymnasium's mountain car pays −1 per step, not the paper's 1
+        at the goal); ``success_rate``: for goal domains the fraction of episodes that
+        terminated (reached the goal) before being truncated, for the cart-pole the
+        fraction that did not terminate (fall) before the limit; ``mean_steps`` and
+        ``steps``: steps taken.
+
+    Raises
+    ------
+    ValueError
+        For a bad ``episodes``, ``seed`` or ``max_steps``, an environment without a time
+        limit and no ``max_steps``, or one that does not match (see :func:`agent`).
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+    if isinstance(episodes, bool) or not isinstance(episodes, numbers.Integral) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    if max_steps is not None and (isinstance(max_steps, bool) or int(max_steps) < 1):
+    episodes = int(episodes)
+    seed = _check_seed(seed)
+    if max_steps is not None and (
+        isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 1
+    ):
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
     act = agent(policy, env)
+    if max_steps is None and not _has_time_limit(env):
+        raise ValueError(
+            "the environment has no time limit: wrap it in gymnasium.wrappers.TimeLimit "
+            "(gymnasium.make adds one) or pass max_steps"
+        )
     gamma = act.domain.gamma
-    returns, lengths, successes = [], [], []
+    returns, rewards, lengths, successes = [], [], [], []
     for k in range(episodes):
-        obs, _ = env.reset(seed=int(seed)) if k == 0 else env.reset()
-        total, discount, steps, success = 0.0, 1.0, 0, False
+        obs, _ = env.reset(seed=seed + k)
+        total, reward_sum, discount, steps, success = 0.0, 0.0, 1.0, 0, False
         while True:
             obs, reward, terminated, truncated, _ = env.step(act(obs))
             total += discount * float(reward)
+            reward_sum += float(reward)
             discount *= gamma
             steps += 1
             if terminated:
@@ -314,14 +460,19 @@ def evaluate(
                 success = not act.domain.termination_is_success
                 break
         returns.append(total)
+        rewards.append(reward_sum)
         lengths.append(steps)
         successes.append(success)
     r = np.asarray(returns, dtype=np.float64)
-    return Evaluation(
+    episode_rewards = np.asarray(rewards, dtype=np.float64)
+    return GymEvaluation(
         mean_return=float(r.mean()),
         std_return=float(r.std(ddof=1)) if episodes > 1 else 0.0,
         success_rate=float(np.mean(successes)),
         mean_steps=float(np.mean(lengths)),
         episodes=episodes,
         steps=int(np.sum(lengths)),
+        mean_reward=float(episode_rewards.mean()),
+        std_reward=float(episode_rewards.std()),
+        episode_rewards=tuple(float(x) for x in rewards),
     )

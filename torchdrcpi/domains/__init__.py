@@ -1,4 +1,5 @@
-"""Batched torch simulators of the paper's three domains, and a registry of domain names.
+"""Batched torch simulators of the paper's three domains and gymnasium's cart-pole, and a
+registry of domain names.
 
 >>> from torchdrcpi import domains
 >>> env = domains.make("acrobot", noise_std=0.0)
@@ -16,12 +17,15 @@ import torch
 
 from torchdrcpi.domains.acrobot import Acrobot, AcrobotParams
 from torchdrcpi.domains.base import ContinuousDomain, Domain
+from torchdrcpi.domains.cartpole import CartPole, CartPoleParams
 from torchdrcpi.domains.mountain_car import MountainCar, MountainCarParams
 from torchdrcpi.domains.pendulum import Pendulum, PendulumParams
 
 __all__ = [
     "Acrobot",
     "AcrobotParams",
+    "CartPole",
+    "CartPoleParams",
     "ContinuousDomain",
     "Domain",
     "MountainCar",
@@ -37,6 +41,7 @@ _REGISTRY: dict[str, type[Domain]] = {
     "pendulum": Pendulum,
     "mountain_car": MountainCar,
     "acrobot": Acrobot,
+    "cartpole": CartPole,
 }
 
 

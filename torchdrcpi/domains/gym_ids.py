@@ -1,0 +1,126 @@
+"""gymnasium ids that :func:`torchdrcpi.fit` accepts as a domain: the one table.
+
+Each id names a built-in domain configured exactly as that gymnasium environment (so
+that :func:`torchdrcpi.gym.agent` accepts ``gymnasium.make(id)`` unchanged), gymnasium's
+episode limit (the success horizon and the evaluation length), its reward threshold, and
+the fit settings chosen for the task. The settings are explicit overrides: they do not
+follow the library's per-domain defaults, and any keyword given to ``fit`` replaces them.
+
+>>> from torchdrcpi.domains import gym_ids
+>>> gym_ids.get("Acrobot-v1").domain
+'acrobot'
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["GYM_TASKS", "GymTask", "get", "ids"]
+
+
+@dataclass(frozen=True)
+class GymTask:
+    """How one gymnasium id maps onto a built-in domain.
+
+    Attributes
+    ----------
+    gym_id : str
+        The gymnasium id, e.g. ``"Acrobot-v1"``.
+    domain : str
+        The built-in domain that simulates it.
+    domain_params : tuple of (str, object)
+        Fields of the domain's parameter dataclass that make it the environment.
+    settings : tuple of (str, object)
+        :class:`~torchdrcpi.algorithms.Config` fields for this task (besides the episode
+        limit, which sets ``evaluation_steps``).
+    max_episode_steps : int
+        gymnasium's episode limit (``TimeLimit``): the success horizon and the length of
+        every evaluation episode.
+    reward_threshold : float
+        gymnasium's ``reward_threshold``: the mean episode reward at which the task counts
+        as solved.
+    """
+
+    gym_id: str
+    domain: str
+    domain_params: tuple[tuple[str, Any], ...]
+    settings: tuple[tuple[str, Any], ...]
+    max_episode_steps: int
+    reward_threshold: float
+
+    def defaults(self) -> dict[str, Any]:
+        """The fit settings of this task: ``evaluation_steps`` (the episode limit) and
+        :attr:`settings`.
+
+        Returns
+        -------
+        dict
+            :class:`~torchdrcpi.algorithms.Config` field values.
+        """
+        return {"evaluation_steps": self.max_episode_steps, **dict(self.settings)}
+
+
+# Settings measured in gymnasium's own environments (docs/gymnasium.md): every seed 0-9
+# reaches the reward threshold. All three environments are deterministic, so the domains
+# are noise-free (the final evaluation is then noise-free too).
+GYM_TASKS: dict[str, GymTask] = {
+    task.gym_id: task
+    for task in (
+        GymTask(
+            gym_id="MountainCar-v0",
+            domain="mountain_car",
+            domain_params=(("noise_std", math.sqrt(0.2)),),
+            settings=(("n_rollouts", 20), ("evaluation_steps", 3000)),
+            max_episode_steps=200,
+            reward_threshold=-110.0,
+        ),
+        GymTask(
+            gym_id="Acrobot-v1",
+            domain="acrobot",
+            domain_params=(("dt", 0.2), ("variant", "book"), ("noise_std", math.sqrt(0.2))),
+            settings=(),
+            max_episode_steps=500,
+            reward_threshold=-100.0,
+        ),
+        GymTask(
+            gym_id="CartPole-v1",
+            domain="cartpole",
+            domain_params=(("noise_std", 1.0),),
+            settings=(
+                ("horizon", 300),
+                ("attempts", 10),
+                ("n_uniform", 500),
+                ("n_rollouts", 5),
+            ),
+            max_episode_steps=500,
+            reward_threshold=475.0,
+        ),
+    )
+}
+
+
+def ids() -> list[str]:
+    """The gymnasium ids :func:`torchdrcpi.fit` accepts.
+
+    Returns
+    -------
+    list of str
+    """
+    return list(GYM_TASKS)
+
+
+def get(name: Any) -> GymTask | None:
+    """The task for a gymnasium id, or None if ``name`` is not one.
+
+    Parameters
+    ----------
+    name : object
+        A candidate id (anything; only the strings of :func:`ids` match).
+
+    Returns
+    -------
+    GymTask or None
+    """
+    return GYM_TASKS.get(name) if isinstance(name, str) else None
