@@ -69,7 +69,8 @@ def test_book_variant_matches_book_env():
         (lambda: gym.make("Acrobot-v1"), "dt: environment 0.2, domain 0.05"),
         (lambda: _acrobot_env(book_or_nips="book"), "book_or_nips"),
         (lambda: _acrobot_env(dt=0.1), "dt: environment 0.1"),
-        (lambda: gym.make("CartPole-v1"), "matches no torchdrcpi domain"),
+        (lambda: gym.make("CartPole-v1"), "simulates 'cartpole'"),
+        (lambda: gym.make("Pendulum-v1"), "matches no torchdrcpi domain"),
         (lambda: gym.make("MountainCar-v0"), "simulates 'mountain_car'"),
     ],
 )
@@ -110,31 +111,153 @@ def test_evaluate_counts_episodes_and_agrees_with_a_hand_loop():
 
     policy = Energy()
     env = gym.make("MountainCar-v0", max_episode_steps=500)
-    ev = tgym.evaluate(policy, env, episodes=5, seed=0)
-    assert isinstance(ev, torchdrcpi.Evaluation)
+    ev = tgym.evaluate(policy, env, episodes=5, seed=3)
+    assert isinstance(ev, torchdrcpi.Evaluation) and isinstance(ev, tgym.GymEvaluation)
     assert ev.episodes == 5 and ev.success_rate == 1.0
-    # the same episodes by hand
-    lengths = []
-    obs, _ = env.reset(seed=0)
+    # the same episodes by hand: episode k resets with seed 3 + k
+    lengths, rewards = [], []
     for k in range(5):
-        if k:
-            obs, _ = env.reset()
-        n = 0
+        obs, _ = env.reset(seed=3 + k)
+        n, total = 0, 0.0
         while True:
-            obs, _, term, trunc, _ = env.step(int(obs[1] >= 0) * 2)
-            n += 1
+            obs, reward, term, trunc, _ = env.step(int(obs[1] >= 0) * 2)
+            n, total = n + 1, total + reward
             if term or trunc:
                 break
         lengths.append(n)
+        rewards.append(total)
     assert ev.steps == sum(lengths)
     assert ev.mean_steps == pytest.approx(np.mean(lengths))
+    # gymnasium's yardstick: the undiscounted episode reward, as evaluate_policy reports it
+    assert ev.episode_rewards == tuple(rewards)
+    assert ev.mean_reward == pytest.approx(np.mean(rewards))
+    assert ev.std_reward == pytest.approx(np.std(rewards))
+    assert ev.mean_reward == pytest.approx(-np.mean(lengths))  # −1 per step
+    # the discounted figure under its own name
     expected = [-(1 - 0.99**n) / (1 - 0.99) for n in lengths]
     assert ev.mean_return == pytest.approx(np.mean(expected))
     # a time limit shorter than the episodes: nothing succeeds
     short = tgym.evaluate(policy, env, episodes=2, seed=0, max_steps=10)
-    assert short.success_rate == 0.0 and short.steps == 20
+    assert short.success_rate == 0.0 and short.steps == 20 and short.mean_reward == -10.0
     with pytest.raises(ValueError, match="episodes"):
         tgym.evaluate(policy, env, episodes=0)
+
+
+def test_cartpole_episode_reward_equals_a_hand_loop_and_success_is_surviving():
+    domain = domains.make("cartpole")
+    policy = RandomGridPolicy(domain, seed=5)
+    env = gym.make("CartPole-v1")
+    ev = tgym.evaluate(policy, env, episodes=4, seed=10)
+    totals = []
+    for k in range(4):
+        obs, _ = env.reset(seed=10 + k)
+        total, done = 0.0, False
+        while not done:
+            a = int(policy(torch.tensor(obs, dtype=torch.float64)[None])[0])
+            obs, reward, term, trunc, _ = env.step(a)
+            total += reward
+            done = term or trunc
+        totals.append(total)
+    assert ev.episode_rewards == tuple(totals)
+    assert ev.success_rate == float(np.mean([t == 500 for t in totals]))
+
+    class Balance(RandomGridPolicy):
+        """Push towards the pole's lean and its velocity: balances 500 steps from D."""
+
+        def __init__(self):
+            self.domain = domain
+
+        def __call__(self, states):
+            return (states[:, 2] + 0.3 * states[:, 3] + 0.01 * states[:, 1] > 0).long()
+
+    good = tgym.evaluate(Balance(), env, episodes=3)
+    assert good.mean_reward == 500.0 and good.success_rate == 1.0
+
+
+@pytest.mark.parametrize("seed", [1.5, True, -1, "3", None])
+def test_evaluate_refuses_a_seed_that_is_not_a_non_negative_integer(seed):
+    policy = RandomGridPolicy(domains.make("mountain_car"), seed=0)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        tgym.evaluate(policy, gym.make("MountainCar-v0"), episodes=1, seed=seed)
+
+
+def test_evaluate_accepts_numpy_integers_and_refuses_bad_max_steps():
+    policy = RandomGridPolicy(domains.make("mountain_car"), seed=0)
+    env = gym.make("MountainCar-v0")
+    a = tgym.evaluate(policy, env, episodes=np.int64(2), seed=np.int64(4), max_steps=5)
+    b = tgym.evaluate(policy, env, episodes=2, seed=4, max_steps=5)
+    assert a == b
+    for bad in (1.5, 0, True):
+        with pytest.raises(ValueError, match="max_steps"):
+            tgym.evaluate(policy, env, episodes=1, max_steps=bad)
+
+
+def test_evaluate_needs_a_time_limit():
+    policy = RandomGridPolicy(domains.make("cartpole"), seed=0)
+    with pytest.raises(ValueError, match="no time limit"):
+        tgym.evaluate(policy, gym.make("CartPole-v1").unwrapped, episodes=1)
+    ev = tgym.evaluate(policy, gym.make("CartPole-v1").unwrapped, episodes=1, max_steps=7)
+    assert ev.steps <= 7
+
+
+@pytest.mark.parametrize(
+    "wrap",
+    [
+        lambda e: gym.wrappers.NormalizeObservation(e),
+        lambda e: gym.wrappers.TransformObservation(e, lambda o: 2 * o, e.observation_space),
+        lambda e: gym.wrappers.RescaleObservation(e, -1.0, 1.0),
+        lambda e: gym.wrappers.DtypeObservation(e, np.float16),
+        lambda e: gym.wrappers.TransformAction(e, lambda a: 1 - a, e.action_space),
+        lambda e: gym.wrappers.StickyAction(e, 0.5),
+        lambda e: gym.wrappers.FrameStackObservation(e, 2),
+        lambda e: gym.wrappers.TimeLimit(gym.wrappers.NormalizeObservation(e), 100),
+    ],
+)
+def test_wrappers_that_change_observations_or_actions_are_refused(wrap):
+    policy = RandomGridPolicy(domains.make("cartpole"), seed=0)
+    env = wrap(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="may change its observations or actions"):
+        tgym.agent(policy, env)
+
+
+def test_bookkeeping_wrappers_are_accepted():
+    policy = RandomGridPolicy(domains.make("cartpole"), seed=0)
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make("CartPole-v1"))
+    env = gym.wrappers.TimeLimit(env, 50)
+    ev = tgym.evaluate(policy, env, episodes=2)
+    assert ev.steps <= 100
+    env = gym.wrappers.TransformReward(gym.make("CartPole-v1"), lambda r: 2 * r)
+    ev = tgym.evaluate(policy, env, episodes=1)  # rewards are reported as the env pays them
+    assert ev.mean_reward == 2 * ev.mean_steps
+
+
+@pytest.mark.parametrize(
+    "observation, error, message",
+    [
+        (np.zeros(4, dtype=complex) + 1j, TypeError, "real numbers"),
+        (np.zeros(4, dtype=bool), TypeError, "real numbers"),
+        (np.array(["a", "b", "c", "d"]), TypeError, "real numbers"),
+        (np.zeros(3), ValueError, "4 values"),
+    ],
+)
+def test_agent_refuses_observations_that_are_not_a_state(observation, error, message):
+    act = tgym.agent(RandomGridPolicy(domains.make("cartpole"), seed=0), gym.make("CartPole-v1"))
+    with pytest.raises(error, match=message):
+        act(observation)
+
+
+def test_library_evaluate_takes_a_seed_like_gym_evaluate():
+    domain = domains.make("mountain_car")
+    policy = RandomGridPolicy(domain, seed=1)
+    by_seed = torchdrcpi.evaluate(domain, policy, 5, 50, seed=7)
+    by_generator = torchdrcpi.evaluate(domain, policy, 5, 50, torch.Generator().manual_seed(7))
+    assert by_seed == by_generator
+    assert torchdrcpi.evaluate(domain, policy, 5, 50, seed=8) != by_seed
+    with pytest.raises(ValueError, match="not both"):
+        torchdrcpi.evaluate(domain, policy, 5, 50, torch.Generator(), seed=7)
+    for bad in (1.5, True, -2, "7"):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+            torchdrcpi.evaluate(domain, policy, 5, 50, seed=bad)
 
 
 def test_policy_act_maps_one_numpy_state():

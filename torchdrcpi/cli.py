@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi.domains import gym_ids
 
 # fit() keywords that have their own option: --set must not give them a second time.
 _OWN_OPTIONS = {
@@ -42,7 +43,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p_domains.set_defaults(handler=_cmd_domains)
 
     p_fit = sub.add_parser("fit", help="learn a policy on a domain and print a summary")
-    p_fit.add_argument("domain", choices=names)
+    p_fit.add_argument("domain", choices=names + gym_ids.ids())  # a name or a gymnasium id
     p_fit.add_argument("--algorithm", choices=("drcpi", "rcpi"), default="drcpi")
     p_fit.add_argument("--kernel", choices=("rbf", "poly"), default="rbf")
     p_fit.add_argument("--seed", type=int, default=0)
@@ -205,7 +206,9 @@ def _warn_if_poor(result) -> None:
 def _cmd_table(args: argparse.Namespace) -> int:
     from torchdrcpi import experiments
 
-    names = domains.available() if args.domain == "all" else [args.domain]
+    # "all": the paper's Table I domains (the cart-pole is gymnasium's, not the paper's)
+    paper = [n for n in domains.available() if n != "cartpole"]
+    names = paper if args.domain == "all" else [args.domain]
     kernels = ["rbf", "poly"] if args.kernel == "all" else [args.kernel]
     if args.executor == "ray" and not experiments.ray_available():
         hint = experiments.RAY_INSTALL_HINT

@@ -1,0 +1,212 @@
+"""gymnasium's own tasks, by gymnasium's yardstick: torchdrcpi against stable-baselines3's DQN.
+
+For each task (``MountainCar-v0``, ``Acrobot-v1``, ``CartPole-v1``), on the same machine in
+one run:
+
+- torchdrcpi: ``torchdrcpi.fit(id, seed=s)`` with the id's settings
+  (:mod:`torchdrcpi.domains.gym_ids`), one run per seed;
+- DQN (stable-baselines3) with the RL Zoo's hyper-parameters for that id
+  (rl-baselines3-zoo ``hyperparams/dqn.yml``, commit 019107eb), one run per DQN seed.
+
+Every final policy is judged the same way, as stable-baselines3's ``evaluate_policy``
+does: the mean (± std) undiscounted episode reward over 100 episodes of gymnasium's own
+environment (reset seeds 0–99), deterministic actions, beside the success rate.
+
+**Transitions.** DQN learns from one stream of environment steps: its count is
+``n_timesteps``. torchdrcpi learns with a *generative model*: it resets its simulator to
+any state it likes and runs many rollouts at once, which a real environment does not
+allow; its count is every transition it simulated (rollouts, candidate evaluations and
+the speculative work of batched attempts). The two counts measure different kinds of
+access to the environment; read them side by side, not as a ratio of sample efficiency.
+
+Run: ``python benchmarks/gym_tasks.py [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
+``--quick`` for a smoke test with tiny settings (seconds, not a result). Needs gymnasium
+and, for DQN, stable-baselines3 (a benchmark-only dependency; ``--no-dqn`` skips it).
+The full run takes hours on a 2-core CPU, nearly all of it DQN.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+import torchdrcpi
+import torchdrcpi.gym
+from torchdrcpi.domains import gym_ids
+
+TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
+
+# rl-baselines3-zoo, hyperparams/dqn.yml (commit 019107eb14187e85dd4cc72076390376662609b4)
+ZOO: dict[str, dict] = {
+    "CartPole-v1": {
+        "n_timesteps": 200_000,
+        "learning_rate": 2.5e-4,
+        "batch_size": 512,
+        "buffer_size": 100_000,
+        "learning_starts": 0,
+        "gamma": 0.99,
+        "target_update_interval": 5000,
+        "train_freq": 16,
+        "gradient_steps": 4,
+        "exploration_fraction": 0.06,
+        "exploration_final_eps": 0.11,
+    },
+    "MountainCar-v0": {
+        "n_timesteps": 120_000,
+        "learning_rate": 4e-3,
+        "batch_size": 128,
+        "buffer_size": 10_000,
+        "learning_starts": 1000,
+        "gamma": 0.98,
+        "target_update_interval": 5000,
+        "train_freq": 16,
+        "gradient_steps": 8,
+        "exploration_fraction": 0.2,
+        "exploration_final_eps": 0.07,
+        "policy_kwargs": {"net_arch": [256, 256]},
+    },
+    "Acrobot-v1": {
+        "n_timesteps": 150_000,
+        "learning_rate": 2.5e-4,
+        "batch_size": 512,
+        "buffer_size": 100_000,
+        "learning_starts": 0,
+        "gamma": 0.99,
+        "target_update_interval": 5000,
+        "train_freq": 16,
+        "gradient_steps": 4,
+        "exploration_fraction": 0.06,
+        "exploration_final_eps": 0.11,
+    },
+}
+
+# --quick: enough to run every code path once
+QUICK_FIT = dict(
+    attempts=2, n_rollouts=2, horizon=20, n_uniform=30, n_directed=10, max_iterations=2
+)
+QUICK_DQN_STEPS = 2000
+
+
+@dataclass
+class Row:
+    """One method, task and seed: the final policy's score and what it cost."""
+
+    task: str
+    method: str
+    seed: int
+    mean_reward: float
+    std_reward: float
+    success_rate: float
+    transitions: int
+    wall_s: float
+    solved: bool
+
+
+def score(act, gym_id: str, episodes: int = 100) -> tuple[float, float, float]:
+    """Mean and std episode reward and success rate of ``act`` over reset seeds 0..episodes-1."""
+    import gymnasium as gym
+
+    env = gym.make(gym_id)
+    task = gym_ids.get(gym_id)
+    totals, wins = [], 0
+    for k in range(episodes):
+        obs, _ = env.reset(seed=k)
+        total, steps = 0.0, 0
+        while True:
+            obs, reward, terminated, truncated, _ = env.step(act(obs))
+            total, steps = total + float(reward), steps + 1
+            if terminated or truncated:
+                break
+        totals.append(total)
+        # cart-pole succeeds by lasting the limit; the goal tasks by terminating before it
+        wins += (steps == task.max_episode_steps) if gym_id.startswith("CartPole") else terminated
+    env.close()
+    t = np.asarray(totals)
+    return float(t.mean()), float(t.std()), wins / episodes
+
+
+def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
+    import gymnasium as gym
+
+    t0 = time.perf_counter()
+    r = torchdrcpi.fit(gym_id, seed=seed, progress=False, **(QUICK_FIT if quick else {}))
+    wall = time.perf_counter() - t0
+    transitions = (
+        r.simulation_steps
+        + r.evaluation_steps
+        + r.speculative.simulation_steps
+        + r.speculative.evaluation_steps
+    )
+    act = torchdrcpi.gym.agent(r.policy, gym.make(gym_id))
+    mean, std, success = score(act, gym_id)
+    threshold = gym_ids.get(gym_id).reward_threshold
+    return Row(gym_id, "torchdrcpi", seed, mean, std, success, transitions, wall, mean >= threshold)
+
+
+def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    hp = dict(ZOO[gym_id])
+    steps = QUICK_DQN_STEPS if quick else hp.pop("n_timesteps")
+    hp.pop("n_timesteps", None)
+    if quick:
+        hp["learning_starts"] = min(hp["learning_starts"], 500)
+    t0 = time.perf_counter()
+    model = DQN("MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp)
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    mean, std, success = score(lambda o: int(model.predict(o, deterministic=True)[0]), gym_id)
+    threshold = gym_ids.get(gym_id).reward_threshold
+    return Row(gym_id, "DQN", seed, mean, std, success, steps, wall, mean >= threshold)
+
+
+def table(rows: list[Row]) -> str:
+    """The rows as a markdown table."""
+    lines = [
+        "| task | method | seed | mean reward (± std) | success | transitions | wall s | solved |",
+        "|---|---|---:|---:|---:|---:|---:|:---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.task} | {r.method} | {r.seed} | {r.mean_reward:.1f} ± {r.std_reward:.1f} | "
+            f"{100 * r.success_rate:.0f}% | {r.transitions:,} | {r.wall_s:.1f} | "
+            f"{'yes' if r.solved else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
+    parser.add_argument("--dqn-seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--no-dqn", action="store_true", help="torchdrcpi only")
+    parser.add_argument("--quick", action="store_true", help="tiny settings: a smoke test")
+    parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    rows = []
+    for gym_id in args.tasks:
+        for seed in args.seeds:
+            rows.append(run_torchdrcpi(gym_id, seed, args.quick))
+            print(table(rows[-1:]).splitlines()[-1], flush=True)
+        if not args.no_dqn:
+            for seed in args.dqn_seeds:
+                rows.append(run_dqn(gym_id, seed, args.quick))
+                print(table(rows[-1:]).splitlines()[-1], flush=True)
+    print()
+    print(table(rows), end="")
+    if args.json:
+        from torchdrcpi._io import atomic_write
+
+        atomic_write(args.json, json.dumps([asdict(r) for r in rows], indent=1), "--json")
+
+
+if __name__ == "__main__":
+    main()

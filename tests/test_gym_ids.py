@@ -1,0 +1,106 @@
+"""fit by gymnasium id: the table, the domain it builds, and gym.agent on the default envs."""
+
+import dataclasses
+
+import pytest
+
+import torchdrcpi
+from torchdrcpi import cli, domains
+from torchdrcpi.domains import gym_ids
+from torchdrcpi.policies import RandomGridPolicy
+
+gym = pytest.importorskip("gymnasium")
+tgym = pytest.importorskip("torchdrcpi.gym")
+
+# tiny settings: these tests check what is built, not how well it learns
+TINY = dict(
+    attempts=1,
+    n_rollouts=2,
+    horizon=5,
+    n_uniform=12,
+    n_directed=6,
+    max_iterations=1,
+    evaluation_episodes=2,
+    progress=False,
+)
+
+
+def test_the_table_holds_gymnasiums_own_limits_and_thresholds():
+    assert gym_ids.ids() == ["MountainCar-v0", "Acrobot-v1", "CartPole-v1"]
+    for gym_id in gym_ids.ids():
+        task = gym_ids.get(gym_id)
+        spec = gym.spec(gym_id)
+        assert task.max_episode_steps == spec.max_episode_steps
+        assert task.reward_threshold == spec.reward_threshold
+        assert task.domain in domains.available()
+    assert gym_ids.get("mountain_car") is None and gym_ids.get(3) is None
+
+
+@pytest.mark.parametrize("gym_id", ["MountainCar-v0", "Acrobot-v1", "CartPole-v1"])
+def test_fit_by_id_builds_the_documented_domain_and_the_default_env_is_accepted(gym_id):
+    task = gym_ids.get(gym_id)
+    result = torchdrcpi.fit(gym_id, **TINY)
+    assert result.domain.name == task.domain
+    expected = dataclasses.replace(domains.make(task.domain).params, **dict(task.domain_params))
+    assert result.domain.params == expected
+    # the task's settings apply where the call gives none (TINY gives these)
+    settings = task.defaults()
+    for name, value in settings.items():
+        if name not in TINY:
+            assert getattr(result.config, name) == value, name
+    # the default environment, unchanged
+    act = tgym.agent(result.policy, gym.make(gym_id))
+    env = gym.make(gym_id)
+    obs, _ = env.reset(seed=0)
+    assert act(obs) in range(env.action_space.n)
+
+
+def test_acrobot_id_is_gymnasiums_acrobot():
+    task = gym_ids.get("Acrobot-v1")
+    params = dict(task.domain_params)
+    assert params["dt"] == gym.make("Acrobot-v1").unwrapped.dt == 0.2
+    assert params["variant"] == "book" and gym.make("Acrobot-v1").unwrapped.book_or_nips == "book"
+
+
+def test_callers_settings_replace_the_tasks_also_by_the_papers_letters():
+    r = torchdrcpi.fit("CartPole-v1", **{**TINY, "n_rollouts": 3}, domain_params={"noise_std": 0})
+    assert r.config.n_rollouts == 3 and r.domain.noise_std == 0.0
+    tiny = {k: v for k, v in TINY.items() if k != "n_rollouts"}
+    r = torchdrcpi.fit("CartPole-v1", K=4, **tiny)
+    assert r.config.n_rollouts == 4
+    r = torchdrcpi.fit("MountainCar-v0", evaluation_steps=150, **TINY)
+    assert r.config.evaluation_steps == 150
+
+
+def test_policies_of_other_domains_are_still_refused():
+    paper_acrobot = RandomGridPolicy(domains.make("acrobot"), seed=0)
+    with pytest.raises(ValueError, match="dt: environment 0.2, domain 0.05"):
+        tgym.agent(paper_acrobot, gym.make("Acrobot-v1"))
+    car = RandomGridPolicy(domains.make("mountain_car"), seed=0)
+    with pytest.raises(ValueError, match="matches no torchdrcpi domain"):
+        tgym.agent(car, gym.make("MountainCarContinuous-v0"))
+    pole = RandomGridPolicy(domains.make("cartpole"), seed=0)
+    with pytest.raises(ValueError, match="tau: environment 0.05"):
+        env = gym.make("CartPole-v1")
+        env.unwrapped.tau = 0.05
+        tgym.agent(pole, env)
+
+
+def test_cartpole_v0_has_the_same_dynamics_and_its_own_time_limit():
+    """CartPole-v0 differs from v1 only in its TimeLimit (200 steps): a policy is accepted
+    and gym.evaluate ends its episodes at 200 steps."""
+    pole = RandomGridPolicy(domains.make("cartpole"), seed=0)
+    ev = tgym.evaluate(pole, gym.make("CartPole-v0"), episodes=3)
+    assert max(ev.episode_rewards) <= 200
+
+
+def test_cli_fits_by_id(capsys, tmp_path):
+    path = tmp_path / "acrobot.pt"
+    argv = ["fit", "Acrobot-v1", "--quiet", "--save", str(path)]
+    for name in ("attempts", "n_rollouts", "horizon", "n_uniform", "max_iterations"):
+        argv += ["--set", f"{name}={TINY[name]}"]
+    argv += ["--set", "evaluation_episodes=2"]
+    assert cli.main(argv) == 0
+    assert "on acrobot" in capsys.readouterr().out
+    policy = torchdrcpi.load_policy(path)
+    tgym.agent(policy, gym.make("Acrobot-v1"))  # the saved policy keeps its dt and variant
