@@ -80,6 +80,8 @@ PUBLIC_MODULES = [
     "torchdrcpi.domains.pendulum",
     "torchdrcpi.domains.mountain_car",
     "torchdrcpi.domains.acrobot",
+    "torchdrcpi.domains.cartpole",
+    "torchdrcpi.domains.gym_ids",
     "torchdrcpi.dominance",
     "torchdrcpi.policies",
     "torchdrcpi.boundary",

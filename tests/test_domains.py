@@ -26,7 +26,7 @@ def gen(seed: int = 0, device: str = "cpu") -> torch.Generator:
 
 # ------------------------------------------------------------------ registry
 def test_available_lists_the_three_domains():
-    assert domains.available() == NAMES
+    assert domains.available() == [*NAMES, "cartpole"]  # the paper's three, then gymnasium's
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -247,7 +247,7 @@ def test_agent_refuses_observations_that_are_not_a_state(observation, error, mes
 
 
 def test_library_evaluate_takes_a_seed_like_gym_evaluate():
-    domain = domains.make("mountain_car")
+    domain = domains.make("pendulum")  # noisy falls: returns differ between seeds
     policy = RandomGridPolicy(domain, seed=1)
     by_seed = torchdrcpi.evaluate(domain, policy, 5, 50, seed=7)
     by_generator = torchdrcpi.evaluate(domain, policy, 5, 50, torch.Generator().manual_seed(7))

@@ -185,7 +185,9 @@ def _check_wrappers(env: Any, env_id: str) -> None:
     while isinstance(e, gymnasium.Wrapper):
         name = type(e).__name__
         changes = isinstance(e, gymnasium.ObservationWrapper | gymnasium.ActionWrapper)
-        if changes or not (name in ALLOWED_WRAPPERS or isinstance(e, gymnasium.RewardWrapper)):
+        # gymnasium's own bookkeeping wrappers by name (a subclass may override step)
+        known = name in ALLOWED_WRAPPERS and type(e).__module__.startswith("gymnasium.")
+        if changes or not (known or isinstance(e, gymnasium.RewardWrapper)):
             raise ValueError(
                 f"environment {env_id!r} is wrapped in {name}, which may change its "
                 "observations or actions: the policy must see the simulator's own state and "
