@@ -42,7 +42,7 @@ def test_invalid_parameters_are_rejected(params, match):
 
 def test_unknown_names_are_rejected():
     with pytest.raises(ValueError, match="unknown domain"):
-        torchdrcpi.fit("cartpole", progress=False)
+        torchdrcpi.fit("hopper", progress=False)  # not a domain
     with pytest.raises(ValueError, match="unknown algorithm"):
         torchdrcpi.fit("pendulum", algorithm="dqn", progress=False)
     with pytest.raises(ValueError, match="unknown kernel"):

@@ -55,7 +55,7 @@ def test_fit_bad_parameters_exit_with_a_message(argv, message, capsys):
 
 def test_unknown_domain_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit):
-        main(["fit", "cartpole"])
+        main(["fit", "hopper"])
     assert "invalid choice" in capsys.readouterr().err
 
 

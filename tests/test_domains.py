@@ -77,7 +77,7 @@ def test_params_override_and_float32():
 @pytest.mark.parametrize(
     ("name", "kwargs", "match"),
     [
-        ("cartpole", {}, "available"),
+        ("hopper", {}, "available"),
         ("pendulum", {"mass": 1.0}, "allowed"),
         ("pendulum", {"dt": -0.1}, "dt"),
         ("pendulum", {"dt": 0.0}, "dt"),

@@ -83,7 +83,7 @@ def test_a_run_that_crashes_is_recorded_with_its_error(monkeypatch, tmp_path):
 
 def test_make_jobs_validates():
     with pytest.raises(ValueError, match="unknown domain"):
-        experiments.make_jobs(["cartpole"], ["rbf"], 1)
+        experiments.make_jobs(["hopper"], ["rbf"], 1)
     with pytest.raises(ValueError, match="unknown kernel"):
         experiments.make_jobs(["pendulum"], ["linear"], 1)
     with pytest.raises(ValueError, match="runs"):
