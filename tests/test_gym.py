@@ -205,7 +205,6 @@ def test_evaluate_needs_a_time_limit():
     [
         lambda e: gym.wrappers.NormalizeObservation(e),
         lambda e: gym.wrappers.TransformObservation(e, lambda o: 2 * o, e.observation_space),
-        lambda e: gym.wrappers.RescaleObservation(e, -1.0, 1.0),
         lambda e: gym.wrappers.DtypeObservation(e, np.float16),
         lambda e: gym.wrappers.TransformAction(e, lambda a: 1 - a, e.action_space),
         lambda e: gym.wrappers.StickyAction(e, 0.5),
@@ -217,6 +216,13 @@ def test_wrappers_that_change_observations_or_actions_are_refused(wrap):
     policy = RandomGridPolicy(domains.make("cartpole"), seed=0)
     env = wrap(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="may change its observations or actions"):
+        tgym.agent(policy, env)
+
+
+def test_rescaled_observations_are_refused():
+    policy = RandomGridPolicy(domains.make("mountain_car"), seed=0)
+    env = gym.wrappers.RescaleObservation(gym.make("MountainCar-v0"), -1.0, 1.0)
+    with pytest.raises(ValueError, match="wrapped in RescaleObservation"):
         tgym.agent(policy, env)
 
 
