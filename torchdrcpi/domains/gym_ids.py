@@ -62,9 +62,11 @@ class GymTask:
         return {"evaluation_steps": self.max_episode_steps, **dict(self.settings)}
 
 
-# Settings measured in gymnasium's own environments (docs/gymnasium.md): every seed 0-9
-# reaches the reward threshold. All three environments are deterministic, so the domains
-# are noise-free (the final evaluation is then noise-free too).
+# gymnasium's environments are deterministic; the fits train with control noise (it makes
+# the rollouts informative; noise-free fits stall at their first iterations) and the
+# policies are judged noise-free in gymnasium. MountainCar-v0 evaluates over 3000 steps
+# during the fit: its random initial policy never reaches the goal within 200, so a
+# 200-step acceptance would never see a first improvement.
 GYM_TASKS: dict[str, GymTask] = {
     task.gym_id: task
     for task in (
