@@ -55,10 +55,13 @@ class CartPoleParams:
     x_dot_max, theta_dot_max : float
         Probe box in the velocities, which the dynamics do not bound **[choice]**:
         ``[-x_dot_max, x_dot_max] × [-theta_dot_max, theta_dot_max]``. Measured (noise
-        off, from a grid of states inside the position box, the best of ~2,000 linear
-        state-feedback bang-bang controllers balancing 500 steps): no state with
-        ``|ẋ| > 2.2`` m/s or ``|θ̇| > 2.9`` rad/s is recovered, so the defaults 2.5 and
-        3.0 hold every recoverable state with a small margin.
+        off; a grid of 8,925 states, ``x`` and θ inside the failure box, ``|ẋ| <= 4``,
+        ``|θ̇| <= 5`` in steps of 0.5; a state counts as recoverable if one of 150 linear
+        state-feedback bang-bang controllers balances it for 500 steps): no state with
+        ``|θ̇| > 3`` rad/s was recovered, so ``theta_dot_max = 3`` holds them all; in ``ẋ``
+        recoverable states reach the grid's edge (4 m/s, moving towards the track's
+        centre), and ``x_dot_max = 2.5`` is narrower than that, trading those rare states
+        for denser probes where balancing happens.
     noise_std : float
         Standard deviation of the Gaussian noise on the push (N); 0 as in gymnasium.
     gamma : float
