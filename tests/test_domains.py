@@ -26,7 +26,7 @@ def gen(seed: int = 0, device: str = "cpu") -> torch.Generator:
 
 # ------------------------------------------------------------------ registry
 def test_available_lists_the_three_domains():
-    assert domains.available() == NAMES
+    assert domains.available() == [*NAMES, "cartpole"]  # the paper's three, then gymnasium's
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -77,7 +77,7 @@ def test_params_override_and_float32():
 @pytest.mark.parametrize(
     ("name", "kwargs", "match"),
     [
-        ("cartpole", {}, "available"),
+        ("hopper", {}, "available"),
         ("pendulum", {"mass": 1.0}, "allowed"),
         ("pendulum", {"dt": -0.1}, "dt"),
         ("pendulum", {"dt": 0.0}, "dt"),

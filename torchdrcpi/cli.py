@@ -13,6 +13,7 @@ from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
 from torchdrcpi.algorithms import ALGORITHMS
 from torchdrcpi.api import RECIPES
+from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
 
 # fit() keywords that have their own option: --set must not give them a second time.
@@ -102,7 +103,11 @@ def _build_parser() -> argparse.ArgumentParser:
         epilog=_SET_EPILOG,
         formatter_class=_HelpFormatter,
     )
-    p_fit.add_argument("domain", choices=names, help="the domain to learn")
+    p_fit.add_argument(
+        "domain",
+        choices=names + gym_ids.ids(),
+        help="the domain to learn: a name, or a gymnasium id (see the gymnasium page)",
+    )
     p_fit.add_argument(
         "--algorithm",
         choices=ALGORITHMS,
@@ -450,7 +455,9 @@ def _warn_if_poor(result) -> None:
 def _cmd_table(args: argparse.Namespace) -> int:
     from torchdrcpi import experiments
 
-    names = domains.available() if args.domain == "all" else [args.domain]
+    # "all": the paper's Table I domains (the cart-pole is gymnasium's, not the paper's)
+    paper = [n for n in domains.available() if n != "cartpole"]
+    names = paper if args.domain == "all" else [args.domain]
     kernels = list(KERNELS) if args.kernel == "all" else [args.kernel]
     if args.executor == "ray" and not experiments.ray_available():
         hint = experiments.RAY_INSTALL_HINT
