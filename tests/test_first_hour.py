@@ -440,10 +440,6 @@ def _python_blocks(path: Path) -> str:
 
 def test_readme_and_getting_started_snippets_type_check(tmp_path):
     pytest.importorskip("mypy", reason="mypy is in the dev extra")
-    from torchdrcpi.policies import Policy
-
-    if not hasattr(Policy, "save"):
-        pytest.skip("torchdrcpi.policies.Policy does not declare save() yet")
     config = tmp_path / "mypy.ini"
     # the snippets are checked; the library is read (silently), torch and friends are not
     config.write_text(

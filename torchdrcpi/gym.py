@@ -356,7 +356,7 @@ def agent(policy: Any, env: Any) -> GymAgent:
     return GymAgent(policy, to_state, _env_id(env))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)  # after Evaluation's defaulted noise_free
 class GymEvaluation(Evaluation):
     """An :class:`~torchdrcpi.evaluation.Evaluation` in gymnasium's terms too.
 
