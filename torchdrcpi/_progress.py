@@ -24,6 +24,7 @@ __all__ = [
     "SweepProgress",
     "format_duration",
     "format_performance",
+    "format_record",
     "format_return",
     "format_success",
 ]
@@ -337,3 +338,34 @@ def record_printer(line: Any) -> Any:
         print(line(record), file=sys.stderr, flush=True)
 
     return report
+
+
+def format_record(r: Any, goal: bool = True) -> str:
+    """One progress line for an attempt: success (and noise-free success), steps, return.
+
+    Parameters
+    ----------
+    r : AttemptRecord
+        A :class:`~torchdrcpi.records.AttemptRecord`.
+    goal : bool
+        The domain's ``termination_is_success``: steps to the goal (True) or balanced
+        steps (False, the pendulum).
+
+    Returns
+    -------
+    str
+    """
+    pos = sum(p for p, _ in r.training_sizes)
+    neg = sum(n for _, n in r.training_sizes)
+    head = f"iteration {r.iteration} attempt {r.attempt}"
+    where = f"{len(r.probe_states)} {r.probe_kind} probes, data +{pos}/-{neg}"
+    if r.evaluation is None:
+        return f"{head}: no training data ({where}, {r.seconds:.1f} s)"
+    e = r.evaluation
+    perf = format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
+    if e.noise_free is not None:
+        perf = perf.replace(",", f" ({format_success(e.noise_free.success_rate)} noise-free),", 1)
+    return (
+        f"{head}: {perf}{' ACCEPTED' if r.accepted else ''} "
+        f"({where}, SVs {r.support_vectors}, {r.seconds:.1f} s)"
+    )

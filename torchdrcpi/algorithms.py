@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from torchdrcpi._progress import format_performance, format_success, record_printer
+from torchdrcpi._progress import format_record, record_printer  # noqa: F401 (re-exported)
 from torchdrcpi.boundary import (
     BoundaryProjections,
     project_support_vectors,
@@ -85,36 +85,6 @@ class _Streams:
     def generator(self, purpose: str, *key: int, cpu: bool = False) -> torch.Generator:
         device = torch.device("cpu") if cpu else self.device
         return torch.Generator(device=device).manual_seed(self.seed_of(purpose, *key))
-
-
-def format_record(r: AttemptRecord, goal: bool = True) -> str:
-    """One progress line for an attempt: success (and noise-free success), steps, return.
-
-    Parameters
-    ----------
-    r : AttemptRecord
-    goal : bool
-        The domain's ``termination_is_success``: steps to the goal (True) or balanced
-        steps (False, the pendulum).
-
-    Returns
-    -------
-    str
-    """
-    pos = sum(p for p, _ in r.training_sizes)
-    neg = sum(n for _, n in r.training_sizes)
-    head = f"iteration {r.iteration} attempt {r.attempt}"
-    where = f"{len(r.probe_states)} {r.probe_kind} probes, data +{pos}/-{neg}"
-    if r.evaluation is None:
-        return f"{head}: no training data ({where}, {r.seconds:.1f} s)"
-    e = r.evaluation
-    perf = format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
-    if e.noise_free is not None:
-        perf = perf.replace(",", f" ({format_success(e.noise_free.success_rate)} noise-free),", 1)
-    return (
-        f"{head}: {perf}{' ACCEPTED' if r.accepted else ''} "
-        f"({where}, SVs {r.support_vectors}, {r.seconds:.1f} s)"
-    )
 
 
 def _reporter(progress, goal: bool = True) -> Callable[[AttemptRecord], None]:
