@@ -75,10 +75,14 @@ def test_more_threads_than_cpus_are_refused_before_training(no_training):
         pass
 
 
-def test_cli_set_threads_beyond_the_cpus_is_one_line_exit_2(no_training, capsys):
-    code = main(["fit", "pendulum", "--quiet", "--set", "threads=1000000", *TINY_SET])
+def test_cli_threads_beyond_the_cpus_is_one_line_exit_2(no_training, capsys):
+    code = main(["fit", "pendulum", "--quiet", "--threads", "1000000", *TINY_SET])
     err = capsys.readouterr().err
     assert code == 2 and "threads=1000000" in err and len(err.strip().splitlines()) == 1
+    # threads has its own option: --set threads=... is refused, pointing to it
+    code = main(["fit", "pendulum", "--quiet", "--set", "threads=1000000", *TINY_SET])
+    err = capsys.readouterr().err
+    assert code == 2 and "--threads" in err and len(err.strip().splitlines()) == 1
 
 
 def test_thread_counts_up_to_the_cpus_still_run():

@@ -68,8 +68,11 @@ def test_large_but_finite_scale_still_solves():
     assert float(sol.objective[0]) == pytest.approx(obj_ref, rel=1e-3)
 
 
-def test_fit_refuses_an_overflowing_kernel_quickly(no_work):
-    torchdrcpi = pytest.importorskip("torchdrcpi")  # no_work: refused before any simulation
+def test_fit_refuses_an_overflowing_kernel_quickly():
+    # the kernel's scale shows only once training data exist: refused at the first SVM fit,
+    # before any attempt is recorded (not after the run)
+    torchdrcpi = pytest.importorskip("torchdrcpi")
+    attempts = []
     with pytest.raises(ValueError, match="overflows float64"):
         torchdrcpi.fit(
             "pendulum",
@@ -83,5 +86,6 @@ def test_fit_refuses_an_overflowing_kernel_quickly(no_work):
             max_iterations=1,
             evaluation_episodes=2,
             evaluation_steps=10,
-            progress=False,
+            progress=attempts.append,
         )
+    assert attempts == []

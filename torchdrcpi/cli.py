@@ -389,8 +389,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
     params = _parse_set(args.set)
     domain_params = _parse_set(args.domain_param) or None
+    task = gym_ids.get(args.domain)  # a gymnasium id: its domain and its settings
+    name, given = (task.domain, {**task.defaults(), **params}) if task else (args.domain, params)
     try:  # the parameters, in the user's words, before anything else
-        resolve_config(args.domain, args.algorithm, args.kernel, params)
+        resolve_config(name, args.algorithm, args.kernel, given)
     except ValueError as exc:
         raise _as_typed(exc, list(params)) from None
     # Every output is checked before the (long) training, not after it; an empty path is
