@@ -108,8 +108,11 @@ def test_table_dry_run_prints_the_plan_and_runs_nothing(tmp_path, capsys):
     out = capsys.readouterr().out
     assert not records.exists()
     assert "6 runs to do (0 already recorded)" in out
-    # the shipped table: (3 × 6.4 + 3 × 3.3) s over two workers
-    expected = (3 * 6.4 + 3 * 3.3) / 2
+    # the shipped table's typical times, three runs of each, over two workers
+    typical = _progress.TYPICAL_RUN_SECONDS
+    expected = (
+        3 * typical["pendulum", "rbf", "rcpi"] + 3 * typical["pendulum", "rbf", "drcpi"]
+    ) / 2
     assert f"estimated {_progress.format_duration(expected)} with 2 workers" in out
     rows = [line.split() for line in out.splitlines() if line.startswith("pendulum")]
     assert [r[2] for r in rows] == ["rcpi", "drcpi"] and all(r[3:5] == ["3", "3"] for r in rows)

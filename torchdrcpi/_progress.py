@@ -30,22 +30,25 @@ __all__ = [
 ]
 
 # Seconds of one single-threaded run with the library's defaults on a 2-core CPU: the median
-# ``time_s`` of the 10 seeds per key recorded in docs/results/runs_library_defaults.jsonl
-# (DRCPI on mountain car and the acrobot) and docs/results/runs.jsonl (the others). A first
-# estimate only: the estimator replaces it with this machine's times as runs finish.
+# ``time_s`` per key in docs/results/robustness/library.jsonl (seeds 0–29, two runs at a
+# time on a shared machine, so on the slow side). The acrobot's RCPI keys were not run
+# with these defaults: twice their time with the paper's method (the evaluation now runs
+# twice); the acrobot POLY DRCPI key as the RBF one (its 10 runs shared the machine with
+# other heavy jobs). A first estimate only: the estimator replaces it with this machine's times as
+# runs finish.
 TYPICAL_RUN_SECONDS: dict[tuple[str, str, str], float] = {
-    ("pendulum", "rbf", "rcpi"): 6.4,
-    ("pendulum", "rbf", "drcpi"): 3.3,
-    ("pendulum", "poly", "rcpi"): 4.2,
-    ("pendulum", "poly", "drcpi"): 2.2,
-    ("mountain_car", "rbf", "rcpi"): 7.5,
-    ("mountain_car", "rbf", "drcpi"): 1.8,
-    ("mountain_car", "poly", "rcpi"): 12.4,
-    ("mountain_car", "poly", "drcpi"): 3.2,
-    ("acrobot", "rbf", "rcpi"): 63.0,
-    ("acrobot", "rbf", "drcpi"): 9.1,
-    ("acrobot", "poly", "rcpi"): 51.4,
-    ("acrobot", "poly", "drcpi"): 9.1,
+    ("pendulum", "rbf", "rcpi"): 19.4,
+    ("pendulum", "rbf", "drcpi"): 4.3,
+    ("pendulum", "poly", "rcpi"): 17.8,
+    ("pendulum", "poly", "drcpi"): 3.8,
+    ("mountain_car", "rbf", "rcpi"): 20.5,
+    ("mountain_car", "rbf", "drcpi"): 4.6,
+    ("mountain_car", "poly", "rcpi"): 28.5,
+    ("mountain_car", "poly", "drcpi"): 5.4,
+    ("acrobot", "rbf", "rcpi"): 126.0,
+    ("acrobot", "rbf", "drcpi"): 45.0,
+    ("acrobot", "poly", "rcpi"): 103.0,
+    ("acrobot", "poly", "drcpi"): 45.0,
 }
 # A run of a kind the table does not know (e.g. a user's domain), before any run finished.
 UNKNOWN_RUN_SECONDS = 10.0
