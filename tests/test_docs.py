@@ -58,7 +58,9 @@ def test_readme_first_command_runs(tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
     out = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.count("final policy on") == 1
+    assert out.stdout.count("DRCPI on mountain_car") == 1  # one summary
+    # with the noise and without it, one line each
+    assert out.stdout.count("final policy on") == 2 and "noise-free" in out.stdout
     png = tmp_path / argv[argv.index("--plot") + 1]
     assert png.stat().st_size > 10_000
 
