@@ -41,6 +41,10 @@ from torchdrcpi.domains import gym_ids
 
 TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
 
+# What a good DQN-family agent reaches (RL Zoo): stricter than gymnasium's reward_threshold
+# for the acrobot (-100) and the cart-pole (475). "solved" below is gymnasium's threshold.
+TARGETS = {"MountainCar-v0": -110.0, "Acrobot-v1": -80.0, "CartPole-v1": 500.0}
+
 # rl-baselines3-zoo, hyperparams/dqn.yml (commit 019107eb14187e85dd4cc72076390376662609b4)
 ZOO: dict[str, dict] = {
     "CartPole-v1": {
@@ -105,6 +109,7 @@ class Row:
     transitions: int
     wall_s: float
     solved: bool
+    meets_target: bool
 
 
 def score(act, gym_id: str, episodes: int = 100) -> tuple[float, float, float]:
@@ -145,7 +150,18 @@ def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
     act = torchdrcpi.gym.agent(r.policy, gym.make(gym_id))
     mean, std, success = score(act, gym_id)
     threshold = gym_ids.get(gym_id).reward_threshold
-    return Row(gym_id, "torchdrcpi", seed, mean, std, success, transitions, wall, mean >= threshold)
+    return Row(
+        gym_id,
+        "torchdrcpi",
+        seed,
+        mean,
+        std,
+        success,
+        transitions,
+        wall,
+        mean >= threshold,
+        mean >= TARGETS[gym_id],
+    )
 
 
 def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
@@ -163,20 +179,83 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
     wall = time.perf_counter() - t0
     mean, std, success = score(lambda o: int(model.predict(o, deterministic=True)[0]), gym_id)
     threshold = gym_ids.get(gym_id).reward_threshold
-    return Row(gym_id, "DQN", seed, mean, std, success, steps, wall, mean >= threshold)
+    return Row(
+        gym_id,
+        "DQN",
+        seed,
+        mean,
+        std,
+        success,
+        steps,
+        wall,
+        mean >= threshold,
+        mean >= TARGETS[gym_id],
+    )
+
+
+def load_records(path: str) -> dict[tuple[str, str, int], Row]:
+    """The rows of a JSONL record, by (task, method, seed); {} if the file does not exist."""
+    import os
+
+    if not os.path.exists(path):
+        return {}
+    rows = {}
+    with open(path) as f:
+        for line in f:
+            if line.strip():
+                r = Row(**json.loads(line))
+                rows[(r.task, r.method, r.seed)] = r
+    return rows
+
+
+def append_record(path: str, row: Row) -> None:
+    """Append one row as a JSON line, flushed to disk (a killed run keeps what it finished)."""
+    import os
+
+    with open(path, "a") as f:
+        f.write(json.dumps(asdict(row)) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def summary(rows: list[Row]) -> str:
+    """Per task and method: seeds solved, worst and mean reward, mean transitions and wall
+    time, and torchdrcpi's wall time as a fraction of DQN's (means over seeds)."""
+    lines = [
+        "| task | method | seeds | solved | at target | worst mean reward | mean of means | "
+        "transitions (mean) | wall s (mean) | wall time / DQN's |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for task in dict.fromkeys(r.task for r in rows):
+        dqn = [r.wall_s for r in rows if r.task == task and r.method == "DQN"]
+        for method in ("torchdrcpi", "DQN"):
+            rs = [r for r in rows if r.task == task and r.method == method]
+            if not rs:
+                continue
+            wall = float(np.mean([r.wall_s for r in rs]))
+            ratio = f"1/{np.mean(dqn) / wall:.0f}" if dqn and method == "torchdrcpi" else ""
+            lines.append(
+                f"| {task} | {method} | {len(rs)} | {sum(r.solved for r in rs)}/{len(rs)} | "
+                f"{sum(r.meets_target for r in rs)}/{len(rs)} | "
+                f"{min(r.mean_reward for r in rs):.1f} | "
+                f"{np.mean([r.mean_reward for r in rs]):.1f} | "
+                f"{np.mean([r.transitions for r in rs]):,.0f} | {wall:.1f} | {ratio} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def table(rows: list[Row]) -> str:
     """The rows as a markdown table."""
     lines = [
-        "| task | method | seed | mean reward (± std) | success | transitions | wall s | solved |",
-        "|---|---|---:|---:|---:|---:|---:|:---:|",
+        "| task | method | seed | mean reward (± std) | success | transitions | wall s | solved "
+        "| target |",
+        "|---|---|---:|---:|---:|---:|---:|:---:|:---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r.task} | {r.method} | {r.seed} | {r.mean_reward:.1f} ± {r.std_reward:.1f} | "
             f"{100 * r.success_rate:.0f}% | {r.transitions:,} | {r.wall_s:.1f} | "
-            f"{'yes' if r.solved else 'no'} |"
+            f"{'yes' if r.solved else 'no'} | {'yes' if r.meets_target else 'no'} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -189,19 +268,38 @@ def main(argv=None) -> None:
     parser.add_argument("--no-dqn", action="store_true", help="torchdrcpi only")
     parser.add_argument("--quick", action="store_true", help="tiny settings: a smoke test")
     parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    parser.add_argument(
+        "--records",
+        metavar="FILE",
+        help="resumable JSONL record: rows already there are not run again, new rows are "
+        "appended as they finish",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    done = load_records(args.records) if args.records else {}
     rows = []
+
+    def run(method: str, gym_id: str, seed: int) -> None:
+        key = (gym_id, method, seed)
+        if key in done:
+            rows.append(done[key])
+        else:
+            fn = run_torchdrcpi if method == "torchdrcpi" else run_dqn
+            rows.append(fn(gym_id, seed, args.quick))
+            if args.records:
+                append_record(args.records, rows[-1])
+        print(table(rows[-1:]).splitlines()[-1], flush=True)
+
     for gym_id in args.tasks:
         for seed in args.seeds:
-            rows.append(run_torchdrcpi(gym_id, seed, args.quick))
-            print(table(rows[-1:]).splitlines()[-1], flush=True)
+            run("torchdrcpi", gym_id, seed)
         if not args.no_dqn:
             for seed in args.dqn_seeds:
-                rows.append(run_dqn(gym_id, seed, args.quick))
-                print(table(rows[-1:]).splitlines()[-1], flush=True)
+                run("DQN", gym_id, seed)
     print()
     print(table(rows), end="")
+    print()
+    print(summary(rows), end="")
     if args.json:
         from torchdrcpi._io import atomic_write
 

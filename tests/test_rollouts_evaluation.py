@@ -93,3 +93,33 @@ def test_goal_reached_exactly_at_the_step_limit_is_not_a_success():
     assert evaluate(walk, always(1), episodes=2, max_steps=5).success_rate == 1.0
     ev = evaluate(walk, always(1), episodes=2, max_steps=4)
     assert ev.success_rate == 0.0 and ev.mean_steps == 4.0
+
+
+def test_success_steps_counts_the_goal_within_them_the_last_included():
+    # Walk reaches the goal at step 4 (gymnasium counts a goal on the limit's last step).
+    walk = Walk()
+    within = evaluate(walk, always(1), episodes=2, max_steps=50, success_steps=4)
+    assert within.success_rate == 1.0 and within.mean_steps == 4.0
+    late = evaluate(walk, always(1), episodes=2, max_steps=50, success_steps=3)
+    assert late.success_rate == 0.0
+    # the episodes still run to max_steps: the return and steps do not change
+    assert late.mean_return == within.mean_return and late.steps == within.steps
+
+
+def test_success_steps_on_a_survival_domain_counts_a_late_fall_as_a_success():
+    from torchdrcpi import domains
+
+    pend = domains.make("pendulum")
+    falls = evaluate(pend, always(2), episodes=20, max_steps=200, seed=0)
+    first_fall = int(min(falls.mean_steps, 200))
+    ev = evaluate(pend, always(2), episodes=20, max_steps=200, seed=0, success_steps=1)
+    assert ev.success_rate == 1.0  # nobody falls on the first step
+    ev = evaluate(pend, always(2), episodes=20, max_steps=200, seed=0, success_steps=200)
+    assert ev.success_rate == falls.success_rate == 0.0
+    assert first_fall > 1
+
+
+@pytest.mark.parametrize("bad", [0, 51, 2.5, True, "4"])
+def test_success_steps_must_be_within_max_steps(bad):
+    with pytest.raises(ValueError, match="success_steps"):
+        evaluate(Walk(), always(1), episodes=1, max_steps=50, success_steps=bad)

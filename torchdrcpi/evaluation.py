@@ -68,6 +68,7 @@ def evaluate(
     generator: torch.Generator | None = None,
     *,
     seed: int | None = None,
+    success_steps: int | None = None,
 ) -> Evaluation:
     """Run ``episodes`` episodes from D under ``policy``, batched.
 
@@ -87,6 +88,11 @@ def evaluate(
         Seed of a fresh generator on the domain's device (the same as
         ``generator=torch.Generator(device).manual_seed(seed)``); give ``seed`` or
         ``generator``, not both. Neither: torch's global generator.
+    success_steps : int, optional
+        A stricter success criterion than ``max_steps`` (at most ``max_steps``): a goal
+        domain's episode succeeds if it terminates within ``success_steps`` steps, the last
+        one included (as gymnasium's time limit counts it); the others' if it does not
+        terminate during them. Default: the ``max_steps`` rule above.
 
     Returns
     -------
@@ -102,7 +108,9 @@ def evaluate(
             raise ValueError("give seed or generator, not both")
         seed = _check_seed(seed)
         generator = torch.Generator(device=domain.device).manual_seed(seed)
-    return evaluate_many(domain, [policy], episodes, max_steps, [generator])[0]
+    return evaluate_many(
+        domain, [policy], episodes, max_steps, [generator], success_steps=success_steps
+    )[0]
 
 
 def evaluate_many(
@@ -113,6 +121,7 @@ def evaluate_many(
     generators: Sequence[torch.Generator | None],
     *,
     stop_when: Callable[[list[Bounds]], Sequence[int]] | None = None,
+    success_steps: int | None = None,
 ) -> list[Evaluation | None]:
     """Evaluate several policies in one batch.
 
@@ -141,11 +150,20 @@ def evaluate_many(
     list of Evaluation or None
         One per policy, in order; None for a stopped one.
     """
-    return _evaluate_blocks(domain, policies, episodes, max_steps, generators, stop_when)[0]
+    return _evaluate_blocks(
+        domain, policies, episodes, max_steps, generators, stop_when, success_steps=success_steps
+    )[0]
 
 
 def _evaluate_blocks(
-    domain, policies, episodes, max_steps, generators, stop_when=None, paired=False
+    domain,
+    policies,
+    episodes,
+    max_steps,
+    generators,
+    stop_when=None,
+    paired=False,
+    success_steps=None,
 ):
     """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too).
 
@@ -178,6 +196,15 @@ def _evaluate_blocks(
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
     if len(policies) == 0 or len(policies) != len(generators):
         raise ValueError("need one generator per policy, and at least one policy")
+    if success_steps is not None and (
+        isinstance(success_steps, bool)
+        or not isinstance(success_steps, int)
+        or not 1 <= success_steps <= max_steps
+    ):
+        raise ValueError(
+            f"success_steps must be None or an integer in [1, max_steps={max_steps}], "
+            f"got {success_steps!r}"
+        )
     E, device = int(episodes), domain.device
     streams: list[torch.Generator | None] = []
     for g in generators:
@@ -211,20 +238,30 @@ def _evaluate_blocks(
                 tail.append(max(0.0, (p - g_end) / (1.0 - g)))
                 p *= g
         goal = domain.termination_is_success
+        frozen: list[float] = []  # with success_steps: who had ended by then, per block
 
         def on_blocks(t, sums, alive):
             if t + 1 >= max_steps:  # the last step decides nothing any more
                 return []
+            if success_steps is not None and t + 1 == success_steps:
+                frozen[:] = [(E - a) / E for a in alive]
             bounds = []
-            for r, a in zip(sums, alive, strict=True):
+            for j, (r, a) in enumerate(zip(sums, alive, strict=True)):
                 # an episode that ended before the last step ended by termination
                 ended = (E - a) / E
+                if frozen:  # past success_steps: every success is known
+                    low = high = frozen[j] if goal else 1.0 - frozen[j]
+                elif success_steps is not None and not goal:
+                    # a fall after success_steps still counts as a success
+                    low, high = 0.0, 1.0 - ended
+                else:
+                    low, high = (ended, 1.0) if goal else (0.0, a / E)
                 bounds.append(
                     Bounds(
                         (r + a * r_min * tail[t]) / E if a else r / E,
                         (r + a * r_max * tail[t]) / E if a else r / E,
-                        ended if goal else 0.0,
-                        1.0 if goal else a / E,
+                        low,
+                        high,
                     )
                 )
             return stop_when(bounds)
@@ -232,7 +269,9 @@ def _evaluate_blocks(
     batch = policies[0] if len(policies) == 1 else PolicySet(policies)
     ep = simulate(domain, batch, states, max_steps=max_steps, noise=noise, on_blocks=on_blocks)
     out = [
-        None if bool(ep.stopped[j * E]) else _summary(ep, j * E, E, max_steps, domain)
+        None
+        if bool(ep.stopped[j * E])
+        else _summary(ep, j * E, E, max_steps, domain, success_steps)
         for j in range(len(policies))
     ]
     if paired:
@@ -261,13 +300,21 @@ class Bounds(NamedTuple):
     success_high: float
 
 
-def _summary(ep: Episodes, start: int, n: int, max_steps: int, domain: Domain) -> Evaluation:
+def _summary(
+    ep: Episodes, start: int, n: int, max_steps: int, domain: Domain, success_steps=None
+) -> Evaluation:
     returns = ep.returns[start : start + n]
     lengths = ep.lengths[start : start + n]
     ended = ep.terminated[start : start + n]
-    # Goal domains succeed in fewer than max_steps steps ("exit in < 3000 steps"); the
-    # pendulum succeeds by not falling during all max_steps steps.
-    success = (ended & (lengths < max_steps)) if domain.termination_is_success else ~ended
+    goal = domain.termination_is_success
+    if success_steps is None:
+        # Goal domains succeed in fewer than max_steps steps ("exit in < 3000 steps"); the
+        # pendulum succeeds by not falling during all max_steps steps.
+        success = (ended & (lengths < max_steps)) if goal else ~ended
+    else:  # within success_steps, the last included (gymnasium's time limit)
+        success = (
+            (ended & (lengths <= success_steps)) if goal else ~ended | (lengths > success_steps)
+        )
     return Evaluation(
         mean_return=float(returns.mean()),
         std_return=float(returns.std()) if n > 1 else 0.0,
