@@ -17,7 +17,7 @@ import pytest
 import torch
 
 import torchdrcpi
-from torchdrcpi import _progress, experiments, plotting
+from torchdrcpi import _progress, _table, experiments, plotting
 from torchdrcpi._progress import TYPICAL_RUN_SECONDS, RunTimeEstimator, SweepProgress
 from torchdrcpi.algorithms import AttemptRecord, Config, config_fields, format_record
 from torchdrcpi.cli import _build_parser, config_parameters, main
@@ -219,7 +219,7 @@ def test_figure_titles_use_the_log_format():
 def test_table_progress_line_leads_with_success():
     r = _fake_record("mountain_car", "rbf", "drcpi", 3, 2.04)
     r.update(success=0.97, steps=140.2, success_noise_free=1.0, **{"return": -0.61})
-    line = experiments._progress_line(4, 10, r)
+    line = _table.progress_line(4, 10, r)
     assert line == (
         "[4/10] mountain_car rbf drcpi seed 3: success 97%, steps to goal 140, "
         "return -0.6100; noise-free success 100% (2.0 s)"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from torchdrcpi import experiments
+from torchdrcpi import _executors, _records_file, experiments
 from torchdrcpi.cli import main
 
 # Read when ray is imported: keep the local instance on 127.0.0.1 (loopback node address,
@@ -83,9 +83,9 @@ def test_executor_and_address_are_validated_up_front():
 
 
 def test_each_run_asks_ray_for_one_cpu_or_one_gpu_and_is_never_retried_by_ray():
-    assert experiments._ray_resources({}) == {"num_cpus": 1, "max_retries": 0}
-    assert experiments._ray_resources({"device": "cpu"}) == {"num_cpus": 1, "max_retries": 0}
-    cuda = experiments._ray_resources({"device": "cuda"})
+    assert _executors.ray_resources({}) == {"num_cpus": 1, "max_retries": 0}
+    assert _executors.ray_resources({"device": "cpu"}) == {"num_cpus": 1, "max_retries": 0}
+    cuda = _executors.ray_resources({"device": "cuda"})
     assert cuda == {"num_cpus": 1, "num_gpus": 1, "max_retries": 0}
 
 
@@ -192,11 +192,11 @@ def test_a_killed_ray_worker_is_recorded_failed_and_rerun_on_resume(ray_env, tmp
         jobs, params=LONGER, executor="ray", records_path=path, progress=lambda *a: reran.append(a)
     )
     assert [(d, t) for d, t, _ in reran] == [(6, 6)]  # only the failed run ran again
-    assert experiments._key(reran[0][2]) == experiments._key(failed[0])
+    assert _records_file.record_key(reran[0][2]) == _records_file.record_key(failed[0])
     lines = experiments.read_records(path)
     ok = [r for r in lines if r["status"] == "ok"]
     assert len(lines) == 7 and len(ok) == 6  # nothing lost, nothing duplicated
-    assert {experiments._key(r) for r in ok} == {j.key for j in jobs}
+    assert {_records_file.record_key(r) for r in ok} == {j.key for j in jobs}
 
     local = experiments.sweep(jobs, params=LONGER, workers=1, progress=False)
     assert [_strip(r) for r in second] == [_strip(r) for r in local]

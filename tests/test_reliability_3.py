@@ -23,7 +23,7 @@ import pytest
 import torch
 
 import torchdrcpi
-from torchdrcpi import domains, experiments, plotting
+from torchdrcpi import _records_file, domains, experiments, plotting
 from torchdrcpi.algorithms import Config
 from torchdrcpi.cli import main
 from torchdrcpi.episodes import simulate
@@ -231,7 +231,7 @@ def test_a_torn_last_record_is_still_cut(tmp_path):
     whole = json.dumps(_ok_record(jobs[0])) + "\n"
     path.write_text(whole + json.dumps(_ok_record(jobs[1]))[:40])
     assert len(experiments.read_records(path)) == 1
-    experiments._drop_torn_tail(path)
+    _records_file.drop_torn_tail(path)
     assert path.read_text() == whole
 
 
@@ -524,7 +524,7 @@ def test_a_second_table_on_the_same_records_is_refused(tmp_path):
         holder.kill()
         holder.wait()
     # once the lock is free, a sweep takes it and releases it at the end
-    with experiments._records_lock(records):
+    with _records_file.records_lock(records):
         with pytest.raises(ValueError, match="in use by another sweep"):
             experiments.sweep(experiments.make_jobs(["pendulum"], ["rbf"], 1), records_path=records)
     fd = os.open(records, os.O_WRONLY)

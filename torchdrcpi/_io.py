@@ -24,7 +24,7 @@ import tempfile
 from collections.abc import Callable
 from typing import IO
 
-__all__ = ["atomic_write", "check_input_file", "check_output_path"]
+__all__ = ["atomic_write", "check_format_version", "check_input_file", "check_output_path"]
 
 
 def _fspath(path, what: str) -> str:
@@ -103,6 +103,36 @@ def check_input_file(path: str | os.PathLike, what: str = "input file") -> str:
         raise ValueError(f"{what} {path!r} is a directory, not a file")
     _check_regular(path, what)
     return path
+
+
+def check_format_version(
+    version: object, expected: int, where: str, what: str, advice: str = ""
+) -> None:
+    """Raise unless a file's stored format ``version`` is the one this library reads.
+
+    Parameters
+    ----------
+    version : object
+        The version the file holds (any JSON value; a bool is never a version).
+    expected : int
+        The version this library writes and reads.
+    where : str
+        The file (or line) as the message names it.
+    what : str
+        The kind of file, e.g. ``"record"`` or ``"result"``.
+    advice : str
+        Appended to the message, e.g. ``" (use another records file)"``.
+
+    Raises
+    ------
+    ValueError
+        ``version`` is not ``expected``.
+    """
+    if isinstance(version, bool) or version != expected:
+        raise ValueError(
+            f"{where} has {what} format version {version!r}; this torchdrcpi reads version "
+            f"{expected}{advice}"
+        )
 
 
 def _check_regular(path: str, what: str) -> None:

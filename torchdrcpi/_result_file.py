@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi._io import atomic_write, check_format_version, check_output_path
 
 if TYPE_CHECKING:
     from torchdrcpi.api import FitResult
@@ -224,12 +224,7 @@ def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
         raise ValueError(f"{shown!r} is not a readable torchdrcpi result: {exc}") from exc
     if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
         raise ValueError(f"{shown!r} is not a torchdrcpi result file")
-    version = payload.get("version")
-    if isinstance(version, bool) or version != RESULT_FORMAT_VERSION:
-        raise ValueError(
-            f"{shown!r} has result format version {version!r}; this torchdrcpi reads "
-            f"version {RESULT_FORMAT_VERSION}"
-        )
+    check_format_version(payload.get("version"), RESULT_FORMAT_VERSION, repr(shown), "result")
     c = _Check(shown)
     meta_json = c.get(payload, "meta", "meta", str)
     for group in ("tensors", "policies"):

@@ -1,0 +1,214 @@
+"""The records file of a sweep: one JSON object per finished run, one run per line.
+
+The driver of a sweep is the file's only writer: it appends each record with one
+``O_APPEND`` write and an ``fsync`` (:func:`append_line`), holds an advisory lock on the
+file while it runs (:func:`records_lock`), and cuts a line torn by a crash before resuming
+(:func:`drop_torn_tail`). :func:`read_records` checks every line against the format.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
+
+from torchdrcpi._io import check_format_version, check_input_file
+from torchdrcpi.algorithms import ALGORITHMS, KERNELS
+
+if TYPE_CHECKING:
+    from torchdrcpi.experiments import Job
+
+METRICS = (
+    "simulation_steps",
+    "rollouts",
+    "attempts",
+    "time_s",
+    "return",
+    "success",
+    "iterations",
+    "evaluation_steps",
+)
+# Metrics that records made before they existed lack (aggregated as missing there).
+NEWER_METRICS = ("success_noise_free", "steps", "steps_noise_free")
+RECORD_FORMAT_VERSION = 1
+
+
+def base_record(job: Job, params: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "version": RECORD_FORMAT_VERSION,
+        "domain": job.domain,
+        "kernel": job.kernel,
+        "algorithm": job.algorithm,
+        "seed": job.seed,
+        "params": params,
+    }
+
+
+def failed_record(job: Job, params: dict[str, Any], error: str) -> dict[str, Any]:
+    record = base_record(job, params)
+    record.update(status="error", error=error)
+    return record
+
+
+# Fields every record has, with their types (seed: a non-negative int).
+_RECORD_FIELDS = {"domain": str, "kernel": str, "algorithm": str, "seed": int, "status": str}
+_OK_FIELDS = ("params", *METRICS)
+_STATUSES = ("ok", "error")
+
+
+def _check_record(record: Any, where: str) -> None:
+    if not isinstance(record, dict):
+        raise ValueError(f"{where} is not a record (a JSON object), got {type(record).__name__}")
+    check_format_version(
+        record.get("version"), RECORD_FORMAT_VERSION, where, "record", " (use another records file)"
+    )
+    for name, kind in _RECORD_FIELDS.items():
+        value = record.get(name)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise ValueError(f"{where}: field {name!r} must be a {kind.__name__}, got {value!r}")
+    if record["seed"] < 0:
+        raise ValueError(f"{where}: field 'seed' must be >= 0, got {record['seed']!r}")
+    for name, allowed in (
+        ("algorithm", ALGORITHMS),
+        ("kernel", KERNELS),
+        ("status", _STATUSES),
+    ):
+        if record[name] not in allowed:
+            raise ValueError(
+                f"{where}: field {name!r} must be one of {allowed}, got {record[name]!r}"
+            )
+    if record["status"] == "ok":
+        missing = [k for k in _OK_FIELDS if k not in record]
+        if missing:
+            raise ValueError(f"{where}: a finished run lacks the field(s) {missing}")
+        if not isinstance(record["params"], dict):
+            raise ValueError(f"{where}: field 'params' must be an object")
+        if not isinstance(record.get("config", {}), dict):
+            raise ValueError(f"{where}: field 'config' must be an object")
+        for m in METRICS + tuple(k for k in NEWER_METRICS if k in record):
+            v = record[m]
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"{where}: field {m!r} must be a finite number, got {v!r}")
+    elif not isinstance(record.get("error", ""), str):
+        raise ValueError(f"{where}: field 'error' must be a string")
+
+
+def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The records of a (possibly interrupted) sweep; a torn last line is ignored.
+
+    A last line without its newline that still parses as a whole record is kept (the
+    process died between the record and its newline, or the file was edited).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A JSON-lines records file (it need not exist).
+
+    Returns
+    -------
+    list of dict
+        One record per line, in file order.
+
+    Raises
+    ------
+    ValueError
+        A line (other than a torn last one) is not JSON, is not a record object, has
+        another format version, or lacks or mistypes a field; the message names the file
+        and the line. Also for a path that is a directory or not a regular file (a FIFO
+        would block the read forever).
+    """
+    check_input_file(path, "records file")
+    if not os.path.exists(path):
+        return []
+    records = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        lines = f.read().splitlines()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        where = f"{os.fspath(path)!r} line {i + 1}"
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:
+                continue  # the process died while writing it: that run reruns
+            raise ValueError(f"{where} is not a JSON record") from None
+        _check_record(record, where)
+        records.append(record)
+    return records
+
+
+def record_key(record: dict[str, Any]) -> tuple[str, str, str, int]:
+    return (record["domain"], record["kernel"], record["algorithm"], int(record["seed"]))
+
+
+def record_kind(record: dict[str, Any]) -> tuple[str, str, str]:
+    return (record["domain"], record["kernel"], record["algorithm"])
+
+
+def append_line(path: str | os.PathLike, line: str) -> None:
+    """Append one whole line with ``O_APPEND`` writes: no buffering splits it."""
+    data = line.encode("utf-8")
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        while data:  # one write() for any record of normal size; loop for partial writes
+            data = data[os.write(fd, data) :]
+        os.fsync(fd)  # a finished run survives a power cut, not just a killed process
+    finally:
+        os.close(fd)
+
+
+def drop_torn_tail(path: str | os.PathLike) -> None:
+    """Cut a last line the process died while writing, so the next record starts clean.
+
+    A last line that is a whole record (only its newline is missing) gets its newline
+    instead: :func:`read_records` counted it as done.
+    """
+    if not os.path.exists(path):
+        return
+    with open(path, "rb+") as f:
+        data = f.read()
+        if not data or data.endswith(b"\n"):
+            return
+        start = data.rfind(b"\n") + 1
+        try:
+            json.loads(data[start:].decode("utf-8", errors="replace"))
+        except json.JSONDecodeError:
+            f.truncate(start)
+        else:
+            f.write(b"\n")
+
+
+@contextlib.contextmanager
+def records_lock(path: str | os.PathLike | None) -> Iterator[None]:
+    """Hold an exclusive advisory lock (``flock``) on the records file during a sweep.
+
+    A second sweep on the same file, in this or another process, is refused at once
+    instead of writing the same runs twice. Where ``fcntl`` is missing (Windows) the
+    sweep runs unlocked.
+    """
+    if path is None:
+        yield
+        return
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    # The lock lives on the records file itself (created empty if need be): no lock file
+    # is left behind, and the lock goes when the process dies, however it dies.
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(
+                f"records file {os.fspath(path)!r} is in use by another sweep (it holds the "
+                "file's lock); wait for it to finish or use another records file"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
