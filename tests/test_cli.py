@@ -1,3 +1,4 @@
+import os
 import shutil
 import subprocess
 import sys
@@ -64,3 +65,40 @@ def test_set_parses_booleans_numbers_and_strings():
 
     got = _parse_set(["crn=false", "batch_attempts=True", "K=7", "C=0.5", "rollouts=adaptive"])
     assert got == {"crn": False, "batch_attempts": True, "K": 7, "C": 0.5, "rollouts": "adaptive"}
+
+
+def test_a_closed_stdout_pipe_ends_quietly():
+    """``torchdrcpi params | head -1``: no traceback, no error line, exit 141 (128 + SIGPIPE)."""
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the first write: every write fails
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "torchdrcpi", "params"],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            timeout=300,
+        )
+    finally:
+        os.close(write)
+    assert out.stderr == b""
+    assert out.returncode == 141
+
+
+@pytest.mark.parametrize("dry_run", [True, False])
+def test_table_checks_its_parameters_once(dry_run, monkeypatch, tmp_path, capsys):
+    from torchdrcpi import experiments
+
+    calls = []
+    check = experiments.check_params
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return check(*args, **kwargs)
+
+    monkeypatch.setattr(experiments, "check_params", counted)
+    argv = ["table", "--domain", "pendulum", "--kernel", "rbf", "--runs", "1"]
+    argv += ["--records", str(tmp_path / "r.jsonl"), "--set", "K=abc"]
+    assert main(argv + (["--dry-run"] if dry_run else [])) == 2
+    assert "K (n_rollouts) must be an integer >= 1, got 'abc'" in capsys.readouterr().err
+    assert len(calls) == 1
+    assert not (tmp_path / "r.jsonl").exists()  # refused before the sweep took its records

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import re
 import sys
 import textwrap
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
@@ -16,15 +18,12 @@ from torchdrcpi.api import RECIPES
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
 
+# fit() keywords that `fit` takes from an option of the same name.
+_FIT_OPTIONS = ("algorithm", "kernel", "seed", "device", "dtype", "threads")
 # fit() keywords that have their own option: --set must not give them a second time.
 _OWN_OPTIONS = {
-    "algorithm": "--algorithm",
-    "kernel": "--kernel",
-    "seed": "--seed",
-    "device": "--device",
-    "dtype": "--dtype",
+    **{name: f"--{name}" for name in _FIT_OPTIONS},
     "progress": "--quiet",
-    "threads": "--threads",
     "domain": "the DOMAIN argument",
 }
 # The errors a bad command line, a bad file or a failing output produce: reported in one
@@ -51,6 +50,18 @@ _SET_EPILOG = (
 )
 
 
+def _add_command(sub, name: str, handler, summary: str, **kwargs) -> argparse.ArgumentParser:
+    """A subcommand that runs ``handler(args)``, its help formatted as every other's."""
+    parser = sub.add_parser(name, help=summary, formatter_class=_HelpFormatter, **kwargs)
+    parser.set_defaults(handler=handler)
+    return parser
+
+
+def _add_set_option(parser: argparse.ArgumentParser, text: str) -> None:
+    """The repeatable ``--set NAME=VALUE`` of fit and table (parsed by :func:`_parse_set`)."""
+    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[], help=text)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     names = domains.available()
     parser = argparse.ArgumentParser(
@@ -67,17 +78,15 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"torchdrcpi {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p_domains = sub.add_parser(
-        "domains", help="list the domains and their parameters", formatter_class=_HelpFormatter
-    )
-    p_domains.set_defaults(handler=_cmd_domains)
+    _add_command(sub, "domains", _cmd_domains, "list the domains and their parameters")
 
-    p_params = sub.add_parser(
+    p_params = _add_command(
+        sub,
         "params",
-        help="list every --set parameter: name, paper letter, type, default, meaning",
+        _cmd_params,
+        "list every --set parameter: name, paper letter, type, default, meaning",
         description="The parameters --set accepts (fit and table), with the defaults fit "
         "uses for DOMAIN (the library's defaults; --recipe paper for the paper's).",
-        formatter_class=_HelpFormatter,
     )
     p_params.add_argument(
         "domain",
@@ -92,16 +101,16 @@ def _build_parser() -> argparse.ArgumentParser:
     p_params.add_argument(
         "--recipe", choices=RECIPES, default="library", help="library defaults or the paper's"
     )
-    p_params.set_defaults(handler=_cmd_params)
 
-    p_fit = sub.add_parser(
+    p_fit = _add_command(
+        sub,
         "fit",
-        help="learn a policy on a domain and print a summary",
+        _cmd_fit,
+        "learn a policy on a domain and print a summary",
         description="Learn a policy with DRCPI or RCPI and print one line per attempt, "
         "then a summary. With the default parameters a fit takes seconds (pendulum, "
         "mountain car) to a minute or two (acrobot) on a laptop CPU.",
         epilog=_SET_EPILOG,
-        formatter_class=_HelpFormatter,
     )
     p_fit.add_argument(
         "domain",
@@ -141,12 +150,9 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="FILE.png",
         help="draw the policy map per iteration, Figures 1-2 (default: no figure)",
     )
-    p_fit.add_argument(
-        "--set",
-        metavar="NAME=VALUE",
-        action="append",
-        default=[],
-        help="override a parameter (e.g. --set K=20 --set dominance=statistical); "
+    _add_set_option(
+        p_fit,
+        "override a parameter (e.g. --set K=20 --set dominance=statistical); "
         "repeatable; the names: torchdrcpi params",
     )
     p_fit.add_argument(
@@ -158,16 +164,16 @@ def _build_parser() -> argparse.ArgumentParser:
         "see `torchdrcpi domains`; repeatable",
     )
     p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
-    p_fit.set_defaults(handler=_cmd_fit)
 
-    p_table = sub.add_parser(
+    p_table = _add_command(
+        sub,
         "table",
-        help="reproduce Table I: many seeded RCPI and DRCPI runs, aggregated",
+        _cmd_table,
+        "reproduce Table I: many seeded RCPI and DRCPI runs, aggregated",
         description="Run RCPI and DRCPI for every domain, kernel and seed, and print Table "
         "I. The full table (--runs 10) takes about an hour on a 2-core CPU with 2 workers; "
         "--dry-run prints the plan and its estimated time without running anything.",
         epilog=_SET_EPILOG,
-        formatter_class=_HelpFormatter,
     )
     p_table.add_argument(
         "--domain", choices=(*names, "all"), default="all", help="one domain, or all"
@@ -203,12 +209,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p_table.add_argument(
         "--markdown", metavar="FILE", help="write the table as markdown (default: not written)"
     )
-    p_table.add_argument(
-        "--set",
-        metavar="NAME=VALUE",
-        action="append",
-        default=[],
-        help="override a parameter of every run; repeatable; the names: torchdrcpi params",
+    _add_set_option(
+        p_table, "override a parameter of every run; repeatable; the names: torchdrcpi params"
     )
     p_table.add_argument(
         "--dry-run",
@@ -216,7 +218,6 @@ def _build_parser() -> argparse.ArgumentParser:
         help="print the runs to do and their estimated time, then exit without running",
     )
     p_table.add_argument("--quiet", action="store_true", help="no per-run progress")
-    p_table.set_defaults(handler=_cmd_table)
     return parser
 
 
@@ -367,6 +368,15 @@ def _as_typed(exc: Exception, typed: Sequence[str]) -> Exception:
     return ValueError(text) if text != str(exc) and type(exc) is ValueError else exc
 
 
+@contextlib.contextmanager
+def _in_typed_words(params: dict) -> Iterator[None]:
+    """Re-raise a ``ValueError`` naming each parameter as the user typed it (see _as_typed)."""
+    try:
+        yield
+    except ValueError as exc:
+        raise _as_typed(exc, list(params)) from None
+
+
 def _parse_set(items: list[str], own: dict[str, str] | None = None) -> dict:
     own = _OWN_OPTIONS if own is None else own
     params = {}
@@ -407,14 +417,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         warnings.simplefilter("ignore", PoorPolicyWarning)
         result = fit(
             args.domain,
-            algorithm=args.algorithm,
-            kernel=args.kernel,
-            seed=args.seed,
-            device=args.device,
-            dtype=args.dtype,
             progress=not args.quiet,
-            threads=args.threads,
             domain_params=domain_params,
+            **{name: getattr(args, name) for name in _FIT_OPTIONS},
             **params,
         )
     if args.quiet:
@@ -467,19 +472,16 @@ def _cmd_table(args: argparse.Namespace) -> int:
         return 2
     own = {"seed": "--seed", "progress": "--quiet", "domain": "--domain", "kernel": "--kernel"}
     params = _parse_set(args.set, own)
-    jobs = experiments.make_jobs(names, kernels, args.runs, args.seed)
-    try:  # the parameters, in the user's words, before anything else
-        experiments.check_params(jobs, params, local=args.executor == "local")
-    except ValueError as exc:
-        raise _as_typed(exc, list(params)) from None
     if args.dry_run:
-        rows, seconds = experiments.plan(
-            jobs,
-            params=params,
-            workers=args.workers,
-            records_path=args.records,
-            executor=args.executor,
-        )
+        jobs = experiments.make_jobs(names, kernels, args.runs, args.seed)
+        with _in_typed_words(params):  # plan checks the parameters as the sweep does
+            rows, seconds = experiments.plan(
+                jobs,
+                params=params,
+                workers=args.workers,
+                records_path=args.records,
+                executor=args.executor,
+            )
         print(experiments.format_plan(rows, seconds, args.workers), end="")
         return 0
     # Every output is checked before the sweep, not after it (an empty path is refused).
@@ -488,18 +490,20 @@ def _cmd_table(args: argparse.Namespace) -> int:
     for option, path in (("--json", args.json), ("--markdown", args.markdown)):
         if path is not None:
             check_output_path(path, option)
-    rows, config, records = experiments.table(
-        names,
-        kernels,
-        args.runs,
-        seed=args.seed,
-        params=params,
-        workers=args.workers,
-        records_path=args.records,
-        progress=not args.quiet,
-        executor=args.executor,
-        address=args.address,
-    )
+    # The sweep checks the parameters (once) before anything runs.
+    with _in_typed_words(params):
+        rows, config, records = experiments.table(
+            names,
+            kernels,
+            args.runs,
+            seed=args.seed,
+            params=params,
+            workers=args.workers,
+            records_path=args.records,
+            progress=not args.quiet,
+            executor=args.executor,
+            address=args.address,
+        )
     markdown = experiments.to_markdown(rows)
     print(markdown, end="")
     failed = [r for r in records if r["status"] != "ok"]
@@ -532,8 +536,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     -------
     int
         The exit status: 0 on success, 1 when runs failed (``table``), 2 on a usage or
-        parameter error, 130 when interrupted (Ctrl-C), after one line on stderr.
+        parameter error, 130 when interrupted (Ctrl-C), after one line on stderr. 141
+        (128 + SIGPIPE, as for a command the signal ended) when the reader of the
+        output went away early, e.g. ``torchdrcpi params | head -1``; nothing is printed
+        then.
     """
+    try:
+        try:
+            return _main(argv)
+        finally:
+            sys.stdout.flush()  # a closed pipe shows here, not in Python's exit
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return 141
+
+
+def _stdout_to_devnull() -> None:
+    """Point stdout at the null device: what is still buffered for it is dropped at exit."""
+    with contextlib.suppress(OSError, ValueError):  # stdout may have no descriptor
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -541,6 +567,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return args.handler(args)
+    except BrokenPipeError:  # not an error of the command: main ends quietly
+        raise
     except _EXPECTED_ERRORS as exc:
         text = str(exc) if not isinstance(exc, OSError) else f"{type(exc).__name__}: {exc}"
         print(f"torchdrcpi: error: {text}", file=sys.stderr)
