@@ -157,6 +157,7 @@ def _is_cuda(device: Any) -> bool:
 
 
 def check_ray_device(params: dict[str, Any]) -> None:
+    """Refuse a device Ray cannot honour: a CUDA run must ask for plain ``"cuda"``."""
     device = params.get("device")
     if _is_cuda(device) and str(device) != "cuda":
         # Ray hides every GPU but the one it gives a task: that one is always "cuda".

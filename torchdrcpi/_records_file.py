@@ -37,6 +37,7 @@ RECORD_FORMAT_VERSION = 1
 
 
 def base_record(job: Job, params: dict[str, Any]) -> dict[str, Any]:
+    """The fields every record of ``job`` starts with: its identity and parameters."""
     return {
         "version": RECORD_FORMAT_VERSION,
         "domain": job.domain,
@@ -48,6 +49,7 @@ def base_record(job: Job, params: dict[str, Any]) -> dict[str, Any]:
 
 
 def failed_record(job: Job, params: dict[str, Any], error: str) -> dict[str, Any]:
+    """The record of a run that did not finish: its ``error``, no metrics."""
     record = base_record(job, params)
     record.update(status="error", error=error)
     return record
@@ -142,10 +144,12 @@ def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
 
 
 def record_key(record: dict[str, Any]) -> tuple[str, str, str, int]:
+    """The run a record is of: ``(domain, kernel, algorithm, seed)``, as :attr:`Job.key`."""
     return (record["domain"], record["kernel"], record["algorithm"], int(record["seed"]))
 
 
 def record_kind(record: dict[str, Any]) -> tuple[str, str, str]:
+    """The group a record belongs to (timed per group): its key without the seed."""
     return (record["domain"], record["kernel"], record["algorithm"])
 
 

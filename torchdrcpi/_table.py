@@ -14,6 +14,7 @@ from torchdrcpi._records_file import METRICS, NEWER_METRICS
 
 
 def progress_line(done: int, total: int, r: dict[str, Any]) -> str:
+    """One line on a finished run: ``[done/total] key: performance (time)``, or its error."""
     head = f"[{done}/{total}] {r['domain']} {r['kernel']} {r['algorithm']} seed {r['seed']}"
     if r["status"] != "ok":
         return f"{head}: FAILED {r['error']}"
