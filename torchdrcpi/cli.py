@@ -18,7 +18,7 @@ from torchdrcpi.api import RECIPES
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
 
-# fit() keywords that `fit` takes from an option of the same name.
+# fit() keywords each given by the option of its name (--algorithm, --kernel, ...).
 _FIT_OPTIONS = ("algorithm", "kernel", "seed", "device", "dtype", "threads")
 # fit() keywords that have their own option: --set must not give them a second time.
 _OWN_OPTIONS = {
