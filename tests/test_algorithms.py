@@ -42,6 +42,28 @@ def test_invalid_parameters_are_rejected(params, match):
         torchdrcpi.fit("pendulum", progress=False, **params)
 
 
+def test_config_groups_partition_its_fields_and_are_read_only_views():
+    import dataclasses
+
+    from torchdrcpi.config import RULES
+
+    c = Config(kernel="poly", C=3.0, n_rollouts=7, rollouts="adaptive", round_size=5)
+    views = [c.loop, c.svm, c.rollout, c.labels, c.probes, c.evaluation]
+    names = [f.name for view in views for f in dataclasses.fields(view)]
+    assert sorted(names) == sorted(f.name for f in dataclasses.fields(Config)) == sorted(RULES)
+    assert all(getattr(view, n) == getattr(c, n) for view in views for n in view.__dict__)
+    assert (c.svm.kernel, c.svm.C, c.rollout.n_rollouts) == ("poly", 3.0, 7)
+    assert c.labels.rule == {"rule": "relative", "epsilon": 0.2, "z": 2.0}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.svm.C = 1.0
+    assert (
+        Config(noise_free_fraction=0.2, round_size=5, rollouts="adaptive").rollout.noise_free_trials
+        == 1
+    )
+    clf = c.svm.classifier(torch.device("cpu"), torch.float64)
+    assert (clf.kernel, clf.C, clf.gamma, clf.degree, clf.tol) == ("poly", 3.0, 1.0, 4, 1e-3)
+
+
 def test_unknown_names_are_rejected():
     with pytest.raises(ValueError, match="unknown domain"):
         torchdrcpi.fit("hopper", progress=False)  # not a domain

@@ -333,7 +333,7 @@ def test_a_numpy_round_size_runs_and_a_bad_one_is_named():
 
 @pytest.mark.parametrize("name", ["horizon", "max_iterations", "n_rollouts", "round_size"])
 def test_integers_beyond_int64_are_refused_by_name(name):
-    with pytest.raises(ValueError, match=rf"^{name} must be at most 2\*\*63 - 1"):
+    with pytest.raises(ValueError, match=rf"^{name} must be an integer in \[1, 2\*\*63 - 1\]"):
         Config(**{name: 2**63})
 
 

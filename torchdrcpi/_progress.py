@@ -36,19 +36,16 @@ __all__ = [
 # twice); the acrobot POLY DRCPI key as the RBF one (its 10 runs shared the machine with
 # other heavy jobs). A first estimate only: the estimator replaces it with this machine's times as
 # runs finish.
+_COLUMNS = (("rbf", "rcpi"), ("rbf", "drcpi"), ("poly", "rcpi"), ("poly", "drcpi"))
+_SECONDS = {  # by domain, in the order of _COLUMNS
+    "pendulum": (19.4, 4.3, 17.8, 3.8),
+    "mountain_car": (20.5, 4.6, 28.5, 5.4),
+    "acrobot": (126.0, 45.0, 103.0, 45.0),
+}
 TYPICAL_RUN_SECONDS: dict[tuple[str, str, str], float] = {
-    ("pendulum", "rbf", "rcpi"): 19.4,
-    ("pendulum", "rbf", "drcpi"): 4.3,
-    ("pendulum", "poly", "rcpi"): 17.8,
-    ("pendulum", "poly", "drcpi"): 3.8,
-    ("mountain_car", "rbf", "rcpi"): 20.5,
-    ("mountain_car", "rbf", "drcpi"): 4.6,
-    ("mountain_car", "poly", "rcpi"): 28.5,
-    ("mountain_car", "poly", "drcpi"): 5.4,
-    ("acrobot", "rbf", "rcpi"): 126.0,
-    ("acrobot", "rbf", "drcpi"): 45.0,
-    ("acrobot", "poly", "rcpi"): 103.0,
-    ("acrobot", "poly", "drcpi"): 45.0,
+    (domain, kernel, algorithm): seconds
+    for domain, row in _SECONDS.items()
+    for (kernel, algorithm), seconds in zip(_COLUMNS, row, strict=True)
 }
 # A run of a kind the table does not know (e.g. a user's domain), before any run finished.
 UNKNOWN_RUN_SECONDS = 10.0
@@ -78,6 +75,7 @@ def format_return(value: float) -> str:
     Parameters
     ----------
     value : float
+        The return; NaN (no episode to average) is written ``"–"``.
 
     Returns
     -------
@@ -132,6 +130,7 @@ def format_duration(seconds: float) -> str:
     Parameters
     ----------
     seconds : float
+        Rounded to whole seconds; a negative duration counts as 0.
 
     Returns
     -------

@@ -63,18 +63,22 @@ def integer(value: Any, name: str, *, low: int | None = None, high: int | None =
     if _is_bool(value) or not isinstance(value, numbers.Integral):
         raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}")
     v = int(value)
-    if (low is not None and v < low) or (high is not None and v > high):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}")
+    above = high is not None and v > high
+    if above or (low is not None and v < low):
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high, above)}, got {value!r}")
     return v
 
 
-def _int_rule(low: int | None, high: int | None) -> str:
-    if low is not None and high not in (None, _INT64_MAX):
-        return f"an integer in [{low}, {high}]"
+def _int_rule(low: int | None, high: int | None, above: bool = False) -> str:
+    # the int64 bound is only worth naming to a value beyond it
+    shown = None if high is None or (high == _INT64_MAX and not above) else high
+    top = "2**63 - 1" if shown == _INT64_MAX else shown
+    if low is not None and shown is not None:
+        return f"an integer in [{low}, {top}]"
     if low is not None:
         return f"an integer >= {low}"
-    if high not in (None, _INT64_MAX):
-        return f"an integer <= {high}"
+    if shown is not None:
+        return f"an integer <= {top}"
     return "an integer"
 
 

@@ -62,7 +62,6 @@ from torchdrcpi.evaluation import Bounds, Evaluation, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.records import AttemptRecord, RunOutcome, SpeculativeWork
 from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
-from torchdrcpi.svm import OneVsRestSVC
 
 
 class _Streams:
@@ -119,15 +118,9 @@ class _Run:
         self.streams = _Streams(seed, domain.device)
         self.restarts_left = config.restarts
 
-    @staticmethod
-    def worse_success(evaluation: Evaluation) -> float:
-        """The success rate, the worse of noisy and noise-free where both ran."""
-        quiet = evaluation.noise_free or evaluation
-        return min(evaluation.success_rate, quiet.success_rate)
-
     def poor(self, evaluation: Evaluation) -> bool:
         """Whether π_k's success (the worse of noisy and noise-free) is below the bar."""
-        return self.worse_success(evaluation) < self.config.restart_below
+        return evaluation.worse_success_rate < self.config.restart_below
 
     # -- perf(π): every candidate on the same episodes; the final policy on fresh ones
     def acceptance_generator(self) -> torch.Generator:
@@ -195,73 +188,43 @@ class _Run:
 
     def rollouts(self, policy: Policy, attempts: list[_Attempt], iteration: int) -> None:
         """Q̂ for the probes of ``attempts``, in one batch, each on its own noise stream."""
-        c = self.config
-        states = [a.states for a in attempts]
-        if c.rollouts == "adaptive":
-            # one stream per attempt and round, keyed apart from fixed-K streams by the round
-            def gens(j: int, r: int) -> torch.Generator:
-                return self.streams.generator("simulation", iteration, attempts[j].number, r + 1)
+        r, labels = self.config.rollout, self.config.labels
 
-            estimates = estimate_q_adaptive_many(
-                self.domain,
-                policy,
-                states,
-                c.n_rollouts,
-                c.horizon,
-                gens,
-                round_size=c.round_size,
-                crn=c.crn,
-                rule=c.dominance,
-                epsilon=c.epsilon,
-                delta=c.confidence_delta,
-                resolution=c.tie_resolution,
-                z=c.dominance_z,
-                noise_free_trials=noise_free_trials(c),
+        def stream(j: int, *round_: int) -> torch.Generator:
+            return self.streams.generator("simulation", iteration, attempts[j].number, *round_)
+
+        if r.rollouts == "adaptive":
+            # a stream per attempt and round, keyed apart from fixed-K streams by the round
+            estimate, gens = estimate_q_adaptive_many, lambda j, k: stream(j, k + 1)
+            extra = dict(
+                labels.rule,
+                round_size=r.round_size,
+                delta=r.confidence_delta,
+                resolution=r.tie_resolution,
             )
         else:
-            gens = [self.streams.generator("simulation", iteration, a.number) for a in attempts]
-            estimates = estimate_q_many(
-                self.domain,
-                policy,
-                states,
-                c.n_rollouts,
-                c.horizon,
-                gens,
-                crn=c.crn,
-                noise_free_trials=noise_free_trials(c),
-            )
+            estimate, gens, extra = estimate_q_many, [stream(j) for j in range(len(attempts))], {}
+        states = [a.states for a in attempts]
+        args = (self.domain, policy, states, r.n_rollouts, r.horizon, gens)
+        estimates = estimate(*args, crn=r.crn, noise_free_trials=r.noise_free_trials, **extra)
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est
 
     def improve(self, attempt: _Attempt, policy: Policy) -> None:
         """Training sets by dominance, then the one-vs-rest SVM candidate π'."""
-        c, dom, est = self.config, self.domain, attempt.estimate
+        labels, dom, est = self.config.labels, self.domain, attempt.estimate
         if est.decision is not None:  # adaptive allocation decided the labels
             positive, negative = est.decision.positive, est.decision.negative
         else:
             positive, negative = dominance_masks(
-                est.q,
-                rule=c.dominance,
-                epsilon=c.epsilon,
-                q_std=est.std,
-                n_rollouts=c.n_rollouts,
-                z=c.dominance_z,
+                est.q, q_std=est.std, n_rollouts=self.config.n_rollouts, **labels.rule
             )
-        if c.preserve_policy and isinstance(policy, SVMPolicy):  # not π0's random grid
+        if labels.preserve_policy and isinstance(policy, SVMPolicy):  # not π0's random grid
             positive, negative = preserve_policy(positive, negative, policy(attempt.states))
         sets = sets_from_masks(attempt.states, positive, negative)
         attempt.sizes = training_summary(sets)
         if any(len(s) for s in sets):
-            clf = OneVsRestSVC(
-                kernel=c.kernel,
-                C=c.C,
-                gamma=c.kernel_gamma,
-                degree=c.degree,
-                coef0=c.coef0,
-                tol=c.svm_tol,
-                device=dom.device,
-                dtype=dom.dtype,
-            )
+            clf = self.config.svm.classifier(dom.device, dom.dtype)
             clf.fit([(dom.scale(s.states), s.labels) for s in sets])
             attempt.candidate = SVMPolicy(dom, clf)
 
@@ -286,17 +249,11 @@ class _Run:
             accepted=accepted,
             rollouts=attempt.estimate.rollouts,
             simulation_steps=attempt.estimate.simulation_steps,
-            evaluation_steps=_steps(evaluation) if evaluation else 0,
+            evaluation_steps=evaluation.total_steps if evaluation else 0,
             seconds=seconds,
             boundary=boundary if attempt.kind == "directed" else None,
             candidate=cand,
         )
-
-
-def _steps(evaluation: Evaluation) -> int:
-    """Transitions behind an evaluation, its noise-free twin included."""
-    quiet = evaluation.noise_free
-    return evaluation.steps + (quiet.steps if quiet is not None else 0)
 
 
 def _boundary(run: _Run, policy: Policy) -> BoundaryProjections | None:
@@ -404,7 +361,7 @@ def _iteration(run, policy, current, iteration, boundary, report) -> IterationOu
         _run_one_by_one(run, policy, iteration, boundary, group, out, report)
         run.restarts_left -= len(out.records) - before
         if out.accepted is not None and out.final is not None:
-            out.speculative.evaluation_steps += _steps(out.final)  # evaluated for nothing
+            out.speculative.evaluation_steps += out.final.total_steps  # evaluated for nothing
             out.final = None
     return out
 
@@ -473,11 +430,11 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
         extra.rollouts += a.estimate.rollouts
         extra.simulation_steps += a.estimate.simulation_steps
     needed = sum(r.evaluation_steps for r in records)
-    needed += _steps(out.current) if measured_current else 0
+    needed += out.current.total_steps if measured_current else 0
     if accepted_at is not None:
         out.accepted, out.final = records[-1], None
     elif out.final is not None:
-        needed += _steps(out.final)
+        needed += out.final.total_steps
     extra.evaluation_steps = transitions - needed
     out.speculative.add(extra)
 
@@ -543,7 +500,7 @@ def _stop_rule(
             best_high = bounds[0].return_high if best is None else best.mean_return
             lows = [b.return_low for b in bounds]
         else:
-            best_high = bounds[0].success_high if best is None else run.worse_success(best)
+            best_high = bounds[0].success_high if best is None else best.worse_success_rate
             lows = [b.success_low for b in bounds]
         margin = tolerance * (1.0 + abs(best_high))  # far above the rounding of a mean
         for m in range(first, final):

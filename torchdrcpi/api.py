@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 
+from torchdrcpi import _validate as v
 from torchdrcpi import domains
 from torchdrcpi._limits import check_memory
 from torchdrcpi._progress import format_performance
@@ -19,7 +20,6 @@ from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
     SpeculativeWork,
-    _steps,
     config_fields,
     policy_iteration,
 )
@@ -82,7 +82,7 @@ PAPER_ALIASES = {
     "d": "degree",
 }
 
-DTYPES = {"float64": torch.float64, "float32": torch.float32}
+DTYPES = v.FLOAT_DTYPES  # the dtype names fit accepts (kept under its former name)
 
 
 @dataclass
@@ -422,14 +422,7 @@ def fit(
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
     >>> result.evaluation.success_rate  # doctest: +SKIP
     """
-    if isinstance(dtype, str) or dtype is None:
-        if dtype is not None and dtype not in DTYPES:
-            raise ValueError(
-                f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}"
-            )
-        dtype = None if dtype is None else DTYPES[dtype]
-    elif dtype not in DTYPES.values():
-        raise ValueError(f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}")
+    dtype = None if dtype is None else v.dtype(dtype)
     if domain_params is not None and not isinstance(domain_params, dict):
         raise TypeError(f"domain_params must be a dict, got {type(domain_params).__name__}")
     task = gym_ids.get(domain)
@@ -473,7 +466,7 @@ def fit(
         attempts=len(history),
         rollouts=sum(r.rollouts for r in history),
         simulation_steps=sum(r.simulation_steps for r in history),
-        evaluation_steps=_steps(outcome.initial_evaluation)
+        evaluation_steps=outcome.initial_evaluation.total_steps
         + sum(r.evaluation_steps for r in history),
         speculative=outcome.speculative,
         wall_time_s=wall,

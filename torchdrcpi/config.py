@@ -1,4 +1,4 @@
-"""What one RCPI/DRCPI run is told: :class:`Config`, its checks, and the acceptance rule.
+"""What one RCPI/DRCPI run is told: :class:`Config`, its checks and groups, and perf(π).
 
 ``Config``'s defaults are the paper's; the library's own defaults per domain come from
 :func:`torchdrcpi.api.domain_defaults`.
@@ -8,24 +8,158 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
 import numpy as np
+import torch
 
+from torchdrcpi import _validate as v
 from torchdrcpi.boundary import OUT_OF_BOX_RULES
-from torchdrcpi.dominance import DOMINANCE_RULES
+from torchdrcpi.dominance import DEFAULT_EPSILON, DEFAULT_Z, DOMINANCE_RULES
 from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.svm import OneVsRestSVC
 from torchdrcpi.svm.kernels import KERNELS
 
 ALGORITHMS = ("rcpi", "drcpi")
 ACCEPTANCE_RULES = ("return", "success", "robust")
 ROLLOUT_RULES = ("fixed", "adaptive")
-_MAX_INT = 2**63 - 1
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """``config.loop``: the algorithm, its attempts and its stop (fields of :class:`Config`)."""
+
+    algorithm: str
+    attempts: int
+    max_iterations: int
+    initial_resolution: int
+    batch_attempts: bool | str
+    recovery_attempts: int
+    restarts: int
+    restart_below: float
+
+
+@dataclass(frozen=True)
+class SVMSettings:
+    """``config.svm``: the one-vs-rest SVM of every candidate (fields of :class:`Config`)."""
+
+    kernel: str
+    C: float
+    kernel_gamma: float
+    degree: int
+    coef0: float
+    svm_tol: float
+
+    def classifier(self, device: torch.device, dtype: torch.dtype) -> OneVsRestSVC:
+        """An unfitted classifier with these settings.
+
+        Parameters
+        ----------
+        device : torch.device
+        dtype : torch.dtype
+
+        Returns
+        -------
+        OneVsRestSVC
+        """
+        return OneVsRestSVC(
+            kernel=self.kernel,
+            C=self.C,
+            gamma=self.kernel_gamma,
+            degree=self.degree,
+            coef0=self.coef0,
+            tol=self.svm_tol,
+            device=device,
+            dtype=dtype,
+        )
+
+
+@dataclass(frozen=True)
+class RolloutSettings:
+    """``config.rollout``: how the rollouts estimate Q̂ (fields of :class:`Config`)."""
+
+    rollouts: str
+    n_rollouts: int
+    horizon: int
+    crn: bool
+    round_size: int
+    confidence_delta: float
+    tie_resolution: float
+    noise_free_fraction: float
+
+    @property
+    def noise_free_trials(self) -> int:
+        """int: ⌊``noise_free_fraction`` · K⌋ (K: ``round_size`` when adaptive, else
+        ``n_rollouts``), the rollouts of every (state, action) or round without noise."""
+        per = self.round_size if self.rollouts == "adaptive" else self.n_rollouts
+        return math.floor(self.noise_free_fraction * per + 1e-9)
+
+
+@dataclass(frozen=True)
+class LabelSettings:
+    """``config.labels``: the dominance rule, Q̂ to labels (fields of :class:`Config`)."""
+
+    dominance: str
+    epsilon: float
+    dominance_z: float
+    preserve_policy: bool
+
+    @property
+    def rule(self) -> dict[str, Any]:
+        """dict: the rule as the keywords ``rule``, ``epsilon``, ``z`` of
+        :func:`~torchdrcpi.dominance.dominance_masks` and
+        :func:`~torchdrcpi.rollouts.estimate_q_adaptive_many`."""
+        return {"rule": self.dominance, "epsilon": self.epsilon, "z": self.dominance_z}
+
+
+@dataclass(frozen=True)
+class ProbeSettings:
+    """``config.probes``: the probe states (fields of :class:`Config`)."""
+
+    n_uniform: int
+    n_directed: int
+    out_of_box: str
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """``config.evaluation``: perf(π) and its episodes (fields of :class:`Config`)."""
+
+    acceptance: str
+    evaluation_episodes: int
+    evaluation_steps: int
+
+
+class _View:
+    """A read-only view of a :class:`Config`: its fields of one group, as that group's class."""
+
+    def __init__(self, group: type) -> None:
+        self.group, self.__doc__ = group, group.__doc__
+
+    def __get__(self, config: Config | None, owner: type | None = None) -> Any:
+        if config is None:  # the class attribute itself: for help() and the docs
+            return self
+        return self.group(
+            **{f.name: getattr(config, f.name) for f in dataclasses.fields(self.group)}
+        )
 
 
 @dataclass(frozen=True)
 class Config:
     """Parameters of one RCPI/DRCPI run; defaults are the paper's.
+
+    Flat keywords (``Config(kernel="poly", n_rollouts=20)``) are the whole interface;
+    every value is checked once, here, by the rules of :data:`RULES` (an invalid one
+    raises a ``ValueError`` naming it), and NumPy integers become ``int``. The fields
+    also fall into groups, each a read-only view returning a small frozen dataclass:
+    ``config.loop`` (:class:`LoopSettings`: the algorithm, its attempts and stopping),
+    ``config.svm`` (:class:`SVMSettings`), ``config.rollout`` (:class:`RolloutSettings`:
+    how Q̂ is estimated), ``config.labels`` (:class:`LabelSettings`: the dominance
+    rule), ``config.probes`` (:class:`ProbeSettings`) and ``config.evaluation``
+    (:class:`EvaluationSettings`: perf(π)).
 
     Attributes
     ----------
@@ -126,9 +260,9 @@ class Config:
     attempts: int = 4
     n_rollouts: int = 50
     horizon: int = 100
-    epsilon: float = 0.2
+    epsilon: float = DEFAULT_EPSILON
     dominance: str = "relative"
-    dominance_z: float = 2.0
+    dominance_z: float = DEFAULT_Z
     acceptance: str = "return"
     C: float = 10.0
     kernel_gamma: float = 1.0
@@ -154,84 +288,73 @@ class Config:
     noise_free_fraction: float = 0.0
     preserve_policy: bool = False
 
+    loop = _View(LoopSettings)
+    svm = _View(SVMSettings)
+    rollout = _View(RolloutSettings)
+    labels = _View(LabelSettings)
+    probes = _View(ProbeSettings)
+    evaluation = _View(EvaluationSettings)
+
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):  # numpy integers become int: one type downstream
-            if isinstance(getattr(self, f.name), np.integer):
-                object.__setattr__(self, f.name, int(getattr(self, f.name)))
-        choices = {
-            "algorithm": ALGORITHMS,
-            "kernel": KERNELS,
-            "dominance": DOMINANCE_RULES,
-            "acceptance": ACCEPTANCE_RULES,
-            "out_of_box": OUT_OF_BOX_RULES,
-            "rollouts": ROLLOUT_RULES,
-        }
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"unknown {name} {getattr(self, name)!r}; allowed: {allowed}")
-        positive_ints = (
-            "attempts",
-            "n_rollouts",
-            "horizon",
-            "degree",
-            "n_uniform",
-            "n_directed",
-            "max_iterations",
-            "evaluation_episodes",
-            "evaluation_steps",
-            "initial_resolution",
-            "round_size",
-        )
-        for name in positive_ints:
+        for name, rule in RULES.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-            if value > _MAX_INT:  # a count the tensors (int64) can hold
-                raise ValueError(f"{name} must be at most 2**63 - 1, got {value!r}")
-        bounds = {
-            "C": "> 0",
-            "kernel_gamma": "> 0",
-            "svm_tol": "> 0",
-            "epsilon": ">= 0",
-            "dominance_z": ">= 0",
-            "coef0": "finite",
-            "tie_resolution": ">= 0",
-        }
-        for name, rule in bounds.items():
-            value = getattr(self, name)
-            ok = isinstance(value, int | float | np.number) and not isinstance(value, bool)
-            ok = ok and math.isfinite(value)
-            ok = ok and (value > 0 if rule == "> 0" else value >= 0 if rule == ">= 0" else True)
-            if not ok:
-                raise ValueError(f"{name} must be a finite number {rule}, got {value!r}")
-        if not (isinstance(self.batch_attempts, bool) or self.batch_attempts == "auto"):
-            raise ValueError(
-                f"batch_attempts must be True, False or 'auto', got {self.batch_attempts!r}"
-            )
-        for name in ("crn", "preserve_policy"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        d = self.confidence_delta
-        if isinstance(d, bool) or not isinstance(d, int | float | np.number) or not 0 < d < 1:
-            raise ValueError(f"confidence_delta must be in (0, 1), got {d!r}")
-        r = self.recovery_attempts
-        if (
-            isinstance(r, bool)
-            or not isinstance(r, int | np.integer)
-            or not 0 <= r <= self.attempts
-        ):
-            raise ValueError(f"recovery_attempts must be an integer in [0, attempts], got {r!r}")
-        r = self.restarts
-        if isinstance(r, bool) or not isinstance(r, int | np.integer) or r < 0:
-            raise ValueError(f"restarts must be an integer >= 0, got {r!r}")
-        b = self.restart_below
-        if isinstance(b, bool) or not isinstance(b, int | float | np.number) or not 0 <= b <= 1:
-            raise ValueError(f"restart_below must be in [0, 1], got {b!r}")
-        f = self.noise_free_fraction
-        if isinstance(f, bool) or not isinstance(f, int | float | np.number) or not 0 <= f < 1:
-            raise ValueError(f"noise_free_fraction must be a number in [0, 1), got {f!r}")
+            if isinstance(value, np.integer):  # one type downstream
+                object.__setattr__(self, name, value.item())
+            rule(value, name)
+        v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
+
+
+def _choice(allowed: tuple) -> Callable[[Any, str], Any]:
+    return partial(v.one_of, allowed=allowed)
+
+
+def _number(**bounds: Any) -> Callable[[Any, str], float]:
+    return partial(v.real, **bounds)
+
+
+_POSITIVE = _number(low=0.0, low_open=True)
+_NON_NEGATIVE = _number(low=0.0)
+
+#: The rule each :class:`Config` field must pass, in the ``_validate`` vocabulary:
+#: ``rule(value, name)`` raises a ``ValueError`` ("<name> must be <rule>, got <value>").
+#: ``recovery_attempts`` must also be at most ``attempts``, and the statistical dominance
+#: rule needs ``n_rollouts >= 2``.
+RULES: dict[str, Callable[[Any, str], Any]] = {
+    "algorithm": _choice(ALGORITHMS),
+    "kernel": _choice(KERNELS),
+    "attempts": v.positive_int,
+    "n_rollouts": v.positive_int,
+    "horizon": v.positive_int,
+    "epsilon": _NON_NEGATIVE,
+    "dominance": _choice(DOMINANCE_RULES),
+    "dominance_z": _NON_NEGATIVE,
+    "acceptance": _choice(ACCEPTANCE_RULES),
+    "C": _POSITIVE,
+    "kernel_gamma": _POSITIVE,
+    "degree": v.positive_int,
+    "coef0": v.real,
+    "n_uniform": v.positive_int,
+    "n_directed": v.positive_int,
+    "max_iterations": v.positive_int,
+    "evaluation_episodes": v.positive_int,
+    "evaluation_steps": v.positive_int,
+    "svm_tol": _POSITIVE,
+    "initial_resolution": v.positive_int,
+    "out_of_box": _choice(OUT_OF_BOX_RULES),
+    "batch_attempts": _choice((True, False, "auto")),
+    "rollouts": _choice(ROLLOUT_RULES),
+    "crn": v.boolean,
+    "round_size": v.positive_int,
+    "confidence_delta": partial(v.probability, open_ends=True),
+    "tie_resolution": _NON_NEGATIVE,
+    "recovery_attempts": v.non_negative_int,
+    "restarts": partial(v.non_negative_int, high=None),
+    "restart_below": v.probability,
+    "noise_free_fraction": _number(low=0.0, high=1.0, high_open=True),
+    "preserve_policy": v.boolean,
+}
 
 
 def noise_free_trials(config: Config) -> int:
@@ -240,6 +363,7 @@ def noise_free_trials(config: Config) -> int:
     Parameters
     ----------
     config : Config
+        The run's parameters; the answer is ``config.rollout.noise_free_trials``.
 
     Returns
     -------
@@ -247,8 +371,7 @@ def noise_free_trials(config: Config) -> int:
         ⌊``noise_free_fraction`` · K⌋ (K: ``round_size`` with adaptive allocation, else
         ``n_rollouts``).
     """
-    per = config.round_size if config.rollouts == "adaptive" else config.n_rollouts
-    return math.floor(config.noise_free_fraction * per + 1e-9)
+    return config.rollout.noise_free_trials
 
 
 def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool) -> tuple:
@@ -270,8 +393,7 @@ def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool)
         return (evaluation.mean_return,)
     if acceptance == "robust":  # the worse success of the two dynamics, then both returns
         quiet = evaluation.noise_free or evaluation
-        worse = min(evaluation.success_rate, quiet.success_rate)
-        return (worse, 0.5 * (evaluation.mean_return + quiet.mean_return))
+        return (evaluation.worse_success_rate, 0.5 * (evaluation.mean_return + quiet.mean_return))
     if termination_is_success:
         return (evaluation.success_rate, -evaluation.mean_steps, evaluation.mean_return)
     return (evaluation.success_rate, evaluation.mean_return)

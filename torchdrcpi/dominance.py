@@ -34,6 +34,8 @@ from scipy import stats
 from torch import Tensor
 
 DOMINANCE_RULES = ("relative", "statistical")
+#: The paper's ε of the relative rule, and the statistical rule's standard errors.
+DEFAULT_EPSILON, DEFAULT_Z = 0.2, 2.0
 
 # Status of a state under the sequential rule.
 UNDECIDED, DOMINANT, TIED, BUDGET = 0, 1, 2, 3
@@ -72,10 +74,10 @@ def dominance_masks(
     q: Tensor,
     *,
     rule: str = "relative",
-    epsilon: float = 0.2,
+    epsilon: float = DEFAULT_EPSILON,
     q_std: Tensor | None = None,
     n_rollouts: int | None = None,
-    z: float = 2.0,
+    z: float = DEFAULT_Z,
 ) -> tuple[Tensor, Tensor]:
     """Which (state, action) pairs are positive and which negative examples.
 
@@ -178,14 +180,14 @@ def sequential_decision(
     returns: Tensor,
     *,
     rule: str = "relative",
-    epsilon: float = 0.2,
+    epsilon: float = DEFAULT_EPSILON,
     delta: float = 0.05,
     resolution: float = 0.01,
     n_rounds: int = 1,
     budget_spent: bool = False,
     paired: bool = False,
     budget_labels: bool = True,
-    z: float = 2.0,
+    z: float = DEFAULT_Z,
 ) -> Decision:
     """Decide each state's training labels from its rollout returns, or ask for more.
 
@@ -334,10 +336,10 @@ def training_sets(
     q: Tensor,
     *,
     rule: str = "relative",
-    epsilon: float = 0.2,
+    epsilon: float = DEFAULT_EPSILON,
     q_std: Tensor | None = None,
     n_rollouts: int | None = None,
-    z: float = 2.0,
+    z: float = DEFAULT_Z,
 ) -> list[TrainingSet]:
     """One :class:`TrainingSet` per action from probed ``states`` and their Q̂ table.
 

@@ -52,6 +52,17 @@ class Evaluation:
     steps: int
     noise_free: Evaluation | None = None
 
+    @property
+    def total_steps(self) -> int:
+        """int: the transitions behind this evaluation, its noise-free twin's included."""
+        return self.steps + (self.noise_free.steps if self.noise_free is not None else 0)
+
+    @property
+    def worse_success_rate(self) -> float:
+        """float: the success rate, the worse of noisy and noise-free where both ran."""
+        quiet = self.noise_free or self
+        return min(self.success_rate, quiet.success_rate)
+
 
 def _check_seed(seed, name: str = "seed") -> int:
     """``seed`` as an int; ``ValueError`` unless a non-negative integer (not bool or float)."""

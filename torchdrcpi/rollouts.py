@@ -31,7 +31,13 @@ import torch
 from torch import Tensor
 
 from torchdrcpi.domains import Domain
-from torchdrcpi.dominance import UNDECIDED, Decision, sequential_decision
+from torchdrcpi.dominance import (
+    DEFAULT_EPSILON,
+    DEFAULT_Z,
+    UNDECIDED,
+    Decision,
+    sequential_decision,
+)
 from torchdrcpi.episodes import NoiseStreams, simulate
 from torchdrcpi.policies import Policy
 
@@ -210,10 +216,10 @@ def estimate_q_adaptive_many(
     round_size: int = 10,
     crn: bool = False,
     rule: str = "relative",
-    epsilon: float = 0.2,
+    epsilon: float = DEFAULT_EPSILON,
     delta: float = 0.05,
     resolution: float = 0.01,
-    z: float = 2.0,
+    z: float = DEFAULT_Z,
     noise_free_trials: int = 0,
 ) -> list[QEstimate]:
     """Q̂ with adaptive allocation: rollouts in rounds until each state's labels are decided.
