@@ -17,6 +17,7 @@ the same target removes those whose process ``PID`` no longer runs.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import stat
@@ -24,7 +25,7 @@ import tempfile
 from collections.abc import Callable
 from typing import IO
 
-__all__ = ["atomic_write", "check_input_file", "check_output_path"]
+__all__ = ["atomic_write", "check_input_file", "check_output_path", "json_object"]
 
 
 def _fspath(path, what: str) -> str:
@@ -44,7 +45,7 @@ def check_output_path(path: str | os.PathLike, what: str = "output file") -> str
     path : str or os.PathLike
         The output file.
     what : str
-        How the message names it (e.g. ``"--save"``).
+        The name the messages give it (e.g. ``"--save"``).
 
     Returns
     -------
@@ -84,12 +85,12 @@ def check_input_file(path: str | os.PathLike, what: str = "input file") -> str:
     path : str or os.PathLike
         The file to read.
     what : str
-        How the message names it (e.g. ``"policy file"``).
+        Its name in the messages (e.g. ``"policy file"``).
 
     Returns
     -------
     str
-        ``path`` as a string.
+        ``path`` as a string, to open.
 
     Raises
     ------
@@ -103,6 +104,31 @@ def check_input_file(path: str | os.PathLike, what: str = "input file") -> str:
         raise ValueError(f"{what} {path!r} is a directory, not a file")
     _check_regular(path, what)
     return path
+
+
+def json_object(text: str, field: str, fail: Callable[[str, str], Exception]) -> dict:
+    """``text`` parsed as a JSON object (a field of a file being loaded).
+
+    Parameters
+    ----------
+    text : str
+        The field's value.
+    field : str
+        Its name, for the message.
+    fail : callable
+        ``fail(field, problem)`` builds the exception to raise (it names the file).
+
+    Returns
+    -------
+    dict
+    """
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise fail(field, f"is not JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise fail(field, f"must be a JSON object, got {type(value).__name__}")
+    return value
 
 
 def _check_regular(path: str, what: str) -> None:

@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi._io import atomic_write, check_output_path, json_object
+from torchdrcpi._validate import FLOAT_DTYPES
 
 if TYPE_CHECKING:
     from torchdrcpi.api import FitResult
@@ -174,7 +175,7 @@ class _Check:
         if key not in items:
             raise self.fail(f"tensor {key}", "is missing")
         t = items[key]
-        if floating and t.dtype not in (torch.float32, torch.float64):
+        if floating and t.dtype not in FLOAT_DTYPES.values():
             raise self.fail(f"tensor {key}", f"must be float32 or float64, got {t.dtype}")
         if not floating and t.dtype not in (torch.int64, torch.int32):
             raise self.fail(f"tensor {key}", f"must be an integer tensor, got {t.dtype}")
@@ -244,13 +245,7 @@ def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
             f"{shown!r} fails its checksum: the file was modified after it was saved "
             "(or is damaged)"
         )
-    try:
-        meta = json.loads(meta_json)
-    except json.JSONDecodeError as exc:
-        raise c.fail("meta", f"is not JSON: {exc}") from None
-    if not isinstance(meta, dict):
-        raise c.fail("meta", f"must be a JSON object, got {type(meta).__name__}")
-    return shown, {**payload, "meta": meta}
+    return shown, {**payload, "meta": json_object(meta_json, "meta", c.fail)}
 
 
 def _load_policy(data: Tensor, folder: str, domain: Domain | None, shown: str, what: str):

@@ -85,6 +85,32 @@ PAPER_ALIASES = {
 DTYPES = v.FLOAT_DTYPES  # the dtype names fit accepts (kept under its former name)
 
 
+# The figure methods of FitResult share their docstring, but for the function they call.
+_FIGURE_DOC = """{summary}
+
+See :func:`torchdrcpi.plotting.{function}`.
+
+Parameters
+----------
+path : path-like, optional
+    Also write the figure there.
+**kwargs
+    Passed to :func:`~torchdrcpi.plotting.{function}`{passed}.
+
+Returns
+-------
+matplotlib.figure.Figure
+"""
+
+
+def _figure(function: str, summary: str, passed: str = "") -> Callable:
+    def document(method: Callable) -> Callable:
+        method.__doc__ = _FIGURE_DOC.format(summary=summary, function=function, passed=passed)
+        return method
+
+    return document
+
+
 @dataclass
 class FitResult:
     """What :func:`fit` learned and what it cost.
@@ -168,61 +194,27 @@ class FitResult:
             lines.append(f"  final policy on {ev.episodes} episodes{where}: {perf}")
         return "\n".join(lines)
 
+    @_figure("plot_iterations", "Figures 1–2 for this run.")
     def plot(self, path=None, **kwargs):
-        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`.
-
-        Parameters
-        ----------
-        path : path-like, optional
-            Also write the figure there.
-        **kwargs
-            Passed to :func:`~torchdrcpi.plotting.plot_iterations`.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
         from torchdrcpi.plotting import plot_iterations
 
         return plot_iterations(self, path, **kwargs)
 
+    @_figure(
+        "plot_learning_curve",
+        "Return and success of the current policy per iteration and vs rollouts.",
+    )
     def plot_learning_curve(self, path=None, **kwargs):
-        """Return and success of the current policy per iteration and vs rollouts.
-
-        See :func:`torchdrcpi.plotting.plot_learning_curve`.
-
-        Parameters
-        ----------
-        path : path-like, optional
-            Also write the figure there.
-        **kwargs
-            Passed to :func:`~torchdrcpi.plotting.plot_learning_curve`.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
         from torchdrcpi.plotting import plot_learning_curve
 
         return plot_learning_curve(self, path, **kwargs)
 
+    @_figure(
+        "plot_trajectory",
+        "The learned policy acting from D: state over time and the phase portrait.",
+        " (``episodes``, ``max_steps``, ``seed``, ``noise``)",
+    )
     def plot_trajectory(self, path=None, **kwargs):
-        """The learned policy acting from D: state over time and the phase portrait.
-
-        See :func:`torchdrcpi.plotting.plot_trajectory`.
-
-        Parameters
-        ----------
-        path : path-like, optional
-            Also write the figure there.
-        **kwargs
-            Passed to :func:`~torchdrcpi.plotting.plot_trajectory` (``episodes``,
-            ``max_steps``, ``seed``, ``noise``).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
         from torchdrcpi.plotting import plot_trajectory
 
         return plot_trajectory(self.policy, self.domain, path, **kwargs)
@@ -238,14 +230,14 @@ class FitResult:
         Parameters
         ----------
         path : str or os.PathLike
-            The file; its folder must exist.
+            Where to write, in an existing folder.
 
         Raises
         ------
         TypeError, ValueError
-            ``path`` cannot be written.
+            ``path`` cannot be written (checked before anything is written).
         OSError
-            The write failed (a previous file at ``path`` is untouched).
+            The write failed; a previous file at ``path`` is untouched.
         """
         from torchdrcpi._result_file import save_result
 

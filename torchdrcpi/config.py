@@ -133,18 +133,14 @@ class EvaluationSettings:
     evaluation_steps: int
 
 
-class _View:
-    """A read-only view of a :class:`Config`: its fields of one group, as that group's class."""
+def _view(group: type) -> property:
+    """A read-only view of a :class:`Config`: its fields of ``group``, as a ``group``."""
+    names = [f.name for f in dataclasses.fields(group)]
 
-    def __init__(self, group: type) -> None:
-        self.group, self.__doc__ = group, group.__doc__
+    def get(config: Config) -> Any:
+        return group(**{n: getattr(config, n) for n in names})
 
-    def __get__(self, config: Config | None, owner: type | None = None) -> Any:
-        if config is None:  # the class attribute itself: for help() and the docs
-            return self
-        return self.group(
-            **{f.name: getattr(config, f.name) for f in dataclasses.fields(self.group)}
-        )
+    return property(get, doc=group.__doc__)
 
 
 @dataclass(frozen=True)
@@ -288,20 +284,23 @@ class Config:
     noise_free_fraction: float = 0.0
     preserve_policy: bool = False
 
-    loop = _View(LoopSettings)
-    svm = _View(SVMSettings)
-    rollout = _View(RolloutSettings)
-    labels = _View(LabelSettings)
-    probes = _View(ProbeSettings)
-    evaluation = _View(EvaluationSettings)
+    loop = _view(LoopSettings)
+    svm = _view(SVMSettings)
+    rollout = _view(RolloutSettings)
+    labels = _view(LabelSettings)
+    probes = _view(ProbeSettings)
+    evaluation = _view(EvaluationSettings)
 
     def __post_init__(self) -> None:
-        for name, rule in RULES.items():
-            value = getattr(self, name)
-            if isinstance(value, np.integer):  # one type downstream
-                object.__setattr__(self, name, value.item())
-            rule(value, name)
-        v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
+        try:
+            for name, rule in RULES.items():
+                value = getattr(self, name)
+                if isinstance(value, np.integer):  # one type downstream
+                    object.__setattr__(self, name, value.item())
+                rule(value, name)
+            v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
+        except v.InvalidArgument as exc:  # a plain ValueError, as callers (the CLI) expect
+            raise ValueError(str(exc)) from None
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise ValueError("dominance='statistical' needs n_rollouts >= 2")
 

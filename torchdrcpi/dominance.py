@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from scipy import stats
@@ -331,19 +332,11 @@ def preserve_policy(positive: Tensor, negative: Tensor, actions: Tensor) -> tupl
     return positive, negative
 
 
-def training_sets(
-    states: Tensor,
-    q: Tensor,
-    *,
-    rule: str = "relative",
-    epsilon: float = DEFAULT_EPSILON,
-    q_std: Tensor | None = None,
-    n_rollouts: int | None = None,
-    z: float = DEFAULT_Z,
-) -> list[TrainingSet]:
+def training_sets(states: Tensor, q: Tensor, **rule: Any) -> list[TrainingSet]:
     """One :class:`TrainingSet` per action from probed ``states`` and their Q̂ table.
 
-    A state may be positive for one action, negative for another and absent from a third.
+    :func:`dominance_masks` decides the labels, :func:`sets_from_masks` gathers them. A
+    state may be positive for one action, negative for another and absent from a third.
 
     Parameters
     ----------
@@ -351,16 +344,9 @@ def training_sets(
         ``[n, d]`` probed raw states.
     q : Tensor
         ``[n, n_actions]`` Q̂ estimates (mean rollout returns).
-    rule : {"relative", "statistical"}
-        The dominance rule (see the module docstring).
-    epsilon : float
-        ε of the relative rule.
-    q_std : Tensor, optional
-        ``[n, n_actions]`` standard deviations of the rollout returns (statistical rule).
-    n_rollouts : int, optional
-        K, rollouts per (state, action) (statistical rule).
-    z : float
-        Standard errors of the statistical rule.
+    **rule
+        The keywords of :func:`dominance_masks`: ``rule`` (default ``"relative"``),
+        ``epsilon``, ``q_std``, ``n_rollouts`` and ``z``.
 
     Returns
     -------
@@ -371,9 +357,7 @@ def training_sets(
         raise ValueError(
             f"states {tuple(states.shape)} and q {tuple(q.shape)} must be [n, d] and [n, A]"
         )
-    positive, negative = dominance_masks(
-        q, rule=rule, epsilon=epsilon, q_std=q_std, n_rollouts=n_rollouts, z=z
-    )
+    positive, negative = dominance_masks(q, **rule)
     return sets_from_masks(states, positive, negative)
 
 

@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import domains as domains_module
-from torchdrcpi._io import atomic_write, check_input_file, check_output_path
+from torchdrcpi._io import atomic_write, check_input_file, check_output_path, json_object
 from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.domains import Domain
 from torchdrcpi.svm import KernelSpec, OneVsRestSVC
@@ -166,13 +166,7 @@ def _check_header(payload: Any, f: _Fields) -> None:
                 "(or is damaged)"
             )
     f.get(payload, "domain", "domain", str)
-    params_json = f.get(payload, "domain_params", "domain_params", str)
-    try:
-        params = json.loads(params_json)
-    except json.JSONDecodeError as exc:
-        raise f.fail("domain_params", f"is not JSON: {exc}") from None
-    if not isinstance(params, dict):
-        raise f.fail("domain_params", f"must be a JSON object, got {type(params).__name__}")
+    json_object(f.get(payload, "domain_params", "domain_params", str), "domain_params", f.fail)
     dtype_name = f.get(payload, "dtype", "dtype", str)
     if dtype_name not in FLOAT_DTYPES:
         raise f.fail("dtype", f"must be one of {list(FLOAT_DTYPES)}, got {dtype_name!r}")

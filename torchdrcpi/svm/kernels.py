@@ -270,7 +270,9 @@ class KernelSpec:
         Parameters
         ----------
         X : Tensor of shape (..., n, d)
+            The points of the rows.
         Y : Tensor of shape (..., m, d)
+            The points of the columns.
 
         Returns
         -------
@@ -286,6 +288,7 @@ class KernelSpec:
         Parameters
         ----------
         X : Tensor of shape (..., n, d)
+            The points; leading dimensions are batch dimensions.
 
         Returns
         -------
@@ -322,6 +325,7 @@ class KernelSpec:
         Parameters
         ----------
         X : Tensor of shape (..., n, d)
+            The points to map.
 
         Returns
         -------
