@@ -62,6 +62,7 @@ from torchdrcpi.evaluation import Bounds, Evaluation, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.records import AttemptRecord, RunOutcome, SpeculativeWork
 from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
+from torchdrcpi.svm import OneVsRestSVC  # noqa: F401  (re-exported; benchmarks patch it here)
 
 
 class _Streams:

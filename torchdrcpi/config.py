@@ -320,6 +320,8 @@ _NON_NEGATIVE = _number(low=0.0)
 #: ``rule(value, name)`` raises a ``ValueError`` ("<name> must be <rule>, got <value>").
 #: ``recovery_attempts`` must also be at most ``attempts``, and the statistical dominance
 #: rule needs ``n_rollouts >= 2``.
+#:
+#: :meta hide-value:
 RULES: dict[str, Callable[[Any, str], Any]] = {
     "algorithm": _choice(ALGORITHMS),
     "kernel": _choice(KERNELS),
