@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 
+from torchdrcpi import _validate as v
 from torchdrcpi import domains
 from torchdrcpi._limits import check_memory
 from torchdrcpi._progress import format_performance
@@ -19,7 +20,6 @@ from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
     SpeculativeWork,
-    _steps,
     config_fields,
     policy_iteration,
 )
@@ -82,7 +82,33 @@ PAPER_ALIASES = {
     "d": "degree",
 }
 
-DTYPES = {"float64": torch.float64, "float32": torch.float32}
+DTYPES = v.FLOAT_DTYPES  # the dtype names fit accepts (kept under its former name)
+
+
+# The figure methods of FitResult share their docstring, but for the function they call.
+_FIGURE_DOC = """{summary}
+
+See :func:`torchdrcpi.plotting.{function}`.
+
+Parameters
+----------
+path : path-like, optional
+    Also write the figure there.
+**kwargs
+    Passed to :func:`~torchdrcpi.plotting.{function}`{passed}.
+
+Returns
+-------
+matplotlib.figure.Figure
+"""
+
+
+def _figure(function: str, summary: str, passed: str = "") -> Callable:
+    def document(method: Callable) -> Callable:
+        method.__doc__ = _FIGURE_DOC.format(summary=summary, function=function, passed=passed)
+        return method
+
+    return document
 
 
 @dataclass
@@ -168,61 +194,27 @@ class FitResult:
             lines.append(f"  final policy on {ev.episodes} episodes{where}: {perf}")
         return "\n".join(lines)
 
+    @_figure("plot_iterations", "Figures 1–2 for this run.")
     def plot(self, path=None, **kwargs):
-        """Figures 1–2 for this run: see :func:`torchdrcpi.plotting.plot_iterations`.
-
-        Parameters
-        ----------
-        path : path-like, optional
-            Also write the figure there.
-        **kwargs
-            Passed to :func:`~torchdrcpi.plotting.plot_iterations`.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
         from torchdrcpi.plotting import plot_iterations
 
         return plot_iterations(self, path, **kwargs)
 
+    @_figure(
+        "plot_learning_curve",
+        "Return and success of the current policy per iteration and vs rollouts.",
+    )
     def plot_learning_curve(self, path=None, **kwargs):
-        """Return and success of the current policy per iteration and vs rollouts.
-
-        See :func:`torchdrcpi.plotting.plot_learning_curve`.
-
-        Parameters
-        ----------
-        path : path-like, optional
-            Also write the figure there.
-        **kwargs
-            Passed to :func:`~torchdrcpi.plotting.plot_learning_curve`.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
         from torchdrcpi.plotting import plot_learning_curve
 
         return plot_learning_curve(self, path, **kwargs)
 
+    @_figure(
+        "plot_trajectory",
+        "The learned policy acting from D: state over time and the phase portrait.",
+        " (``episodes``, ``max_steps``, ``seed``, ``noise``)",
+    )
     def plot_trajectory(self, path=None, **kwargs):
-        """The learned policy acting from D: state over time and the phase portrait.
-
-        See :func:`torchdrcpi.plotting.plot_trajectory`.
-
-        Parameters
-        ----------
-        path : path-like, optional
-            Also write the figure there.
-        **kwargs
-            Passed to :func:`~torchdrcpi.plotting.plot_trajectory` (``episodes``,
-            ``max_steps``, ``seed``, ``noise``).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
         from torchdrcpi.plotting import plot_trajectory
 
         return plot_trajectory(self.policy, self.domain, path, **kwargs)
@@ -238,14 +230,14 @@ class FitResult:
         Parameters
         ----------
         path : str or os.PathLike
-            The file; its folder must exist.
+            Where to write, in an existing folder.
 
         Raises
         ------
         TypeError, ValueError
-            ``path`` cannot be written.
+            ``path`` cannot be written (checked before anything is written).
         OSError
-            The write failed (a previous file at ``path`` is untouched).
+            The write failed; a previous file at ``path`` is untouched.
         """
         from torchdrcpi._result_file import save_result
 
@@ -422,14 +414,7 @@ def fit(
     >>> result = torchdrcpi.fit("pendulum", progress=False)  # doctest: +SKIP
     >>> result.evaluation.success_rate  # doctest: +SKIP
     """
-    if isinstance(dtype, str) or dtype is None:
-        if dtype is not None and dtype not in DTYPES:
-            raise ValueError(
-                f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}"
-            )
-        dtype = None if dtype is None else DTYPES[dtype]
-    elif dtype not in DTYPES.values():
-        raise ValueError(f"dtype must be one of {tuple(DTYPES)} or a torch.dtype, got {dtype!r}")
+    dtype = None if dtype is None else v.dtype(dtype)
     if domain_params is not None and not isinstance(domain_params, dict):
         raise TypeError(f"domain_params must be a dict, got {type(domain_params).__name__}")
     task = gym_ids.get(domain)
@@ -473,7 +458,7 @@ def fit(
         attempts=len(history),
         rollouts=sum(r.rollouts for r in history),
         simulation_steps=sum(r.simulation_steps for r in history),
-        evaluation_steps=_steps(outcome.initial_evaluation)
+        evaluation_steps=outcome.initial_evaluation.total_steps
         + sum(r.evaluation_steps for r in history),
         speculative=outcome.speculative,
         wall_time_s=wall,

@@ -28,12 +28,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from scipy import stats
 from torch import Tensor
 
 DOMINANCE_RULES = ("relative", "statistical")
+#: The paper's ε of the relative rule, and the statistical rule's standard errors.
+DEFAULT_EPSILON, DEFAULT_Z = 0.2, 2.0
 
 # Status of a state under the sequential rule.
 UNDECIDED, DOMINANT, TIED, BUDGET = 0, 1, 2, 3
@@ -72,10 +75,10 @@ def dominance_masks(
     q: Tensor,
     *,
     rule: str = "relative",
-    epsilon: float = 0.2,
+    epsilon: float = DEFAULT_EPSILON,
     q_std: Tensor | None = None,
     n_rollouts: int | None = None,
-    z: float = 2.0,
+    z: float = DEFAULT_Z,
 ) -> tuple[Tensor, Tensor]:
     """Which (state, action) pairs are positive and which negative examples.
 
@@ -178,14 +181,14 @@ def sequential_decision(
     returns: Tensor,
     *,
     rule: str = "relative",
-    epsilon: float = 0.2,
+    epsilon: float = DEFAULT_EPSILON,
     delta: float = 0.05,
     resolution: float = 0.01,
     n_rounds: int = 1,
     budget_spent: bool = False,
     paired: bool = False,
     budget_labels: bool = True,
-    z: float = 2.0,
+    z: float = DEFAULT_Z,
 ) -> Decision:
     """Decide each state's training labels from its rollout returns, or ask for more.
 
@@ -329,19 +332,11 @@ def preserve_policy(positive: Tensor, negative: Tensor, actions: Tensor) -> tupl
     return positive, negative
 
 
-def training_sets(
-    states: Tensor,
-    q: Tensor,
-    *,
-    rule: str = "relative",
-    epsilon: float = 0.2,
-    q_std: Tensor | None = None,
-    n_rollouts: int | None = None,
-    z: float = 2.0,
-) -> list[TrainingSet]:
+def training_sets(states: Tensor, q: Tensor, **rule: Any) -> list[TrainingSet]:
     """One :class:`TrainingSet` per action from probed ``states`` and their Q̂ table.
 
-    A state may be positive for one action, negative for another and absent from a third.
+    :func:`dominance_masks` decides the labels, :func:`sets_from_masks` gathers them. A
+    state may be positive for one action, negative for another and absent from a third.
 
     Parameters
     ----------
@@ -349,16 +344,9 @@ def training_sets(
         ``[n, d]`` probed raw states.
     q : Tensor
         ``[n, n_actions]`` Q̂ estimates (mean rollout returns).
-    rule : {"relative", "statistical"}
-        The dominance rule (see the module docstring).
-    epsilon : float
-        ε of the relative rule.
-    q_std : Tensor, optional
-        ``[n, n_actions]`` standard deviations of the rollout returns (statistical rule).
-    n_rollouts : int, optional
-        K, rollouts per (state, action) (statistical rule).
-    z : float
-        Standard errors of the statistical rule.
+    **rule
+        The keywords of :func:`dominance_masks`: ``rule`` (default ``"relative"``),
+        ``epsilon``, ``q_std``, ``n_rollouts`` and ``z``.
 
     Returns
     -------
@@ -369,9 +357,7 @@ def training_sets(
         raise ValueError(
             f"states {tuple(states.shape)} and q {tuple(q.shape)} must be [n, d] and [n, A]"
         )
-    positive, negative = dominance_masks(
-        q, rule=rule, epsilon=epsilon, q_std=q_std, n_rollouts=n_rollouts, z=z
-    )
+    positive, negative = dominance_masks(q, **rule)
     return sets_from_masks(states, positive, negative)
 
 
