@@ -164,7 +164,7 @@ def _advance(domain: Domain, noise_std: float):
         u = values.index_select(0, a)
         if noise_std > 0.0:
             u = u + noise * noise_std
-        s_next, r, term = domain._transition(s, u)
+        s_next, r, term = domain.transition(s, u, validate=False)  # start states checked
         returns = returns + torch.where(alive, r, 0.0) * discount
         lengths = lengths + alive.long()
         alive = alive & ~term
@@ -187,9 +187,12 @@ def _record(fn, args, who: str):
     """``torch.jit.trace(fn)`` if it replays ``fn`` exactly on ``args``, else ``fn``."""
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # jit.trace's deprecation and tracer notes
+            # Only the tracer's own notes: torch deprecates jit.trace itself, and it flags
+            # Python branches on sizes (the replay is checked against the eager step below).
+            warnings.filterwarnings("ignore", "`torch.jit.trace` is deprecated", DeprecationWarning)
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
             traced = torch.jit.trace(fn, args, check_trace=False)
-            same = all(_same(x, y) for x, y in zip(fn(*args), traced(*args), strict=True))
+        same = all(_same(x, y) for x, y in zip(fn(*args), traced(*args), strict=True))
     except Exception:  # tracing is an optimisation: any failure means eager
         return fn
     if not same:
@@ -262,7 +265,7 @@ def simulate(
     elif noise.rows.shape != (n,):
         raise ValueError(f"noise.rows must have shape [{n}], got {list(noise.rows.shape)}")
     for g in noise.generators:
-        domain._check_generator(g)
+        domain.check_generator(g)
     members = policy.policies if isinstance(policy, PolicySet) else None
     if on_blocks is not None and members is None:
         raise ValueError("on_blocks needs a PolicySet")

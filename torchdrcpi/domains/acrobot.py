@@ -210,17 +210,17 @@ class Acrobot(ContinuousDomain):
         return self._tip_height(states[:, 0], states[:, 2])
 
     def is_goal(self, states: Tensor) -> Tensor:
-        """Whether the tip is higher than the pivot by one link length.
+        """Whether the tip is higher than the pivot by one link length (the goal).
 
         Parameters
         ----------
         states : Tensor
-            ``[N, 4]`` states ``(θ, θ̇, ψ, ψ̇)``.
+            ``[N, 4]`` states, as for :meth:`tip_height`.
 
         Returns
         -------
         Tensor
-            ``[N]`` bool.
+            ``[N]`` bool, ``tip_height(states) > l1``.
         """
         return self.tip_height(states) > self.params.l1
 
@@ -242,7 +242,7 @@ class Acrobot(ContinuousDomain):
         Parameters
         ----------
         states : Tensor
-            ``[N, 4]`` states ``(θ, θ̇, ψ, ψ̇)``.
+            ``[N, 4]`` states; only the angles θ and ψ move the arm.
 
         Returns
         -------

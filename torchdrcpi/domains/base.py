@@ -61,92 +61,16 @@ from torch import Tensor
 
 from torchdrcpi import _validate
 from torchdrcpi._limits import check_device
+from torchdrcpi.domains._physics import (
+    check_common_params,
+    check_positive,
+    check_state_box,
+    first_true,
+    resolve_params,
+    rk4,
+)
 
 __all__ = ["ContinuousDomain", "Domain", "check_common_params", "check_positive", "rk4"]
-
-
-def check_common_params(params: Any) -> None:
-    """Validate the fields most domains share; raise ``ValueError`` on a bad one.
-
-    Checks, when the field exists: ``noise_std >= 0``, ``0 < gamma <= 1``,
-    ``dt > 0``, ``substeps`` an integer ``>= 1``, and that every float field is finite.
-    Parameter dataclasses call it from ``__post_init__``.
-
-    Parameters
-    ----------
-    params : dataclass instance
-        The parameters to check.
-
-    Raises
-    ------
-    ValueError
-        Naming the field and the rule it breaks.
-    """
-    for f in dataclasses.fields(params):
-        v = getattr(params, f.name)
-        if f.type in (float, "float") or isinstance(v, float):
-            _validate.real(v, f"{type(params).__name__}.{f.name}")
-    if hasattr(params, "noise_std") and not params.noise_std >= 0.0:
-        raise ValueError(f"noise_std must be >= 0 (0 = noise-free), got {params.noise_std!r}")
-    if hasattr(params, "gamma") and not 0.0 < params.gamma <= 1.0:
-        raise ValueError(f"gamma must be in (0, 1], got {params.gamma!r}")
-    if hasattr(params, "dt") and not params.dt > 0.0:
-        raise ValueError(f"dt must be > 0, got {params.dt!r}")
-    if hasattr(params, "substeps"):
-        _validate.positive_int(params.substeps, "substeps")
-
-
-def check_positive(params: Any, *names: str) -> None:
-    """Raise ``ValueError`` unless every named field of ``params`` is ``> 0``.
-
-    Parameters
-    ----------
-    params : dataclass instance
-        The parameters to check.
-    *names : str
-        Fields that must be positive.
-    """
-    for name in names:
-        v = getattr(params, name)
-        if not v > 0:
-            raise ValueError(f"{type(params).__name__}.{name} must be > 0, got {v!r}")
-
-
-def rk4(derivs, y: tuple[Tensor, ...], u: Tensor, dt: float, substeps: int = 1):
-    """Classic fourth-order Runge-Kutta over ``dt``, control ``u`` held constant.
-
-    Parameters
-    ----------
-    derivs : callable
-        ``derivs(y, u) -> dy`` on tuples of state columns (contiguous ``[N]`` tensors;
-        columns avoid a stack/unbind per stage).
-    y : tuple of Tensor
-        State columns at the start of the step.
-    u : Tensor
-        ``[N]`` control, constant over the step.
-    dt : float
-        Length of the control step.
-    substeps : int
-        Number of equal RK4 sub-steps of ``dt / substeps``.
-
-    Returns
-    -------
-    tuple of Tensor
-        The state columns after ``dt``.
-    """
-    h = dt / substeps
-    for _ in range(substeps):
-        # torch.add(a, b, alpha=c) = a + c*b in one op: eager torch pays per op
-        k1 = derivs(y, u)
-        k2 = derivs(tuple(torch.add(a, b, alpha=0.5 * h) for a, b in zip(y, k1, strict=True)), u)
-        k3 = derivs(tuple(torch.add(a, b, alpha=0.5 * h) for a, b in zip(y, k2, strict=True)), u)
-        k4 = derivs(tuple(torch.add(a, b, alpha=h) for a, b in zip(y, k3, strict=True)), u)
-        # y + h/6 (k1 + 2 k2 + 2 k3 + k4)
-        y = tuple(
-            torch.add(a, (b1 + b4).add_(b2 + b3, alpha=2.0), alpha=h / 6.0)
-            for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
-        )
-    return y
 
 
 class Domain:
@@ -227,29 +151,11 @@ class Domain:
         cls.__init__ = checked_init
 
     def _check_box(self) -> None:
-        """Once the subclass has set its spaces: the state box must have a positive width.
-
-        :meth:`scale` divides by the width, so a zero-width (or inverted, or non-finite)
-        box would turn every state into NaN or infinity far from where it is defined.
-        """
+        """Once the subclass has set its spaces: the state box must have a positive width."""
         low, high = getattr(self, "state_low", None), getattr(self, "state_high", None)
-        if not isinstance(low, Tensor) or not isinstance(high, Tensor):
-            return  # not set (yet): the first use fails with its own error
-        names = self.state_names or tuple(f"s[{k}]" for k in range(low.numel()))
-        if low.shape != high.shape or low.ndim != 1 or low.shape[0] != len(names):
-            raise ValueError(
-                f"domain {self.name!r}: state_low and state_high must both have shape "
-                f"[{len(names)}] (one value per state variable {names}), got "
-                f"{list(low.shape)} and {list(high.shape)}"
-            )
-        bad = ~(torch.isfinite(low) & torch.isfinite(high) & (high > low))
-        if bool(bad.any()):
-            k = int(bad.nonzero()[0, 0])
-            raise ValueError(
-                f"domain {self.name!r}: the state box needs finite bounds with state_high > "
-                f"state_low in every dimension (states are scaled by its width), but "
-                f"{names[k]} has low {float(low[k])!r} and high {float(high[k])!r}"
-            )
+        if isinstance(low, Tensor) and isinstance(high, Tensor):
+            check_state_box(self.name, self.state_names, low, high)
+        # (not set yet: the first use fails with its own error)
 
     def __init__(
         self,
@@ -259,20 +165,7 @@ class Domain:
         dtype: torch.dtype | None = None,
         **overrides: Any,
     ) -> None:
-        if params is None:
-            params = self.params_class()
-        elif not isinstance(params, self.params_class):
-            raise TypeError(
-                f"params must be a {self.params_class.__name__}, got {type(params).__name__}"
-            )
-        if overrides:
-            allowed = [f.name for f in dataclasses.fields(params)]
-            unknown = sorted(set(overrides) - set(allowed))
-            if unknown:
-                raise ValueError(
-                    f"unknown parameter(s) {unknown} for domain {self.name!r}; allowed: {allowed}"
-                )
-            params = dataclasses.replace(params, **overrides)  # re-runs validation
+        params = resolve_params(self.name, self.params_class, params, overrides)
         dtype = torch.float64 if dtype is None else dtype
         if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating torch.dtype, got {dtype!r}")
@@ -337,7 +230,21 @@ class Domain:
         return f"{type(self).__name__}({self.params!r}, device={self.device}, dtype={self.dtype})"
 
     # -------------------------------------------------------------- validation
-    def _check_generator(self, generator: torch.Generator | None) -> None:
+    def check_generator(self, generator: torch.Generator | None) -> None:
+        """Raise unless ``generator`` is None or a :class:`torch.Generator` of the domain's device.
+
+        Parameters
+        ----------
+        generator : torch.Generator or None
+            A random source for :meth:`controls` or the samplers.
+
+        Raises
+        ------
+        TypeError
+            Not a generator.
+        ValueError
+            A generator of another device type.
+        """
         if generator is not None and not isinstance(generator, torch.Generator):
             raise TypeError(
                 f"generator must be a torch.Generator or None, got {type(generator).__name__}"
@@ -438,7 +345,7 @@ class Domain:
             0, actions if actions.dtype == torch.int64 else actions.long()
         )
         if self.params.noise_std > 0.0:
-            self._check_generator(generator)
+            self.check_generator(generator)
             noise = torch.randn(
                 u.shape, generator=generator, dtype=torch.float32, device=self.device
             )
@@ -494,14 +401,13 @@ class Domain:
         built-in physics stays finite).
         """
         if not validate:
-            return self._transition(states, self.controls(actions, generator))
+            return self.transition(states, self.controls(actions, generator), validate=False)
         self.check_states(states)
         self.check_actions(actions, states.shape[0])
-        self._check_generator(generator)
-        out = self._transition(states, self.controls(actions, generator))
-        bad = ~torch.isfinite(out[0]).all(dim=1) | ~torch.isfinite(out[1])
-        if bool(bad.any()):
-            i = int(bad.nonzero()[0, 0])
+        self.check_generator(generator)
+        out = self.transition(states, self.controls(actions, generator), validate=False)
+        i = first_true(~torch.isfinite(out[0]).all(dim=1) | ~torch.isfinite(out[1]))
+        if i is not None:
             raise ValueError(
                 f"the physics overflowed: finite state {states[i].tolist()} stepped to "
                 f"{out[0][i].tolist()} (reward {float(out[1][i])}); states far outside the "
@@ -510,11 +416,14 @@ class Domain:
             )
         return out
 
-    def transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def transition(
+        self, states: Tensor, controls: Tensor, *, validate: bool = True
+    ) -> tuple[Tensor, Tensor, Tensor]:
         """Deterministic step on given (continuous) control values ``[N]``.
 
-        Inputs are validated as in :meth:`step` (finite controls too); the output is
-        returned as computed (see the notes of :meth:`step` on overflow).
+        The library's one batched step hook, around the subclass's :meth:`_transition`:
+        :meth:`step` (after drawing the noise), the episode engine and the trajectory plots
+        all advance states through it.
 
         Parameters
         ----------
@@ -522,19 +431,24 @@ class Domain:
             ``[N, d]`` states in the domain's dtype, on its device.
         controls : Tensor
             ``[N]`` control values (e.g. ``domain.actions[a]``, with or without noise).
+        validate : bool
+            Check the states as :meth:`step` does and the controls (finite, ``[N]``, the
+            domain's dtype and device); off in hot loops whose inputs are known good. The
+            output is returned as computed (see the notes of :meth:`step` on overflow).
 
         Returns
         -------
         next_states, rewards, terminated : Tensor
             As for :meth:`step`.
         """
-        self.check_states(states)
-        if not isinstance(controls, Tensor) or controls.shape != states.shape[:1]:
-            raise ValueError(f"controls must be a tensor of shape [{states.shape[0]}]")
-        if controls.dtype != self.dtype or controls.device != self.device:
-            raise TypeError(f"controls must be {self.dtype} on {self.device}")
-        if not bool(torch.isfinite(controls).all()):
-            raise ValueError("controls contain NaN or infinite values")
+        if validate:
+            self.check_states(states)
+            if not isinstance(controls, Tensor) or controls.shape != states.shape[:1]:
+                raise ValueError(f"controls must be a tensor of shape [{states.shape[0]}]")
+            if controls.dtype != self.dtype or controls.device != self.device:
+                raise TypeError(f"controls must be {self.dtype} on {self.device}")
+            if not bool(torch.isfinite(controls).all()):
+                raise ValueError("controls contain NaN or infinite values")
         return self._transition(states, controls)
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -554,11 +468,10 @@ class Domain:
         Returns
         -------
         next_states : Tensor
-            ``[N, d]``.
-        rewards : Tensor
-            ``[N]`` in the domain's dtype.
-        terminated : Tensor
-            ``[N]`` bool, True where this step ended the episode.
+            ``[N, d]``, in the dtype and on the device of ``states``.
+        rewards, terminated : Tensor
+            ``[N]`` rewards in the domain's dtype, and ``[N]`` bool, True where this step
+            ended the episode.
         """
         raise NotImplementedError
 
@@ -567,7 +480,7 @@ class Domain:
         self, low: Tensor, high: Tensor, n: int, generator: torch.Generator | None
     ) -> Tensor:
         n = _validate.non_negative_int(n, "n")
-        self._check_generator(generator)
+        self.check_generator(generator)
         u = torch.rand(
             (int(n), self.state_dim), generator=generator, dtype=self.dtype, device=self.device
         )
@@ -594,14 +507,13 @@ class Domain:
 
         Parameters
         ----------
-        n : int
-            Number of states.
-        generator : torch.Generator, optional
-            The random source (the global RNG if None), on the domain's device type.
+        n, generator
+            As for :meth:`sample_uniform`.
 
         Returns
         -------
         Tensor
+            ``[n, d]`` in the initial box (the state box when the domain sets none).
         """
         low = self.state_low if self.initial_low is None else self.initial_low
         high = self.state_high if self.initial_high is None else self.initial_high
@@ -614,7 +526,7 @@ class Domain:
         Parameters
         ----------
         states : Tensor
-            ``[N, d]`` states in the domain's dtype, on its device.
+            ``[N, d]`` raw states.
 
         Returns
         -------
@@ -624,17 +536,17 @@ class Domain:
         return 2.0 * (states - self.state_low) / (self.state_high - self.state_low) - 1.0
 
     def unscale(self, z: Tensor) -> Tensor:
-        """Inverse of :meth:`scale`.
+        """Inverse of :meth:`scale`: from the SVMs' space back to raw states.
 
         Parameters
         ----------
         z : Tensor
-            ``[N, d]`` scaled states.
+            Scaled states, ``[N, d]``.
 
         Returns
         -------
         Tensor
-            ``[N, d]`` raw states.
+            The raw states, ``[N, d]``.
         """
         return self.state_low + 0.5 * (z + 1.0) * (self.state_high - self.state_low)
 

@@ -1,0 +1,188 @@
+"""Helpers of the domains' physics: parameter checks and the RK4 integrator.
+
+Re-exported by :mod:`torchdrcpi.domains.base`, where users import them from.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from torchdrcpi import _validate
+
+__all__ = [
+    "check_common_params",
+    "check_positive",
+    "check_state_box",
+    "first_true",
+    "resolve_params",
+    "rk4",
+]
+
+
+def check_common_params(params: Any) -> None:
+    """Validate the fields most domains share; raise ``ValueError`` on a bad one.
+
+    Checks, when the field exists: ``noise_std >= 0``, ``0 < gamma <= 1``,
+    ``dt > 0``, ``substeps`` an integer ``>= 1``, and that every float field is finite.
+    Parameter dataclasses call it from ``__post_init__``.
+
+    Parameters
+    ----------
+    params : dataclass instance
+        The parameters to check.
+
+    Raises
+    ------
+    ValueError
+        Naming the field and the rule it breaks.
+    """
+    for f in dataclasses.fields(params):
+        v = getattr(params, f.name)
+        if f.type in (float, "float") or isinstance(v, float):
+            _validate.real(v, f"{type(params).__name__}.{f.name}")
+    if hasattr(params, "noise_std") and not params.noise_std >= 0.0:
+        raise ValueError(f"noise_std must be >= 0 (0 = noise-free), got {params.noise_std!r}")
+    if hasattr(params, "gamma") and not 0.0 < params.gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1], got {params.gamma!r}")
+    if hasattr(params, "dt") and not params.dt > 0.0:
+        raise ValueError(f"dt must be > 0, got {params.dt!r}")
+    if hasattr(params, "substeps"):
+        _validate.positive_int(params.substeps, "substeps")
+
+
+def check_positive(params: Any, *names: str) -> None:
+    """Raise ``ValueError`` unless every named field of ``params`` is ``> 0``.
+
+    Parameters
+    ----------
+    params : dataclass instance
+        The parameters to check.
+    *names : str
+        Fields that must be positive.
+    """
+    for name in names:
+        v = getattr(params, name)
+        if not v > 0:
+            raise ValueError(f"{type(params).__name__}.{name} must be > 0, got {v!r}")
+
+
+def first_true(mask: Tensor) -> int | None:
+    """Index of the first True of a 1-D bool ``mask`` (the first offending row), or None.
+
+    Parameters
+    ----------
+    mask : Tensor
+        ``[N]`` bool.
+
+    Returns
+    -------
+    int or None
+    """
+    hits = mask.nonzero()
+    return int(hits[0, 0]) if hits.numel() else None
+
+
+def resolve_params(name: str, params_class: type, params: Any, overrides: dict) -> Any:
+    """A domain's parameters: ``params`` (default ``params_class()``) with ``overrides``.
+
+    Parameters
+    ----------
+    name : str
+        The domain's name, for the message.
+    params_class : type
+        The domain's parameter dataclass.
+    params : dataclass instance or None
+        The given parameters.
+    overrides : dict
+        Field values that replace those of ``params``.
+
+    Returns
+    -------
+    dataclass instance
+        Validated by the dataclass's ``__post_init__``.
+    """
+    if params is None:
+        params = params_class()
+    elif not isinstance(params, params_class):
+        raise TypeError(f"params must be a {params_class.__name__}, got {type(params).__name__}")
+    if overrides:
+        allowed = [f.name for f in dataclasses.fields(params)]
+        unknown = sorted(set(overrides) - set(allowed))
+        if unknown:
+            raise ValueError(
+                f"unknown parameter(s) {unknown} for domain {name!r}; allowed: {allowed}"
+            )
+        params = dataclasses.replace(params, **overrides)  # re-runs validation
+    return params
+
+
+def check_state_box(name: str, state_names: tuple[str, ...], low: Tensor, high: Tensor) -> None:
+    """Raise ``ValueError`` unless ``[low, high]`` is a finite box of positive width.
+
+    :meth:`Domain.scale` divides by the width, so a zero-width (or inverted, or non-finite)
+    box would turn every state into NaN or infinity far from where it is defined.
+
+    Parameters
+    ----------
+    name : str
+        The domain's name, for the message.
+    state_names : tuple of str
+        Names of the state variables (empty: ``s[k]``).
+    low, high : Tensor
+        ``[d]`` bounds of the state box.
+    """
+    names = state_names or tuple(f"s[{k}]" for k in range(low.numel()))
+    if low.shape != high.shape or low.ndim != 1 or low.shape[0] != len(names):
+        raise ValueError(
+            f"domain {name!r}: state_low and state_high must both have shape "
+            f"[{len(names)}] (one value per state variable {names}), got "
+            f"{list(low.shape)} and {list(high.shape)}"
+        )
+    k = first_true(~(torch.isfinite(low) & torch.isfinite(high) & (high > low)))
+    if k is not None:
+        raise ValueError(
+            f"domain {name!r}: the state box needs finite bounds with state_high > "
+            f"state_low in every dimension (states are scaled by its width), but "
+            f"{names[k]} has low {float(low[k])!r} and high {float(high[k])!r}"
+        )
+
+
+def rk4(derivs, y: tuple[Tensor, ...], u: Tensor, dt: float, substeps: int = 1):
+    """Classic fourth-order Runge-Kutta over ``dt``, control ``u`` held constant.
+
+    Parameters
+    ----------
+    derivs : callable
+        ``derivs(y, u) -> dy`` on tuples of state columns (contiguous ``[N]`` tensors;
+        columns avoid a stack/unbind per stage).
+    y : tuple of Tensor
+        State columns at the start of the step.
+    u : Tensor
+        ``[N]`` control, constant over the step.
+    dt : float
+        Length of the control step.
+    substeps : int
+        Number of equal RK4 sub-steps of ``dt / substeps``.
+
+    Returns
+    -------
+    tuple of Tensor
+        The state columns after ``dt``.
+    """
+    h = dt / substeps
+    for _ in range(substeps):
+        # torch.add(a, b, alpha=c) = a + c*b in one op: eager torch pays per op
+        k1 = derivs(y, u)
+        k2 = derivs(tuple(torch.add(a, b, alpha=0.5 * h) for a, b in zip(y, k1, strict=True)), u)
+        k3 = derivs(tuple(torch.add(a, b, alpha=0.5 * h) for a, b in zip(y, k2, strict=True)), u)
+        k4 = derivs(tuple(torch.add(a, b, alpha=h) for a, b in zip(y, k3, strict=True)), u)
+        # y + h/6 (k1 + 2 k2 + 2 k3 + k4)
+        y = tuple(
+            torch.add(a, (b1 + b4).add_(b2 + b3, alpha=2.0), alpha=h / 6.0)
+            for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
+        )
+    return y
