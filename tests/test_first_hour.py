@@ -17,7 +17,7 @@ import pytest
 import torch
 
 import torchdrcpi
-from torchdrcpi import _progress, experiments, plotting
+from torchdrcpi import _plot_base, _progress, experiments
 from torchdrcpi._progress import TYPICAL_RUN_SECONDS, RunTimeEstimator, SweepProgress
 from torchdrcpi.algorithms import AttemptRecord, Config, config_fields, format_record
 from torchdrcpi.cli import _build_parser, config_parameters, main
@@ -210,7 +210,7 @@ def test_progress_lines_lead_with_success_and_steps():
 
 def test_figure_titles_use_the_log_format():
     e = _evaluation(mean_return=2.508e-08, success_rate=1.0, mean_steps=3000.0)
-    assert plotting._perf(e, goal=False) == "success 100%, balanced steps 3000, return 0.0000"
+    assert _plot_base.perf(e, goal=False) == "success 100%, balanced steps 3000, return 0.0000"
     assert "0.0000" in format_record(_record(e), goal=False)
     assert _progress.format_return(-1e-9) == "0.0000"
     assert _progress.format_success(0.995) == "99.5%"

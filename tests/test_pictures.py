@@ -10,7 +10,7 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 
 import torchdrcpi  # noqa: E402
-from torchdrcpi import domains, plotting  # noqa: E402
+from torchdrcpi import _plot_base, domains, plotting  # noqa: E402
 
 from .walk import Walk  # noqa: E402
 
@@ -50,7 +50,7 @@ def test_panel_titles_give_return_and_success(pendulum):
 
 def test_acrobot_panels_say_which_slice():
     ac = domains.make("acrobot")
-    note = plotting._slice_note(ac, None)
+    note = _plot_base.slice_note(ac, None)
     assert note == "; slice psi = 0.00, psi_dot = 0.00"
     pi = torchdrcpi.RandomGridPolicy(ac, seed=0, resolution=3)
     fig = plotting.plot_trajectory(pi, ac, episodes=2, max_steps=30)

@@ -23,7 +23,7 @@ import pytest
 import torch
 
 import torchdrcpi
-from torchdrcpi import domains, experiments, plotting
+from torchdrcpi import _plot_base, domains, experiments, plotting
 from torchdrcpi.algorithms import Config
 from torchdrcpi.cli import main
 from torchdrcpi.episodes import simulate
@@ -136,7 +136,7 @@ def test_figure_format_and_target_are_checked_before_drawing(tiny_result, tmp_pa
     def no_drawing(*args, **kwargs):
         raise AssertionError("drawing started")
 
-    monkeypatch.setattr(plotting, "_plt", no_drawing)
+    monkeypatch.setattr(_plot_base, "pyplot", no_drawing)
     with pytest.raises(ValueError, match="extension 'xyz'.*png"):
         tiny_result.plot(tmp_path / "f.xyz")
     with pytest.raises(ValueError, match="no extension"):

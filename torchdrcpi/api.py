@@ -184,7 +184,10 @@ class FitResult:
         """
         from torchdrcpi.plotting import plot_iterations
 
-        return plot_iterations(self, path, **kwargs)
+        c = self.config
+        label = f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
+        kwargs = {"evaluation": self.evaluation, "label": label, **kwargs}
+        return plot_iterations(self.history, self.policy, self.domain, path, **kwargs)
 
     def plot_learning_curve(self, path=None, **kwargs):
         """Return and success of the current policy per iteration and vs rollouts.
@@ -204,7 +207,17 @@ class FitResult:
         """
         from torchdrcpi.plotting import plot_learning_curve
 
-        return plot_learning_curve(self, path, **kwargs)
+        c = self.config
+        label = f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
+        kwargs = {"label": label, **kwargs}
+        return plot_learning_curve(
+            self.history,
+            self.domain,
+            path,
+            initial_evaluation=self.initial_evaluation,
+            evaluation=self.evaluation,
+            **kwargs,
+        )
 
     def plot_trajectory(self, path=None, **kwargs):
         """The learned policy acting from D: state over time and the phase portrait.

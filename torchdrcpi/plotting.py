@@ -6,7 +6,9 @@ Every figure function returns its :class:`matplotlib.figure.Figure` and, given `
 writes it. The format follows the extension of ``path`` (``.png``, ``.pdf``, ``.svg``, ...;
 :func:`check_figure_path` lists them) and is checked before anything is drawn. The write is
 atomic, as for policies: a full disk or a failing write leaves the previous file intact.
-Nothing here is imported by the algorithms; matplotlib is loaded on first use.
+A run's figures take its parts (the attempt records, the final policy, the domain), not the
+api's result object. Nothing here is imported by the algorithms; matplotlib is loaded on
+first use.
 """
 
 from __future__ import annotations
@@ -19,226 +21,46 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from torchdrcpi._io import atomic_write, check_output_path
-from torchdrcpi._progress import format_performance
+from torchdrcpi._plot_base import (
+    action_handles,
+    check_figure_path,
+    figure_formats,
+    finish,
+    overlay,
+    perf,
+    policy_map,
+    slice_note,
+    start,
+)
 from torchdrcpi.domains import Domain
 
 if TYPE_CHECKING:
-    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from torchdrcpi.api import FitResult
+    from torchdrcpi.evaluation import Evaluation
+    from torchdrcpi.records import AttemptRecord
 
-
-def _plt():
-    import matplotlib
-
-    if os.environ.get("DISPLAY") is None and os.environ.get("MPLBACKEND") is None:
-        matplotlib.use("Agg")  # headless machines, CI
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _action_colors(n: int) -> list:
-    plt = _plt()
-    return [plt.get_cmap("tab10")(i) for i in range(n)]
-
-
-def _action_handles(domain: Domain) -> list:
-    """Legend patches: one colour per action, labelled with the action names."""
-    from matplotlib.patches import Patch
-
-    colors = _action_colors(domain.n_actions)
-    names = domain.action_names or [f"action {a}" for a in range(domain.n_actions)]
-    return [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
-
-
-def figure_formats() -> list[str]:
-    """The file extensions a figure can be written as (``"png"``, ``"pdf"``, ``"svg"``, ...).
-
-    Returns
-    -------
-    list of str
-        Sorted, lower case, without the dot.
-    """
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    return sorted(FigureCanvasBase.get_supported_filetypes())
-
-
-def check_figure_path(path: str | os.PathLike, what: str = "path") -> tuple[str, str]:
-    """Raise unless a figure can be written to ``path``; return it and its format.
-
-    The format is the extension of ``path``; without one, matplotlib would write
-    ``path + ".png"`` instead, so a missing or unknown extension is refused.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The figure file.
-    what : str
-        How the message names it (e.g. ``"--plot"``).
-
-    Returns
-    -------
-    path : str
-        ``path`` as a string.
-    format : str
-        Its extension, lower case (one of :func:`figure_formats`).
-
-    Raises
-    ------
-    TypeError
-        ``path`` is not a path.
-    ValueError
-        ``path`` is a directory or a non-regular file, its folder is missing or not
-        writable, or it has no or an unknown extension.
-    """
-    path = check_output_path(path, what)
-    fmt = os.path.splitext(path)[1][1:].lower()
-    formats = figure_formats()
-    if fmt not in formats:
-        got = f"extension {fmt!r}" if fmt else "no extension"
-        raise ValueError(
-            f"{what} {path!r} has {got}; the figure format is taken from it, one of: "
-            f"{', '.join(formats)}"
-        )
-    return path, fmt
-
-
-def _finish(fig: Figure, path: str | os.PathLike | None) -> Figure:
-    if path is not None:
-        path, fmt = check_figure_path(path)
-
-        def write(f):
-            fig.savefig(f, format=fmt, dpi=110, bbox_inches="tight")
-
-        atomic_write(path, write, "figure file")
-    return fig
-
-
-def policy_map(
-    policy: Callable[[Tensor], Tensor],
-    domain: Domain,
-    *,
-    ax: Axes | None = None,
-    dims: tuple[int, int] = (0, 1),
-    fixed: Sequence[float] | None = None,
-    resolution: int = 200,
-    legend: bool = True,
-) -> Axes:
-    """Draw the action the policy takes on a grid over two state dimensions.
-
-    Parameters
-    ----------
-    policy : callable
-        Raw states ``[N, d]`` → action indices.
-    domain : Domain
-    ax : Axes, optional
-    dims : (int, int)
-        The two state dimensions on the x and y axes.
-    fixed : sequence of float, optional
-        Raw values of all ``d`` state variables; those of ``dims`` are ignored (default:
-        the centre of the state box). Needed to slice a 4-D domain.
-    resolution : int
-        Grid points per axis.
-    legend : bool
-        Add a legend with the action names.
-
-    Returns
-    -------
-    matplotlib.axes.Axes
-        The axes drawn on.
-    """
-    plt = _plt()
-    from matplotlib.colors import ListedColormap
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(5, 4))
-    i, j = dims
-    lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
-    base = (lo + hi) / 2 if fixed is None else torch.as_tensor(fixed, dtype=torch.float64)
-    xs = torch.linspace(float(lo[i]), float(hi[i]), resolution, dtype=torch.float64)
-    ys = torch.linspace(float(lo[j]), float(hi[j]), resolution, dtype=torch.float64)
-    gx, gy = torch.meshgrid(xs, ys, indexing="xy")
-    grid = base.repeat(gx.numel(), 1)
-    grid[:, i], grid[:, j] = gx.reshape(-1), gy.reshape(-1)
-    with torch.no_grad():
-        actions = policy(grid.to(device=domain.device, dtype=domain.dtype)).cpu()
-    colors = _action_colors(domain.n_actions)
-    ax.imshow(
-        actions.reshape(resolution, resolution).numpy(),
-        origin="lower",
-        extent=(float(lo[i]), float(hi[i]), float(lo[j]), float(hi[j])),
-        aspect="auto",
-        cmap=ListedColormap(colors),
-        vmin=-0.5,
-        vmax=domain.n_actions - 0.5,
-        interpolation="nearest",
-        alpha=0.55,
-    )
-    names = domain.state_names
-    ax.set_xlabel(names[i] if names else f"s[{i}]")
-    ax.set_ylabel(names[j] if names else f"s[{j}]")
-    if legend:
-        ax.legend(handles=_action_handles(domain), loc="upper right", fontsize=7, framealpha=0.8)
-    return ax
-
-
-def _overlay(
-    ax: Axes,
-    domain: Domain,
-    policy: Any,
-    probes: Tensor | None,
-    dims: tuple[int, int],
-) -> None:
-    """Support vectors (edge colour = their action's classifier) and probe states."""
-    i, j = dims
-    if probes is not None and len(probes):
-        p = probes.detach().cpu().double()
-        ax.scatter(p[:, i], p[:, j], s=6, c="k", marker=".", label="probe states", zorder=3)
-    classifier = getattr(policy, "classifier", None)
-    if classifier is not None:
-        colors = _action_colors(domain.n_actions)
-        for a, est in enumerate(classifier.estimators_):
-            if est.is_constant_ or len(est.support_vectors_) == 0:
-                continue
-            sv = domain.unscale(est.support_vectors_.to(domain.device, domain.dtype))
-            sv = sv.detach().cpu().double()
-            ax.scatter(
-                sv[:, i],
-                sv[:, j],
-                s=28,
-                facecolors="none",
-                edgecolors=[colors[a]],
-                linewidths=1.2,
-                zorder=4,
-            )
-
-
-def _perf(evaluation, goal: bool = True) -> str:
-    if evaluation is None:
-        return "no evaluation"
-    e = evaluation
-    return format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
-
-
-def _slice_note(domain: Domain, fixed: Sequence[float] | None, dims=(0, 1)) -> str:
-    """``"; slice ψ = 0.00, ψ̇ = 0.00"`` for a domain of more than two variables."""
-    if domain.state_dim <= 2:
-        return ""
-    lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
-    base = ((lo + hi) / 2).tolist() if fixed is None else [float(v) for v in fixed]
-    names = domain.state_names or [f"s[{k}]" for k in range(domain.state_dim)]
-    parts = [f"{names[k]} = {base[k]:.2f}" for k in range(domain.state_dim) if k not in dims]
-    return "; slice " + ", ".join(parts)
+__all__ = [
+    "check_figure_path",
+    "figure_formats",
+    "plot_iterations",
+    "plot_learning_curve",
+    "plot_learning_curves",
+    "plot_policy_slices",
+    "plot_trajectory",
+    "policy_map",
+    "simulate_trajectories",
+]
 
 
 def plot_iterations(
-    result: FitResult,
+    history: Sequence[AttemptRecord],
+    policy: Callable[[Tensor], Tensor],
+    domain: Domain,
     path: str | os.PathLike | None = None,
     *,
+    evaluation: Evaluation | None = None,
+    label: str | None = None,
     max_panels: int = 8,
     fixed: Sequence[float] | None = None,
     resolution: int = 150,
@@ -252,14 +74,25 @@ def plot_iterations(
     panel, the final evaluation). For a domain with more than two state variables the maps
     are slices over the first two at ``fixed`` (default: the centre of the box, e.g.
     ψ = ψ̇ = 0 for the acrobot), the titles say which slice, and the probe states are
-    projected on them.
+    projected on them. :meth:`torchdrcpi.FitResult.plot` draws it for a fitted run.
 
     Parameters
     ----------
-    result : FitResult
-        The run to draw.
+    history : sequence of AttemptRecord
+        The run's attempts in order (``FitResult.history``): their candidates, probe
+        states and acceptance evaluations make the panels.
+    policy : callable
+        The run's final policy (raw states ``[N, d]`` → action indices), drawn when no
+        attempt improved and beside the probes of a last, rejected directed attempt.
+    domain : Domain
+        The simulator the run learned on.
     path : path-like, optional
         Also write the figure there.
+    evaluation : Evaluation, optional
+        The final policy's evaluation, quoted in the final panel's title.
+    label : str, optional
+        What the figure's title calls the run (e.g. ``"DRCPI on acrobot (rbf), seed 0"``);
+        default the domain's name.
     max_panels : int
         Draw at most this many accepted iterations.
     fixed : sequence of float, optional
@@ -274,18 +107,16 @@ def plot_iterations(
     -------
     matplotlib.figure.Figure
     """
-    if path is not None:  # a bad target fails before the drawing, not after it
-        check_figure_path(path)
+    plt = start(path)
     if isinstance(columns, bool) or not isinstance(columns, int) or columns < 1:
         raise ValueError(f"columns must be an integer >= 1, got {columns!r}")
-    plt = _plt()
-    accepted = [r for r in result.history if r.accepted][:max_panels]
+    accepted = [r for r in history if r.accepted]
     # The last iteration improved on nothing; its first directed attempt still shows where
     # DRCPI looks next: probes around the *final* policy's boundaries.
-    last = [r for r in result.history if r.iteration == result.iterations + 1]
+    last = [r for r in history if r.iteration == len(accepted) + 1]
     tail = [last[0]] if last and last[0].probe_kind == "directed" and not last[0].accepted else []
-    domain = result.domain
-    slice_note = _slice_note(domain, fixed)
+    accepted = accepted[:max_panels]
+    note = slice_note(domain, fixed)
     goal = domain.termination_is_success
     panels = max(1, len(accepted) + len(tail))
     cols = min(panels, columns)
@@ -294,46 +125,35 @@ def plot_iterations(
     for ax in axes.flat[panels:]:
         ax.axis("off")
     if not accepted:
-        policy_map(result.policy, domain, ax=axes[0, 0], fixed=fixed, resolution=resolution)
+        policy_map(policy, domain, ax=axes[0, 0], fixed=fixed, resolution=resolution)
         axes[0, 0].set_title(
-            f"initial policy (no attempt improved)\n{_perf(result.evaluation, goal)}{slice_note}",
-            fontsize=8,
+            f"initial policy (no attempt improved)\n{perf(evaluation, goal)}{note}", fontsize=8
         )
     for ax, r in zip(axes.flat, accepted, strict=False):
         policy_map(r.candidate, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
-        _overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
+        overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
         ax.set_title(
             f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
-            f"SVs {sum(r.support_vectors)}\n{_perf(r.evaluation, goal)}{slice_note}",
+            f"SVs {sum(r.support_vectors)}\n{perf(r.evaluation, goal)}{note}",
             fontsize=8,
         )
     for r in tail:
         ax = axes.flat[len(accepted)]
-        policy_map(result.policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
-        _overlay(ax, domain, result.policy, r.probe_states, (0, 1))
+        policy_map(policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
+        overlay(ax, domain, policy, r.probe_states, (0, 1))
         ax.set_title(
             f"final policy and the next {len(r.probe_states)} directed probes (not improving)"
-            f"\nfinal evaluation: {_perf(result.evaluation, goal)}{slice_note}",
+            f"\nfinal evaluation: {perf(evaluation, goal)}{note}",
             fontsize=8,
         )
-    handles = _action_handles(domain)
+    handles = action_handles(domain)
     handles.append(plt.Line2D([], [], marker=".", color="k", linestyle="", label="probe states"))
-    handles.append(
-        plt.Line2D(
-            [],
-            [],
-            marker="o",
-            color="gray",
-            markerfacecolor="none",
-            linestyle="",
-            label="support vectors",
-        )
-    )
+    sv = {"marker": "o", "color": "gray", "markerfacecolor": "none", "linestyle": ""}
+    handles.append(plt.Line2D([], [], label="support vectors", **sv))
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
-    c = result.config
-    fig.suptitle(f"{c.algorithm.upper()} on {domain.name} ({c.kernel}), seed {result.seed}")
+    fig.suptitle(domain.name if label is None else label)
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
-    return _finish(fig, path)
+    return finish(fig, path)
 
 
 def plot_policy_slices(
@@ -368,9 +188,7 @@ def plot_policy_slices(
     -------
     matplotlib.figure.Figure
     """
-    if path is not None:  # a bad target fails before the drawing, not after it
-        check_figure_path(path)
-    plt = _plt()
+    plt = start(path)
     slices = [tuple(s) for s in slices]
     if domain.state_dim != 4:
         raise ValueError(f"policy slices need a 4-D domain, {domain.name} has {domain.state_dim}")
@@ -378,42 +196,55 @@ def plot_policy_slices(
     for k, (ax, (a, b)) in enumerate(zip(axes[0], slices, strict=True)):
         fixed = [0.0, 0.0, a, b]
         policy_map(policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=k == 0)
-        _overlay(ax, domain, policy, probes, (0, 1))
+        overlay(ax, domain, policy, probes, (0, 1))
         n2, n3 = domain.state_names[2], domain.state_names[3]
         ax.set_title(f"{n2} = {a:.2f}, {n3} = {b:.2f}", fontsize=9)
     fig.tight_layout()
-    return _finish(fig, path)
+    return finish(fig, path)
 
 
 def plot_learning_curve(
-    result: FitResult,
+    history: Sequence[AttemptRecord],
+    domain: Domain,
     path: str | os.PathLike | None = None,
+    *,
+    initial_evaluation: Evaluation,
+    evaluation: Evaluation,
+    label: str | None = None,
 ) -> Figure:
     """Return and success of the current policy over one run, per iteration and vs rollouts.
 
     Iteration 0 is the random initial policy π0; iteration k the policy accepted at
     iteration k, as its acceptance evaluation measured it. The final policy's evaluation
     on fresh episodes is the separate marker at the end.
+    :meth:`torchdrcpi.FitResult.plot_learning_curve` draws it for a fitted run.
 
     Parameters
     ----------
-    result : FitResult
-        The run to draw.
+    history : sequence of AttemptRecord
+        The run's attempts in order (``FitResult.history``): the accepted ones' evaluations
+        and every attempt's rollouts make the curves.
+    domain : Domain
+        The simulator (whether termination is success, and its name).
     path : path-like, optional
         Also write the figure there.
+    initial_evaluation : Evaluation
+        π0 under the acceptance evaluation, the curves' first point.
+    evaluation : Evaluation
+        The final policy on fresh episodes, the marker at the end.
+    label : str, optional
+        What the figure's title calls the run; default the domain's name.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    if path is not None:  # a bad target fails before the drawing, not after it
-        check_figure_path(path)
-    plt = _plt()
+    plt = start(path)
     xs_it, xs_ro, rets, succ = [0], [0], [], []
-    rets.append(result.initial_evaluation.mean_return)
-    succ.append(result.initial_evaluation.success_rate)
+    rets.append(initial_evaluation.mean_return)
+    succ.append(initial_evaluation.success_rate)
     spent = 0
-    for r in result.history:
+    for r in history:
         spent += r.rollouts
         if r.accepted and r.evaluation is not None:
             xs_it.append(r.iteration)
@@ -422,7 +253,7 @@ def plot_learning_curve(
             succ.append(r.evaluation.success_rate)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     ax_r, ax_s, ax_c = axes
-    final = result.evaluation
+    final = evaluation
     for ax, ys, name, fin in (
         (ax_r, rets, "return of the current policy", final.mean_return),
         (ax_s, [100 * y for y in succ], "success rate (%)", 100 * final.success_rate),
@@ -438,27 +269,27 @@ def plot_learning_curve(
     ax_s.set_ylim(-3, 103)
     ax_r.legend(fontsize=7, loc="best")
     ax_c.step(
-        [*xs_ro, max(result.rollouts, xs_ro[-1])],
+        [*xs_ro, max(spent, xs_ro[-1])],
         [100 * y for y in (*succ, succ[-1])],
         where="post",
         color="tab:red",
     )
     ax_c.plot(xs_ro, [100 * y for y in succ], "o", color="tab:red")
-    ax_c.axvline(result.rollouts, color="gray", linestyle=":", label="rollouts spent in total")
+    ax_c.axvline(spent, color="gray", linestyle=":", label="rollouts spent in total")
     ax_c.set_xlabel("cumulative rollouts")
     ax_c.set_ylabel("success rate (%)")
     ax_c.set_ylim(-3, 103)
     ax_c.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     ax_c.grid(alpha=0.3)
     ax_c.legend(fontsize=7, loc="lower right")
-    c = result.config
-    goal = result.domain.termination_is_success
+    iterations = sum(r.accepted for r in history)
     fig.suptitle(
-        f"{c.algorithm.upper()} on {result.domain.name} ({c.kernel}), seed {result.seed}: "
-        f"{_perf(final, goal)}\n{result.iterations} iterations, {result.attempts} attempts"
+        f"{domain.name if label is None else label}: "
+        f"{perf(final, domain.termination_is_success)}\n"
+        f"{iterations} iterations, {len(history)} attempts"
     )
     fig.tight_layout()
-    return _finish(fig, path)
+    return finish(fig, path)
 
 
 def simulate_trajectories(
@@ -498,16 +329,18 @@ def simulate_trajectories(
         episode ends at termination or after ``max_steps`` steps.
     """
     g = torch.Generator(device=domain.device).manual_seed(int(seed))
-    s = domain.sample_initial(int(episodes), g) if states is None else states
+    if states is None:
+        s = domain.sample_initial(int(episodes), g)
+    else:
+        domain.check_states(states)
+        s = states
+    # the domain's own step (noise drawn, or none without it), unchecked after the start
+    stepper = domain if noise else domain.without_noise()
     rows = [[x] for x in s.detach().cpu().double()]
     alive = torch.ones(s.shape[0], dtype=torch.bool)
     with torch.no_grad():
         for _ in range(int(max_steps)):
-            a = policy(s).long()
-            if noise:
-                s, _, done = domain.step(s, a, g, validate=False)
-            else:
-                s, _, done = domain.transition(s, domain.actions.index_select(0, a))
+            s, _, done = stepper.step(s, policy(s).long(), g, validate=False)
             cpu = s.detach().cpu().double()
             for k in torch.nonzero(alive).flatten().tolist():
                 rows[k].append(cpu[k])
@@ -536,10 +369,8 @@ def plot_trajectory(
 
     Parameters
     ----------
-    policy : callable
-        Raw states ``[N, d]`` → action indices.
-    domain : Domain
-        The simulator.
+    policy, domain
+        As for :func:`simulate_trajectories`.
     path : path-like, optional
         Also write the figure there.
     episodes, max_steps, seed, noise
@@ -551,9 +382,7 @@ def plot_trajectory(
     -------
     matplotlib.figure.Figure
     """
-    if path is not None:  # a bad target fails before the drawing, not after it
-        check_figure_path(path)
-    plt = _plt()
+    plt = start(path)
     trajectories = simulate_trajectories(
         policy, domain, episodes=episodes, max_steps=max_steps, seed=seed, noise=noise
     )
@@ -579,7 +408,7 @@ def plot_trajectory(
             ax.plot(xs, ys, color=colors[e], linewidth=1.2)
             ax.plot(xs[:1], ys[:1], "o", color=colors[e], markersize=4)
             ax.plot(xs[-1:], ys[-1:], "x", color=colors[e], markersize=6)
-        note = _slice_note(domain, None, dims)
+        note = slice_note(domain, None, dims)
         ax.set_title(f"phase portrait (o start, x end){note}", fontsize=8)
     lengths = ", ".join(str(len(t) - 1) for t in trajectories)
     fig.suptitle(
@@ -587,7 +416,7 @@ def plot_trajectory(
         f"({'with' if noise else 'without'} control noise), steps {lengths}"
     )
     fig.tight_layout()
-    return _finish(fig, path)
+    return finish(fig, path)
 
 
 def _curve_on_grid(points: list[list[float]], grid, column: int):
@@ -636,9 +465,7 @@ def plot_learning_curves(
     """
     import numpy as np
 
-    if path is not None:  # a bad target fails before the drawing, not after it
-        check_figure_path(path)
-    plt = _plt()
+    plt = start(path)
     runs = [
         r
         for r in records
@@ -686,4 +513,4 @@ def plot_learning_curves(
     title = " / ".join(x for x in (domain, kernel) if x) or "all runs"
     fig.suptitle(f"learning curves: {title}")
     fig.tight_layout()
-    return _finish(fig, path)
+    return finish(fig, path)

@@ -1,0 +1,238 @@
+"""What every figure of :mod:`torchdrcpi.plotting` is drawn with: matplotlib on first use,
+the figure file (format from the extension, atomic write), action colours, the policy map
+with its support vectors and probe states, and the titles' performance and slice notes.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import Tensor
+
+from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi._progress import format_performance
+from torchdrcpi.domains import Domain
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+
+def pyplot():
+    """``matplotlib.pyplot``, imported on first use (the Agg backend on a headless machine)."""
+    import matplotlib
+
+    if os.environ.get("DISPLAY") is None and os.environ.get("MPLBACKEND") is None:
+        matplotlib.use("Agg")  # headless machines, CI
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure_formats() -> list[str]:
+    """The file extensions a figure can be written as (``"png"``, ``"pdf"``, ``"svg"``, ...).
+
+    Returns
+    -------
+    list of str
+        Sorted, lower case, without the dot.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return sorted(FigureCanvasBase.get_supported_filetypes())
+
+
+def check_figure_path(path: str | os.PathLike, what: str = "path") -> tuple[str, str]:
+    """Raise unless a figure can be written to ``path``; return it and its format.
+
+    The format is the extension of ``path``; without one, matplotlib would write
+    ``path + ".png"`` instead, so a missing or unknown extension is refused.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The figure file; its extension names the format.
+    what : str
+        The name the messages give it, e.g. ``"--plot"``.
+
+    Returns
+    -------
+    path : str
+        ``path`` as a string.
+    format : str
+        Its extension, lower case (one of :func:`figure_formats`).
+
+    Raises
+    ------
+    TypeError
+        ``path`` is not a path.
+    ValueError
+        ``path`` is a directory or a non-regular file, its folder is missing or not
+        writable, or it has no or an unknown extension.
+    """
+    path = check_output_path(path, what)
+    fmt = os.path.splitext(path)[1][1:].lower()
+    formats = figure_formats()
+    if fmt not in formats:
+        got = f"extension {fmt!r}" if fmt else "no extension"
+        raise ValueError(
+            f"{what} {path!r} has {got}; the figure format is taken from it, one of: "
+            f"{', '.join(formats)}"
+        )
+    return path, fmt
+
+
+def start(path: str | os.PathLike | None):
+    """Check the figure's target (a bad one fails before the drawing, not after it), then
+    return ``matplotlib.pyplot``."""
+    if path is not None:
+        check_figure_path(path)
+    return pyplot()
+
+
+def finish(fig: Figure, path: str | os.PathLike | None) -> Figure:
+    """Write ``fig`` to ``path`` (when given) atomically, in the format of its extension."""
+    if path is not None:
+        path, fmt = check_figure_path(path)
+
+        def write(f):
+            fig.savefig(f, format=fmt, dpi=110, bbox_inches="tight")
+
+        atomic_write(path, write, "figure file")
+    return fig
+
+
+def action_colors(n: int) -> list:
+    """One colour per action (matplotlib's ``tab10``)."""
+    plt = pyplot()
+    return [plt.get_cmap("tab10")(i) for i in range(n)]
+
+
+def action_handles(domain: Domain) -> list:
+    """Legend patches: one colour per action, labelled with the action names."""
+    from matplotlib.patches import Patch
+
+    colors = action_colors(domain.n_actions)
+    names = domain.action_names or [f"action {a}" for a in range(domain.n_actions)]
+    return [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
+
+
+def policy_map(
+    policy: Callable[[Tensor], Tensor],
+    domain: Domain,
+    *,
+    ax: Axes | None = None,
+    dims: tuple[int, int] = (0, 1),
+    fixed: Sequence[float] | None = None,
+    resolution: int = 200,
+    legend: bool = True,
+) -> Axes:
+    """Draw the action the policy takes on a grid over two state dimensions.
+
+    Parameters
+    ----------
+    policy : callable
+        Raw states ``[N, d]`` → action indices.
+    domain : Domain
+    ax : Axes, optional
+    dims : (int, int)
+        The two state dimensions on the x and y axes.
+    fixed : sequence of float, optional
+        Raw values of all ``d`` state variables; those of ``dims`` are ignored (default:
+        the centre of the state box). Needed to slice a 4-D domain.
+    resolution : int
+        Grid points per axis.
+    legend : bool
+        Add a legend with the action names.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes drawn on.
+    """
+    plt = pyplot()
+    from matplotlib.colors import ListedColormap
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 4))
+    i, j = dims
+    lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
+    base = (lo + hi) / 2 if fixed is None else torch.as_tensor(fixed, dtype=torch.float64)
+    xs = torch.linspace(float(lo[i]), float(hi[i]), resolution, dtype=torch.float64)
+    ys = torch.linspace(float(lo[j]), float(hi[j]), resolution, dtype=torch.float64)
+    gx, gy = torch.meshgrid(xs, ys, indexing="xy")
+    grid = base.repeat(gx.numel(), 1)
+    grid[:, i], grid[:, j] = gx.reshape(-1), gy.reshape(-1)
+    with torch.no_grad():
+        actions = policy(grid.to(device=domain.device, dtype=domain.dtype)).cpu()
+    colors = action_colors(domain.n_actions)
+    ax.imshow(
+        actions.reshape(resolution, resolution).numpy(),
+        origin="lower",
+        extent=(float(lo[i]), float(hi[i]), float(lo[j]), float(hi[j])),
+        aspect="auto",
+        cmap=ListedColormap(colors),
+        vmin=-0.5,
+        vmax=domain.n_actions - 0.5,
+        interpolation="nearest",
+        alpha=0.55,
+    )
+    names = domain.state_names
+    ax.set_xlabel(names[i] if names else f"s[{i}]")
+    ax.set_ylabel(names[j] if names else f"s[{j}]")
+    if legend:
+        ax.legend(handles=action_handles(domain), loc="upper right", fontsize=7, framealpha=0.8)
+    return ax
+
+
+def overlay(
+    ax: Axes,
+    domain: Domain,
+    policy: Any,
+    probes: Tensor | None,
+    dims: tuple[int, int],
+) -> None:
+    """Support vectors (edge colour = their action's classifier) and probe states."""
+    i, j = dims
+    if probes is not None and len(probes):
+        p = probes.detach().cpu().double()
+        ax.scatter(p[:, i], p[:, j], s=6, c="k", marker=".", label="probe states", zorder=3)
+    classifier = getattr(policy, "classifier", None)
+    if classifier is not None:
+        colors = action_colors(domain.n_actions)
+        for a, est in enumerate(classifier.estimators_):
+            if est.is_constant_ or len(est.support_vectors_) == 0:
+                continue
+            sv = domain.unscale(est.support_vectors_.to(domain.device, domain.dtype))
+            sv = sv.detach().cpu().double()
+            ax.scatter(
+                sv[:, i],
+                sv[:, j],
+                s=28,
+                facecolors="none",
+                edgecolors=[colors[a]],
+                linewidths=1.2,
+                zorder=4,
+            )
+
+
+def perf(evaluation, goal: bool = True) -> str:
+    """An evaluation as the progress log writes it, or ``"no evaluation"``."""
+    if evaluation is None:
+        return "no evaluation"
+    e = evaluation
+    return format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
+
+
+def slice_note(domain: Domain, fixed: Sequence[float] | None, dims=(0, 1)) -> str:
+    """``"; slice ψ = 0.00, ψ̇ = 0.00"`` for a domain of more than two variables."""
+    if domain.state_dim <= 2:
+        return ""
+    lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
+    base = ((lo + hi) / 2).tolist() if fixed is None else [float(v) for v in fixed]
+    names = domain.state_names or [f"s[{k}]" for k in range(domain.state_dim)]
+    parts = [f"{names[k]} = {base[k]:.2f}" for k in range(domain.state_dim) if k not in dims]
+    return "; slice " + ", ".join(parts)
