@@ -348,3 +348,19 @@ def test_any_integer_action_dtype_steps_like_int64(dtype):
     out = env.step(s, a.to(dtype))
     for x, y in zip(out, ref, strict=True):
         assert torch.equal(x, y)
+
+
+def test_transition_checks_its_inputs_unless_told_not_to():
+    env = domains.make("mountain_car")
+    s = env.sample_uniform(3, gen())
+    u = env.actions.index_select(0, torch.tensor([0, 1, 2]))
+    ref = env.transition(s, u)
+    for x, y in zip(env.transition(s, u, validate=False), ref, strict=True):
+        assert torch.equal(x, y)
+    bad = u.clone()
+    bad[1] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        env.transition(s, bad)
+    env.transition(s, bad, validate=False)  # the hot path trusts its caller
+    with pytest.raises(TypeError, match="torch.Generator"):
+        env.check_generator(0)

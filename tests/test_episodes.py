@@ -372,3 +372,23 @@ def test_poly_policies_give_the_same_numbers_alone_and_batched():
     together = evaluate_many(pend, cands, 20, 200, [torch.Generator().manual_seed(4)] * len(cands))
     for c, e in zip(cands, together, strict=True):
         assert e == evaluate(pend, c, 20, 200, torch.Generator().manual_seed(4))
+
+
+class _CountingWalk(Walk):
+    """Counts the calls of the public step hook."""
+
+    calls = 0
+
+    def transition(self, states, controls, *, validate=True):
+        type(self).calls += 1
+        return super().transition(states, controls, validate=validate)
+
+
+def test_engine_steps_through_the_public_transition_hook():
+    walk = _CountingWalk()
+    states = torch.tensor([[-1.0], [-1.0]], dtype=torch.float64)
+    simulate(walk, always(1), states, max_steps=5, trace=False)
+    assert _CountingWalk.calls == 5
+    # Domain.step goes through the same hook
+    walk.step(states, torch.ones(2, dtype=torch.long))
+    assert _CountingWalk.calls == 6

@@ -89,3 +89,22 @@ def test_cli_fit_plot(tmp_path):
         argv += ["--set", f"{k}={v}"]
     assert main(argv) == 0
     assert path.stat().st_size > 10_000
+
+
+def test_run_figures_take_the_run_parts_not_the_api_result(mc_result):
+    """plotting draws from (history, policy, domain); it does not import the api."""
+    import ast
+    from pathlib import Path
+
+    for module in ("plotting.py", "_plot_base.py"):
+        tree = ast.parse((Path(torchdrcpi.__file__).parent / module).read_text())
+        imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        assert "torchdrcpi.api" not in imported and "torchdrcpi" not in imported, module
+    r = mc_result
+    fig = plotting.plot_iterations(r.history, r.policy, r.domain, evaluation=r.evaluation)
+    assert fig._suptitle.get_text() == "mountain_car"
+    fig = plotting.plot_learning_curve(
+        r.history, r.domain, initial_evaluation=r.initial_evaluation, evaluation=r.evaluation
+    )
+    assert f"{r.iterations} iterations, {r.attempts} attempts" in fig._suptitle.get_text()
