@@ -198,7 +198,10 @@ class FitResult:
     def plot(self, path=None, **kwargs):
         from torchdrcpi.plotting import plot_iterations
 
-        return plot_iterations(self, path, **kwargs)
+        c = self.config
+        label = f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
+        kwargs = {"evaluation": self.evaluation, "label": label, **kwargs}
+        return plot_iterations(self.history, self.policy, self.domain, path, **kwargs)
 
     @_figure(
         "plot_learning_curve",
@@ -207,7 +210,17 @@ class FitResult:
     def plot_learning_curve(self, path=None, **kwargs):
         from torchdrcpi.plotting import plot_learning_curve
 
-        return plot_learning_curve(self, path, **kwargs)
+        c = self.config
+        label = f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
+        kwargs = {"label": label, **kwargs}
+        return plot_learning_curve(
+            self.history,
+            self.domain,
+            path,
+            initial_evaluation=self.initial_evaluation,
+            evaluation=self.evaluation,
+            **kwargs,
+        )
 
     @_figure(
         "plot_trajectory",
