@@ -247,10 +247,49 @@ def test_restarts_run_only_after_a_failed_iteration_of_a_poor_policy_within_budg
     # a policy already at the bar never restarts
     never = torchdrcpi.fit("mountain_car", seed=3, restarts=3, restart_below=0.0, **kw)
     assert all(h.probe_kind != "uniform-restart" for h in never.history)
+    # ... unless it keeps improving: then the failed iterations spend the budget all the same
+    keeps = torchdrcpi.fit(
+        "mountain_car", seed=3, restarts=3, restart_below=0.0, keep_improving=True, **kw
+    )
+    assert any(h.probe_kind == "uniform-restart" for h in keeps.history)
+    assert sum(h.probe_kind == "uniform-restart" for h in keeps.history) <= 3
     with pytest.raises(ValueError, match="restarts"):
         torchdrcpi.fit("mountain_car", restarts=-1, **kw)
     with pytest.raises(ValueError, match="restart_below"):
         torchdrcpi.fit("mountain_car", restart_below=1.5, **kw)
+    with pytest.raises(ValueError, match="keep_improving"):
+        torchdrcpi.fit("mountain_car", keep_improving=1, **kw)
+    with pytest.raises(ValueError, match="success_steps"):
+        torchdrcpi.fit("mountain_car", success_steps=301, **kw)  # over evaluation_steps
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_batched_iteration_equals_sequential_with_a_success_horizon(case):
+    """success_steps changes the success bounds of early stopping: batched ≡ one by one."""
+    rng = random.Random(4000 + case)
+    kw = _random_config(rng)
+    kw["acceptance"] = rng.choice(["success", "robust"])
+    kw["success_steps"] = rng.randint(1, kw["evaluation_steps"])
+    kw.update(keep_improving=rng.choice([False, True]), restarts=rng.randint(0, 3))
+    walk = Walk(step=rng.choice([0.25, 0.5]), noise_std=rng.choice([0.0, 0.1]))
+    walk.reward_range = (0.0, 1.0)
+    seed = rng.randint(0, 10_000)
+    runs = [
+        torchdrcpi.fit(walk, seed=seed, batch_attempts=m, progress=False, **kw)
+        for m in (False, True)
+    ]
+    _same_runs(runs[1], runs[0])
+    # the final policy's success is the goal within success_steps, by hand
+    quiet = walk.without_noise() if walk.noise_std else walk
+    from torchdrcpi.algorithms import _Streams
+    from torchdrcpi.episodes import simulate
+
+    gen = _Streams(seed, walk.device).generator("final")
+    starts = quiet.sample_initial(kw["evaluation_episodes"], gen)
+    if walk.noise_std == 0:
+        ep = simulate(quiet, runs[0].policy, starts, max_steps=kw["evaluation_steps"])
+        hit = ep.terminated & (ep.lengths <= kw["success_steps"])
+        assert runs[0].evaluation.success_rate == pytest.approx(hit.double().mean().item())
 
 
 def test_robust_acceptance_compares_the_worse_success_of_the_pair():

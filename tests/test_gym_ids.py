@@ -70,6 +70,10 @@ def test_callers_settings_replace_the_tasks_also_by_the_papers_letters():
     assert r.config.n_rollouts == 4
     r = torchdrcpi.fit("MountainCar-v0", evaluation_steps=150, **TINY)
     assert r.config.evaluation_steps == 150
+    # shorter episodes than the task's success horizon: their own plain criterion
+    assert r.config.success_steps is None
+    r = torchdrcpi.fit("MountainCar-v0", evaluation_steps=400, **TINY)
+    assert r.config.success_steps == 200
 
 
 def test_policies_of_other_domains_are_still_refused():

@@ -138,7 +138,7 @@ class _Run:
         c = self.config
         quiet = self.domain.without_noise()
         args = (c.evaluation_episodes, c.evaluation_steps, [generator])
-        return _evaluate_blocks(quiet, [policy], *args)[0][0]
+        return _evaluate_blocks(quiet, [policy], *args, success_steps=c.success_steps)[0][0]
 
     @property
     def paired(self) -> bool:
@@ -155,6 +155,7 @@ class _Run:
             generators,
             stop_when,
             paired=self.paired,
+            success_steps=c.success_steps,
         )
 
     def score(self, evaluation: Evaluation) -> tuple:
@@ -348,14 +349,15 @@ class IterationOutcome:
 
 def _iteration(run, policy, current, iteration, boundary, report) -> IterationOutcome:
     """One iteration: the attempts of :func:`schedule`, until one improves on π_k; then, if
-    none did while π_k is poor, restart attempts from the run's budget."""
+    none did while π_k is poor (or, with ``keep_improving``, at all), restart attempts from
+    the run's budget."""
     out = IterationOutcome(current=current)
     for group in schedule(run.config, boundary):
         run_group = _run_batched if group.batched else _run_one_by_one
         run_group(run, policy, iteration, boundary, group, out, report)
         if out.accepted is not None:
             return out
-    if run.restarts_left > 0 and run.poor(out.current):
+    if run.restarts_left > 0 and (run.config.keep_improving or run.poor(out.current)):
         first = run.config.attempts + 1
         group = AttemptGroup(tuple(range(first, first + run.restarts_left)))
         before = len(out.records)

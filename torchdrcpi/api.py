@@ -192,6 +192,9 @@ class FitResult:
                 ev.success_rate, ev.mean_steps, ev.mean_return, goal, return_std=ev.std_return
             )
             lines.append(f"  final policy on {ev.episodes} episodes{where}: {perf}")
+        if c.success_steps is not None:
+            what = "reaching the goal within" if goal else "not failing during"
+            lines.append(f"  (success: {what} {c.success_steps} steps)")
         return "\n".join(lines)
 
     @_figure("plot_iterations", "Figures 1–2 for this run.")
@@ -433,8 +436,8 @@ def fit(
     task = gym_ids.get(domain)
     if task is not None:  # a gymnasium id: its domain, configured as the environment
         domain, domain_params = task.domain, {**dict(task.domain_params), **(domain_params or {})}
-        given = {PAPER_ALIASES.get(k, k) for k in params}
-        params = {**{k: v for k, v in task.defaults().items() if k not in given}, **params}
+        given = {PAPER_ALIASES.get(k, k): v for k, v in params.items()}
+        params = {**task.defaults_besides(given), **params}
     if isinstance(domain, str):
         domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
     elif isinstance(domain, Domain):

@@ -40,6 +40,7 @@ class LoopSettings:
     recovery_attempts: int
     restarts: int
     restart_below: float
+    keep_improving: bool
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,7 @@ class EvaluationSettings:
     acceptance: str
     evaluation_episodes: int
     evaluation_steps: int
+    success_steps: int | None
 
 
 def _view(group: type) -> property:
@@ -249,6 +251,18 @@ class Config:
         After π0, probe states where no action dominates become examples of π_k's own
         action (see :func:`torchdrcpi.dominance.preserve_policy`): a candidate departs
         from π_k only where the rollouts showed a better action. False is the paper's.
+    keep_improving : bool
+        Also spend the restart budget on failed iterations while π_k already succeeds (at or
+        above ``restart_below``), so that a policy that reaches the goal keeps improving its
+        return (its time to the goal) instead of stopping at its first success. False is the
+        paper's.
+    success_steps : int or None
+        A stricter success criterion than ``evaluation_steps`` (at most it): a goal
+        domain's episode succeeds if it reaches the goal within ``success_steps`` steps (the
+        last one included, as gymnasium's time limit counts it); a survival domain's if it
+        does not fail during them. The episodes still run ``evaluation_steps`` steps, so
+        the return keeps ranking policies that are late. None (the paper's): success is
+        reaching the goal in fewer than ``evaluation_steps`` steps.
     """
 
     algorithm: str = "drcpi"
@@ -283,6 +297,8 @@ class Config:
     restart_below: float = 0.9
     noise_free_fraction: float = 0.0
     preserve_policy: bool = False
+    keep_improving: bool = False
+    success_steps: int | None = None
 
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
@@ -299,6 +315,8 @@ class Config:
                     object.__setattr__(self, name, value.item())
                 rule(value, name)
             v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
+            if self.success_steps is not None:
+                v.integer(self.success_steps, "success_steps", low=1, high=self.evaluation_steps)
         except v.InvalidArgument as exc:  # a plain ValueError, as callers (the CLI) expect
             raise ValueError(str(exc)) from None
         if self.dominance == "statistical" and self.n_rollouts < 2:
@@ -313,13 +331,21 @@ def _number(**bounds: Any) -> Callable[[Any, str], float]:
     return partial(v.real, **bounds)
 
 
+def _optional(rule: Callable[[Any, str], Any]) -> Callable[[Any, str], Any]:
+    def check(value: Any, name: str) -> Any:
+        return None if value is None else rule(value, name)
+
+    return check
+
+
 _POSITIVE = _number(low=0.0, low_open=True)
 _NON_NEGATIVE = _number(low=0.0)
 
 #: The rule each :class:`Config` field must pass, in the ``_validate`` vocabulary:
 #: ``rule(value, name)`` raises a ``ValueError`` ("<name> must be <rule>, got <value>").
-#: ``recovery_attempts`` must also be at most ``attempts``, and the statistical dominance
-#: rule needs ``n_rollouts >= 2``.
+#: ``recovery_attempts`` must also be at most ``attempts``, ``success_steps`` (when not
+#: None) at most ``evaluation_steps``, and the statistical dominance rule needs
+#: ``n_rollouts >= 2``.
 #:
 #: :meta hide-value:
 RULES: dict[str, Callable[[Any, str], Any]] = {
@@ -355,6 +381,8 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "restart_below": v.probability,
     "noise_free_fraction": _number(low=0.0, high=1.0, high_open=True),
     "preserve_policy": v.boolean,
+    "keep_improving": v.boolean,
+    "success_steps": _optional(v.positive_int),
 }
 
 

@@ -155,6 +155,8 @@ def evaluate_many(
         evaluation is no longer needed, which are stopped and get ``None``. The return
         bounds need the domain's :attr:`~torchdrcpi.domains.Domain.reward_range` (infinite
         without it).
+    success_steps : int, optional
+        As for :func:`evaluate`.
 
     Returns
     -------

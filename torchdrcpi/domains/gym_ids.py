@@ -61,12 +61,39 @@ class GymTask:
         """
         return {"evaluation_steps": self.max_episode_steps, **dict(self.settings)}
 
+    def defaults_besides(self, given: dict[str, Any]) -> dict[str, Any]:
+        """The task's settings that a call does not set itself.
+
+        A caller who shortens ``evaluation_steps`` below the task's ``success_steps`` (and
+        gives none) gets the plain criterion of its shorter episodes, not a refusal.
+
+        Parameters
+        ----------
+        given : dict
+            The caller's settings, by :class:`~torchdrcpi.algorithms.Config` field name.
+
+        Returns
+        -------
+        dict
+            :class:`~torchdrcpi.algorithms.Config` field values, none of them in ``given``.
+        """
+        out = {k: v for k, v in self.defaults().items() if k not in given}
+        steps = given.get("evaluation_steps")
+        if isinstance(steps, int) and steps < out.get("success_steps", steps):
+            del out["success_steps"]
+        return out
+
 
 # gymnasium's environments are deterministic; the fits train with control noise (it makes
 # the rollouts informative; noise-free fits stall at their first iterations) and the
-# policies are judged noise-free in gymnasium. MountainCar-v0 evaluates over 3000 steps
-# during the fit: its random initial policy never reaches the goal within 200, so a
-# 200-step acceptance would never see a first improvement.
+# policies are judged noise-free in gymnasium. Beyond the library's per-domain defaults:
+# - MountainCar-v0 evaluates over 3000 steps during the fit (its random initial policy never
+#   reaches the goal within 200, so a 200-step evaluation would never see a first
+#   improvement) but counts a success only within gymnasium's 200 (success_steps), and
+#   keeps improving once it succeeds (keep_improving, with 16 restarts of 500 probes); the
+#   statistical rule and a narrower RBF (kernel_gamma 10) let the policy follow the
+#   switching curve of the time-optimal one. Measured in docs/gymnasium.md.
+# - Acrobot-v1 keeps improving too (16 restarts).
 GYM_TASKS: dict[str, GymTask] = {
     task.gym_id: task
     for task in (
@@ -74,7 +101,16 @@ GYM_TASKS: dict[str, GymTask] = {
             gym_id="MountainCar-v0",
             domain="mountain_car",
             domain_params=(("noise_std", math.sqrt(0.2)),),
-            settings=(("n_rollouts", 20), ("evaluation_steps", 3000)),
+            settings=(
+                ("n_rollouts", 20),
+                ("evaluation_steps", 3000),
+                ("success_steps", 200),
+                ("dominance", "statistical"),
+                ("kernel_gamma", 10.0),
+                ("n_uniform", 500),
+                ("keep_improving", True),
+                ("restarts", 16),
+            ),
             max_episode_steps=200,
             reward_threshold=-110.0,
         ),
@@ -82,7 +118,7 @@ GYM_TASKS: dict[str, GymTask] = {
             gym_id="Acrobot-v1",
             domain="acrobot",
             domain_params=(("dt", 0.2), ("variant", "book"), ("noise_std", math.sqrt(0.2))),
-            settings=(),
+            settings=(("keep_improving", True), ("restarts", 16)),
             max_episode_steps=500,
             reward_threshold=-100.0,
         ),
