@@ -406,3 +406,19 @@ def test_noise_free_fraction_counts_trials_per_round_or_per_k():
     for bad in (1.0, -0.1, True, "0.2"):
         with pytest.raises(ValueError, match="noise_free_fraction"):
             Config(noise_free_fraction=bad)
+
+
+def test_fit_and_the_loop_share_one_progress_contract():
+    from torchdrcpi.algorithms import _reporter
+    from torchdrcpi.api import check_progress
+
+    for ok in (True, False, None, print):
+        check_progress(ok)
+        _reporter(ok)
+    for bad in ("yes", 1, 0.5):
+        with pytest.raises(TypeError, match="True, False, None or a callable"):
+            check_progress(bad)
+        with pytest.raises(TypeError, match="True, False, None or a callable"):
+            _reporter(bad)
+    quiet = torchdrcpi.fit("mountain_car", seed=3, progress=None, **SMALL, max_iterations=1)
+    assert quiet.attempts >= 1

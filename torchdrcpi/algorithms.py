@@ -96,7 +96,10 @@ def _reporter(progress, goal: bool = True) -> Callable[[AttemptRecord], None]:
         return lambda r: None
     if callable(progress):
         return progress
-    raise TypeError(f"progress must be True, False or a callable, got {progress!r}")
+    raise TypeError(
+        "progress must be True, False, None or a callable taking an AttemptRecord, "
+        f"got {progress!r}"
+    )
 
 
 @dataclass

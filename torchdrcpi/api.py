@@ -347,16 +347,17 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
 
 
 def check_progress(progress: Any) -> None:
-    """Raise ``TypeError`` unless ``progress`` is True, False or a callable.
+    """Raise ``TypeError`` unless ``progress`` is True, False, None or a callable.
 
     Parameters
     ----------
     progress : object
-        The ``progress`` argument of :func:`fit`.
+        The ``progress`` argument of :func:`fit` (None is False: no progress lines).
     """
-    if not (isinstance(progress, bool) or callable(progress)):
+    if not (progress is None or isinstance(progress, bool) or callable(progress)):
         raise TypeError(
-            f"progress must be True, False or a callable taking an AttemptRecord, got {progress!r}"
+            "progress must be True, False, None or a callable taking an AttemptRecord, "
+            f"got {progress!r}"
         )
 
 
@@ -391,9 +392,9 @@ def fit(
         For a domain given by name (default CPU, float64; ``dtype`` also as ``"float32"`` /
         ``"float64"``). A domain object carries its own. A device this machine does not
         have is refused with the list of those it has.
-    progress : bool or callable
+    progress : bool, None or callable
         Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
-        callable.
+        callable; False or None: nothing.
     threads : int, optional
         torch intra-op threads during the run on a CPU device; default 1 (see
         :func:`torchdrcpi.threads.thread_policy`: one thread is as fast on a quiet machine
