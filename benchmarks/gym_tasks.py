@@ -75,20 +75,9 @@ ZOO: dict[str, dict] = {
         "exploration_final_eps": 0.07,
         "policy_kwargs": {"net_arch": [256, 256]},
     },
-    "Acrobot-v1": {
-        "n_timesteps": 150_000,
-        "learning_rate": 2.5e-4,
-        "batch_size": 512,
-        "buffer_size": 100_000,
-        "learning_starts": 0,
-        "gamma": 0.99,
-        "target_update_interval": 5000,
-        "train_freq": 16,
-        "gradient_steps": 4,
-        "exploration_fraction": 0.06,
-        "exploration_final_eps": 0.11,
-    },
 }
+# the Zoo's Acrobot-v1 entry is its CartPole-v1 one with 150k steps
+ZOO["Acrobot-v1"] = {**ZOO["CartPole-v1"], "n_timesteps": 150_000}
 
 # --quick: enough to run every code path once
 QUICK_FIT = dict(

@@ -346,6 +346,25 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
     }
 
 
+def with_task_settings(task: gym_ids.GymTask, params: dict[str, Any]) -> dict[str, Any]:
+    """A call's settings on top of a gymnasium id's (the call's win, by name or letter).
+
+    Parameters
+    ----------
+    task : GymTask
+        The id's entry of :mod:`torchdrcpi.domains.gym_ids`.
+    params : dict
+        The caller's settings, as given (field names or the paper's letters).
+
+    Returns
+    -------
+    dict
+        ``params`` plus the task's settings the caller did not give.
+    """
+    given = {PAPER_ALIASES.get(k, k): v for k, v in params.items()}
+    return {**task.defaults_besides(given), **params}
+
+
 def check_progress(progress: Any) -> None:
     """Raise ``TypeError`` unless ``progress`` is True, False, None or a callable.
 
@@ -437,8 +456,7 @@ def fit(
     task = gym_ids.get(domain)
     if task is not None:  # a gymnasium id: its domain, configured as the environment
         domain, domain_params = task.domain, {**dict(task.domain_params), **(domain_params or {})}
-        given = {PAPER_ALIASES.get(k, k): v for k, v in params.items()}
-        params = {**task.defaults_besides(given), **params}
+        params = with_task_settings(task, params)
     if isinstance(domain, str):
         domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
     elif isinstance(domain, Domain):

@@ -395,15 +395,12 @@ def _output_failed(what: str, path: str, exc: BaseException) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from torchdrcpi.api import PAPER_ALIASES, PoorPolicyWarning, fit, resolve_config
+    from torchdrcpi.api import PoorPolicyWarning, fit, resolve_config, with_task_settings
 
     params = _parse_set(args.set)
     domain_params = _parse_set(args.domain_param) or None
     task = gym_ids.get(args.domain)  # a gymnasium id: its domain and its settings
-    name, given = (args.domain, params)
-    if task:
-        canonical = {PAPER_ALIASES.get(k, k): v for k, v in params.items()}
-        name, given = task.domain, {**task.defaults_besides(canonical), **params}
+    name, given = (task.domain, with_task_settings(task, params)) if task else (args.domain, params)
     try:  # the parameters, in the user's words, before anything else
         resolve_config(name, args.algorithm, args.kernel, given)
     except ValueError as exc:

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import torch
 
+from torchdrcpi import _validate
 from torchdrcpi.domains import Domain
 from torchdrcpi.episodes import Episodes, NoiseStreams, simulate
 from torchdrcpi.policies import Policy, PolicySet
@@ -209,15 +210,8 @@ def _evaluate_blocks(
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
     if len(policies) == 0 or len(policies) != len(generators):
         raise ValueError("need one generator per policy, and at least one policy")
-    if success_steps is not None and (
-        isinstance(success_steps, bool)
-        or not isinstance(success_steps, int)
-        or not 1 <= success_steps <= max_steps
-    ):
-        raise ValueError(
-            f"success_steps must be None or an integer in [1, max_steps={max_steps}], "
-            f"got {success_steps!r}"
-        )
+    if success_steps is not None:
+        success_steps = _validate.integer(success_steps, "success_steps", low=1, high=max_steps)
     E, device = int(episodes), domain.device
     streams: list[torch.Generator | None] = []
     for g in generators:
