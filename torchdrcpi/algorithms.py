@@ -58,6 +58,7 @@ from torchdrcpi.dominance import (
     sets_from_masks,
     training_summary,
 )
+from torchdrcpi.episodes import visited_states
 from torchdrcpi.evaluation import Bounds, Evaluation, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.records import AttemptRecord, RunOutcome, SpeculativeWork
@@ -72,7 +73,15 @@ class _Streams:
     the attempt, so changing one (e.g. K, or batching) leaves every other stream alone.
     """
 
-    PURPOSES = ("initial_policy", "simulation", "directed", "evaluation", "final", "probes")
+    PURPOSES = (
+        "initial_policy",
+        "simulation",
+        "directed",
+        "evaluation",
+        "final",
+        "probes",
+        "visited",
+    )
 
     def __init__(self, seed: int, device: torch.device) -> None:
         self.seed, self.device = int(seed), device
@@ -112,6 +121,7 @@ class _Attempt:
     estimate: QEstimate | None = None
     sizes: list[tuple[int, int]] = field(default_factory=list)
     candidate: SVMPolicy | None = None
+    probe_steps: int = 0  # transitions spent finding the probes (visited states)
 
 
 class _Run:
@@ -173,23 +183,40 @@ class _Run:
         self, policy: Policy, iteration: int, attempt: int, boundary: BoundaryProjections | None
     ) -> _Attempt:
         """S: uniform (RCPI; DRCPI's first iteration) or directed around π_k's boundaries."""
-        c, dom = self.config, self.domain
+        c = self.config
         if attempt > c.attempts:  # a restart: the iteration's L attempts failed
-            gen = self.streams.generator("probes", iteration, attempt)
-            return _Attempt(attempt, "uniform-restart", dom.sample_uniform(c.n_uniform, gen))
+            return self.uniform(policy, iteration, attempt, "uniform-restart")
         if boundary is not None and attempt > c.attempts - c.recovery_attempts:
             # recovery: a directed iteration's last attempts probe uniformly (only reached
             # when the directed attempts before them failed)
-            gen = self.streams.generator("probes", iteration, attempt)
-            return _Attempt(attempt, "uniform-recovery", dom.sample_uniform(c.n_uniform, gen))
+            return self.uniform(policy, iteration, attempt, "uniform-recovery")
         if boundary is not None and len(boundary) > 0:
             gen = self.streams.generator("directed", iteration, attempt, cpu=True)
             z = sample_directed(boundary, c.n_directed, gen, out_of_box=c.out_of_box)
-            states = dom.unscale(z.to(device=dom.device, dtype=dom.dtype))
+            states = self.domain.unscale(z.to(device=self.domain.device, dtype=self.domain.dtype))
             return _Attempt(attempt, "directed", states)
         kind = "uniform" if boundary is None else "uniform-fallback"
+        return self.uniform(policy, iteration, attempt, kind)
+
+    def uniform(self, policy: Policy, iteration: int, attempt: int, kind: str) -> _Attempt:
+        """U probes, uniform over the box; after π0, ``visited_fraction`` of them from the
+        states π_k visits from D (each part from its own stream)."""
+        c, dom = self.config, self.domain
+        n_visited = round(c.visited_fraction * c.n_uniform) if isinstance(policy, SVMPolicy) else 0
         gen = self.streams.generator("probes", iteration, attempt)
-        return _Attempt(attempt, kind, dom.sample_uniform(c.n_uniform, gen))
+        states = dom.sample_uniform(c.n_uniform - n_visited, gen)
+        if n_visited == 0:
+            return _Attempt(attempt, kind, states)
+        visited = visited_states(
+            dom,
+            policy,
+            n_visited,
+            episodes=c.evaluation_episodes,
+            max_steps=c.evaluation_steps,
+            generator=self.streams.generator("visited", iteration, attempt),
+        )
+        both = torch.cat([visited.states, states])
+        return _Attempt(attempt, kind, both, probe_steps=visited.transitions)
 
     def rollouts(self, policy: Policy, attempts: list[_Attempt], iteration: int) -> None:
         """Q̂ for the probes of ``attempts``, in one batch, each on its own noise stream."""
@@ -253,7 +280,7 @@ class _Run:
             evaluation=evaluation,
             accepted=accepted,
             rollouts=attempt.estimate.rollouts,
-            simulation_steps=attempt.estimate.simulation_steps,
+            simulation_steps=attempt.estimate.simulation_steps + attempt.probe_steps,
             evaluation_steps=evaluation.total_steps if evaluation else 0,
             seconds=seconds,
             boundary=boundary if attempt.kind == "directed" else None,
@@ -434,7 +461,7 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
     for a, _ in evaluated[ran:]:
         extra.attempts += 1
         extra.rollouts += a.estimate.rollouts
-        extra.simulation_steps += a.estimate.simulation_steps
+        extra.simulation_steps += a.estimate.simulation_steps + a.probe_steps
     needed = sum(r.evaluation_steps for r in records)
     needed += out.current.total_steps if measured_current else 0
     if accepted_at is not None:

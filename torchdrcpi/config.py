@@ -123,6 +123,7 @@ class ProbeSettings:
     n_uniform: int
     n_directed: int
     out_of_box: str
+    visited_fraction: float
 
 
 @dataclass(frozen=True)
@@ -256,6 +257,14 @@ class Config:
         above ``restart_below``), so that a policy that reaches the goal keeps improving its
         return (its time to the goal) instead of stopping at its first success. False is the
         paper's.
+    visited_fraction : float
+        In [0, 1]: after π0, this fraction of every set of U uniform probes (the uniform
+        attempts of RCPI, and DRCPI's recovery and restart attempts) is drawn instead from
+        the states π_k visits in ``evaluation_episodes`` episodes from D (under the
+        domain's noise, at most ``evaluation_steps`` long; see
+        :func:`torchdrcpi.episodes.visited_states`), so that the rollouts improve the
+        policy where it acts from D rather than anywhere in the state box. 0 is the
+        paper's.
     success_steps : int or None
         A stricter success criterion than ``evaluation_steps`` (at most it): a goal
         domain's episode succeeds if it reaches the goal within ``success_steps`` steps (the
@@ -299,6 +308,7 @@ class Config:
     preserve_policy: bool = False
     keep_improving: bool = False
     success_steps: int | None = None
+    visited_fraction: float = 0.0
 
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
@@ -383,6 +393,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "preserve_policy": v.boolean,
     "keep_improving": v.boolean,
     "success_steps": _optional(v.positive_int),
+    "visited_fraction": v.probability,
 }
 
 

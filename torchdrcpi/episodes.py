@@ -39,7 +39,7 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.policies.base import Policy, as_actor
 from torchdrcpi.policies.batch import PolicySet
 
-__all__ = ["Episodes", "NoiseStreams", "simulate"]
+__all__ = ["Episodes", "NoiseStreams", "Visited", "simulate", "visited_states"]
 
 # Remove ended episodes once this many (and this fraction) of the batch have ended: below
 # that, masking them costs less than compacting every tensor of the batch.
@@ -394,6 +394,90 @@ def simulate(
     # stopped one neither.
     terminated = ~out_alive & ~out_stopped
     return Episodes(out_returns, out_lengths, terminated, int(out_lengths.sum()), out_stopped)
+
+
+@dataclass(frozen=True)
+class Visited:
+    """What :func:`visited_states` returns.
+
+    Attributes
+    ----------
+    states : Tensor
+        ``[n, d]`` states drawn from those the policy visited.
+    pool : int
+        How many (episode, step) states the episodes visited, the draw's population.
+    transitions : int
+        Transitions simulated.
+    """
+
+    states: Tensor
+    pool: int
+    transitions: int
+
+
+def visited_states(
+    domain: Domain,
+    policy: Policy,
+    n: int,
+    *,
+    episodes: int,
+    max_steps: int,
+    generator: torch.Generator,
+) -> Visited:
+    """``n`` states drawn uniformly from those ``policy`` visits in episodes from D.
+
+    ``episodes`` episodes start from :meth:`~torchdrcpi.domains.Domain.sample_initial`
+    and follow ``policy`` under the domain's control noise for at most ``max_steps``
+    transitions; every state an episode is in before one of its transitions (its start
+    included, the state it terminates in excluded: no decision is taken there) joins the
+    pool, and ``n`` states are drawn from the pool without replacement (with replacement
+    when the pool is smaller than ``n``).
+
+    Parameters
+    ----------
+    domain : Domain
+        The simulator, with its noise.
+    policy : Policy
+        Maps raw states ``[m, d]`` to action indices ``[m]``.
+    n : int
+        States to draw (>= 0).
+    episodes : int
+        Episodes from D (>= 1).
+    max_steps : int
+        Transitions per episode at most (>= 1).
+    generator : torch.Generator
+        On the domain's device: the initial states, the noise and the draw.
+
+    Returns
+    -------
+    Visited
+    """
+    for value, name, low in ((n, "n", 0), (episodes, "episodes", 1), (max_steps, "max_steps", 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    domain.check_generator(generator)
+    s = domain.sample_initial(episodes, generator)
+    pool: list[Tensor] = []
+    transitions = 0
+    with torch.no_grad():
+        for t in range(max_steps):
+            pool.append(s)
+            a = policy(s)
+            _check_actions(a, s.shape[0], domain, "the policy")
+            s, _, terminated = domain.step(s, a.long(), generator, validate=False)
+            transitions += s.shape[0]
+            s = s[~terminated]
+            if (t + 1) % _FINITE_EVERY == 0 or s.shape[0] == 0 or t + 1 == max_steps:
+                _check_finite(domain, s, s.new_zeros(0), t)
+            if s.shape[0] == 0:
+                break
+    states = torch.cat(pool)
+    m = states.shape[0]
+    if n <= m:
+        pick = torch.randperm(m, generator=generator, device=states.device)[:n]
+    else:
+        pick = torch.randint(m, (n,), generator=generator, device=states.device)
+    return Visited(states[pick], m, transitions)
 
 
 def _check_finite(domain: Domain, s: Tensor | None, returns: Tensor, t: int | None) -> None:
