@@ -93,7 +93,9 @@ class GymTask:
 #   keeps improving once it succeeds (keep_improving, with 16 restarts of 500 probes); the
 #   statistical rule and a narrower RBF (kernel_gamma 10) let the policy follow the
 #   switching curve of the time-optimal one. Measured in docs/gymnasium.md.
-# - Acrobot-v1 keeps improving too (16 restarts).
+# - Acrobot-v1 keeps improving too (16 restarts), and half of every uniform probe set comes
+#   from the states the policy visits from D (visited_fraction): gymnasium only scores the
+#   swing-up from rest, a thin part of the 4-D box.
 GYM_TASKS: dict[str, GymTask] = {
     task.gym_id: task
     for task in (
@@ -118,7 +120,7 @@ GYM_TASKS: dict[str, GymTask] = {
             gym_id="Acrobot-v1",
             domain="acrobot",
             domain_params=(("dt", 0.2), ("variant", "book"), ("noise_std", math.sqrt(0.2))),
-            settings=(("keep_improving", True), ("restarts", 16)),
+            settings=(("keep_improving", True), ("restarts", 16), ("visited_fraction", 0.5)),
             max_episode_steps=500,
             reward_threshold=-100.0,
         ),
