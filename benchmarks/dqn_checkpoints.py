@@ -32,6 +32,7 @@ def main(argv=None) -> None:
         parser.error(f"--every must be >= 1, got {args.every}")
     import gymnasium as gym
     from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
     hp = dict(ZOO[args.task])
@@ -39,18 +40,31 @@ def main(argv=None) -> None:
     model = DQN("MlpPolicy", gym.make(args.task), seed=args.seed, verbose=0, **hp)
     print(f"| {args.task} DQN seed {args.seed}: steps | mean reward, 20 episodes | wall s |")
     print("|---:|---:|---:|")
-    best, best_score, done, t0 = None, -float("inf"), 0, time.perf_counter()
-    while done < total:
-        chunk = min(args.every, total - done)
-        model.learn(total_timesteps=chunk, reset_num_timesteps=done == 0)
-        done += chunk
-        mean = score(lambda o: int(model.predict(o, deterministic=True)[0]), args.task, 20)[0]
-        print(f"| {done:,} | {mean:.1f} | {time.perf_counter() - t0:.0f} |", flush=True)
-        if mean > best_score:
-            best, best_score = copy.deepcopy(model.policy.state_dict()), mean
-    final = score(lambda o: int(model.predict(o, deterministic=True)[0]), args.task)
-    model.policy.load_state_dict(best)
-    kept = score(lambda o: int(model.predict(o, deterministic=True)[0]), args.task)
+    kept = {"score": -float("inf"), "state": None}
+    t0 = time.perf_counter()
+
+    def act(obs):
+        return int(model.predict(obs, deterministic=True)[0])
+
+    class Checkpoints(BaseCallback):
+        """Scores the model every ``--every`` steps inside one ``learn`` call (splitting
+        the call would restart the exploration schedule)."""
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps % args.every == 0:
+                mean = score(act, args.task, 20)[0]
+                wall = time.perf_counter() - t0
+                print(f"| {self.num_timesteps:,} | {mean:.1f} | {wall:.0f} |", flush=True)
+                if mean > kept["score"]:
+                    kept.update(score=mean, state=copy.deepcopy(model.policy.state_dict()))
+            return True
+
+    model.learn(total_timesteps=total, callback=Checkpoints())
+    final = score(act, args.task)
+    best_score = kept["score"]
+    if kept["state"] is not None:
+        model.policy.load_state_dict(kept["state"])
+    kept = score(act, args.task)
     print()
     print("| model | mean reward (± std), 100 episodes |")
     print("|---|---:|")
