@@ -22,7 +22,8 @@ access to the environment; read them side by side, not as a ratio of sample effi
 Run: ``python benchmarks/gym_tasks.py [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
 ``--quick`` for a smoke test with tiny settings (seconds, not a result). Needs gymnasium
 and, for DQN, stable-baselines3 (a benchmark-only dependency; ``--no-dqn`` skips it).
-The full run takes about 20 minutes for torchdrcpi's 30 fits and 4–6 minutes per DQN run on
+The full run takes about 30 minutes for torchdrcpi's 30 fits (20 of them
+for the acrobot's 10) and 4–6 minutes per DQN run on
 a 2-core CPU; ``--records FILE`` makes it resumable.
 """
 
