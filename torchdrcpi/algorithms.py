@@ -6,6 +6,7 @@
     repeat
         for attempt l = 1..L:
             S = probe states: U uniform (RCPI; DRCPI at k = 0) or M directed (DRCPI, k > 0)
+                (after π0, visited_fraction of the U from the states π_k visits from D)
             Q̂ from K rollouts of length H per (s, a) under π_k
             training sets by dominance, one-vs-rest SVM → π'
             if perf(π') > perf(π_k): π_{k+1} = π', break
