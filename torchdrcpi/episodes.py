@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
 from torchdrcpi.policies.base import Policy, as_actor
 from torchdrcpi.policies.batch import PolicySet
@@ -452,9 +453,9 @@ def visited_states(
     -------
     Visited
     """
-    for value, name, low in ((n, "n", 0), (episodes, "episodes", 1), (max_steps, "max_steps", 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    n = v.non_negative_int(n, "n", high=None)
+    episodes = v.positive_int(episodes, "episodes", high=None)
+    max_steps = v.positive_int(max_steps, "max_steps", high=None)
     domain.check_generator(generator)
     s = domain.sample_initial(episodes, generator)
     pool: list[Tensor] = []
