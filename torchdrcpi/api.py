@@ -197,13 +197,17 @@ class FitResult:
             lines.append(f"  (success: {what} {c.success_steps} steps)")
         return "\n".join(lines)
 
+    @property
+    def _label(self) -> str:
+        """The figures' title for this run."""
+        c = self.config
+        return f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
+
     @_figure("plot_iterations", "Figures 1–2 for this run.")
     def plot(self, path=None, **kwargs):
         from torchdrcpi.plotting import plot_iterations
 
-        c = self.config
-        label = f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
-        kwargs = {"evaluation": self.evaluation, "label": label, **kwargs}
+        kwargs = {"evaluation": self.evaluation, "label": self._label, **kwargs}
         return plot_iterations(self.history, self.policy, self.domain, path, **kwargs)
 
     @_figure(
@@ -213,9 +217,7 @@ class FitResult:
     def plot_learning_curve(self, path=None, **kwargs):
         from torchdrcpi.plotting import plot_learning_curve
 
-        c = self.config
-        label = f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
-        kwargs = {"label": label, **kwargs}
+        kwargs = {"label": self._label, **kwargs}
         return plot_learning_curve(
             self.history,
             self.domain,
