@@ -239,7 +239,13 @@ class _Run:
             estimate, gens, extra = estimate_q_many, [stream(j) for j in range(len(attempts))], {}
         states = [a.states for a in attempts]
         args = (self.domain, policy, states, r.n_rollouts, r.horizon, gens)
-        estimates = estimate(*args, crn=r.crn, noise_free_trials=r.noise_free_trials, **extra)
+        estimates = estimate(
+            *args,
+            crn=r.crn,
+            noise_free_trials=r.noise_free_trials,
+            first_action_steps=r.first_action_steps,
+            **extra,
+        )
         for a, est in zip(attempts, estimates, strict=True):
             a.estimate = est
 

@@ -90,6 +90,7 @@ class RolloutSettings:
     confidence_delta: float
     tie_resolution: float
     noise_free_fraction: float
+    first_action_steps: int
 
     @property
     def noise_free_trials(self) -> int:
@@ -272,6 +273,11 @@ class Config:
         does not fail during them. The episodes still run ``evaluation_steps`` steps, so
         the return keeps ranking policies that are late. None (the paper's): success is
         reaching the goal in fewer than ``evaluation_steps`` steps.
+    first_action_steps : int
+        In [1, ``horizon``]: every rollout from a probe state takes the action under test
+        for this many transitions, then follows π_k, so Q̂ compares holding each action
+        for a while. 1 is the paper's (the action for one step); more lets a label see a
+        change that one step cannot make, e.g. swinging the other way first.
     """
 
     algorithm: str = "drcpi"
@@ -309,6 +315,7 @@ class Config:
     keep_improving: bool = False
     success_steps: int | None = None
     visited_fraction: float = 0.0
+    first_action_steps: int = 1
 
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
@@ -325,6 +332,7 @@ class Config:
                     object.__setattr__(self, name, value.item())
                 rule(value, name)
             v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
+            v.integer(self.first_action_steps, "first_action_steps", low=1, high=self.horizon)
             if self.success_steps is not None:
                 v.integer(self.success_steps, "success_steps", low=1, high=self.evaluation_steps)
         except v.InvalidArgument as exc:  # a plain ValueError, as callers (the CLI) expect
@@ -354,8 +362,8 @@ _NON_NEGATIVE = _number(low=0.0)
 #: The rule each :class:`Config` field must pass, in the ``_validate`` vocabulary:
 #: ``rule(value, name)`` raises a ``ValueError`` ("<name> must be <rule>, got <value>").
 #: ``recovery_attempts`` must also be at most ``attempts``, ``success_steps`` (when not
-#: None) at most ``evaluation_steps``, and the statistical dominance rule needs
-#: ``n_rollouts >= 2``.
+#: None) at most ``evaluation_steps``, ``first_action_steps`` at most ``horizon``, and the
+#: statistical dominance rule needs ``n_rollouts >= 2``.
 #:
 #: :meta hide-value:
 RULES: dict[str, Callable[[Any, str], Any]] = {
@@ -394,6 +402,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "keep_improving": v.boolean,
     "success_steps": _optional(v.positive_int),
     "visited_fraction": v.probability,
+    "first_action_steps": v.positive_int,
 }
 
 

@@ -213,6 +213,7 @@ def simulate(
     states: Tensor,
     *,
     first_actions: Tensor | None = None,
+    first_action_steps: int = 1,
     max_steps: int,
     generator: torch.Generator | None = None,
     noise: NoiseStreams | None = None,
@@ -234,6 +235,10 @@ def simulate(
     first_actions : Tensor, optional
         ``[N]`` actions forced at the first step (Q-value rollouts); the policy acts from
         the second step on.
+    first_action_steps : int
+        With ``first_actions``: the forced action is taken for this many transitions
+        (episodes that end earlier stop there), and the policy acts from the next one.
+        1 (default) forces the first step only.
     max_steps : int
         Transitions per episode at most (the forced first one included).
     generator : torch.Generator, optional
@@ -261,6 +266,20 @@ def simulate(
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
     if first_actions is not None:
         domain.check_actions(first_actions, n)
+    if (
+        isinstance(first_action_steps, bool)
+        or not isinstance(first_action_steps, int)
+        or not 1 <= first_action_steps <= max_steps
+    ):
+        raise ValueError(
+            f"first_action_steps must be an integer in [1, max_steps] = [1, {max_steps}], "
+            f"got {first_action_steps!r}"
+        )
+    if first_action_steps > 1 and first_actions is None:
+        raise ValueError("first_action_steps > 1 needs first_actions (the action to hold)")
+    forced = None
+    if first_actions is not None:
+        forced = first_actions if first_actions.dtype == torch.int64 else first_actions.long()
     if noise is None:
         noise = NoiseStreams.single(generator, n, domain.device)
     elif noise.rows.shape != (n,):
@@ -313,9 +332,8 @@ def simulate(
         for t in range(max_steps):
             eps = noise.draw(dtype, device).index_select(0, rows) if noise_std > 0 else zero_noise
             disc = discounts[t]
-            if t == 0 and first_actions is not None:
-                a = first_actions if first_actions.dtype == torch.int64 else first_actions.long()
-                s, alive, returns, lengths = advance(s, a, eps, alive, returns, lengths, disc)
+            if forced is not None and t < first_action_steps:
+                s, alive, returns, lengths = advance(s, forced, eps, alive, returns, lengths, disc)
             elif step is None:
                 a = act(s)
                 _check_actions(a, s.shape[0], domain, who)
@@ -376,6 +394,8 @@ def simulate(
             out_lengths[ids[gone]] = lengths[gone]
             out_alive[ids[gone]] = alive[gone]
             ids, s, rows = ids[keep], s[keep], rows[keep]
+            if forced is not None and t + 1 < first_action_steps:  # still held: its rows too
+                forced = forced[keep]
             returns, lengths, alive = returns[keep], lengths[keep], alive[keep]
             if ids.numel() == 0:  # every remaining block was stopped
                 break

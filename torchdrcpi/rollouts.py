@@ -84,6 +84,8 @@ def estimate_q(
     n_rollouts: int,
     horizon: int,
     generator: torch.Generator | None = None,
+    *,
+    first_action_steps: int = 1,
 ) -> QEstimate:
     """Estimate Q̂π(s, a) for every probed state and action from K rollouts of length H.
 
@@ -101,12 +103,23 @@ def estimate_q(
         H ≥ 1 transitions per rollout at most (the forced first one included).
     generator : torch.Generator, optional
         Source of the simulator noise.
+    first_action_steps : int
+        Transitions of every rollout that take the action under test before ``policy``
+        acts, in [1, H]: 1 (the paper's) tests one action; more test holding it.
 
     Returns
     -------
     QEstimate
     """
-    return estimate_q_many(domain, policy, [states], n_rollouts, horizon, [generator])[0]
+    return estimate_q_many(
+        domain,
+        policy,
+        [states],
+        n_rollouts,
+        horizon,
+        [generator],
+        first_action_steps=first_action_steps,
+    )[0]
 
 
 def estimate_q_many(
@@ -119,12 +132,13 @@ def estimate_q_many(
     *,
     crn: bool = False,
     noise_free_trials: int = 0,
+    first_action_steps: int = 1,
 ) -> list[QEstimate]:
     """:func:`estimate_q` for several probe sets at once, one noise stream each.
 
     Parameters
     ----------
-    domain, policy, n_rollouts, horizon :
+    domain, policy, n_rollouts, horizon, first_action_steps :
         As for :func:`estimate_q`.
     states : sequence of Tensor
         One ``[n_j, d]`` probe set per attempt.
@@ -145,6 +159,7 @@ def estimate_q_many(
         One per probe set, in order.
     """
     _check_counts(n_rollouts, horizon)
+    _check_hold(first_action_steps, horizon)
     _check_quiet(noise_free_trials, n_rollouts, "n_rollouts")
     _check_sets(domain, states, generators)
     A, K = domain.n_actions, int(n_rollouts)
@@ -169,7 +184,15 @@ def estimate_q_many(
     if noise_free_trials:
         trial = torch.cat([torch.arange(n * A * K, device=device) % K for n in _sizes_of(states)])
         noise = _quiet(noise, trial < noise_free_trials)
-    ep = simulate(domain, policy, start, first_actions=first, max_steps=int(horizon), noise=noise)
+    ep = simulate(
+        domain,
+        policy,
+        start,
+        first_actions=first,
+        first_action_steps=first_action_steps,
+        max_steps=int(horizon),
+        noise=noise,
+    )
     out, offset = [], 0
     for s, size in zip(states, sizes, strict=True):
         returns = ep.returns[offset : offset + size].view(s.shape[0], A, K)
@@ -183,6 +206,13 @@ def estimate_q_many(
 def _sizes_of(states: Sequence[Tensor]) -> list[int]:
     """Rows of each probe set."""
     return [int(s.shape[0]) for s in states]
+
+
+def _check_hold(m: int, horizon: int) -> None:
+    if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= horizon:
+        raise ValueError(
+            f"first_action_steps must be an integer in [1, horizon] = [1, {horizon}], got {m!r}"
+        )
 
 
 def _check_quiet(n: int, k: int, of: str) -> None:
@@ -221,6 +251,7 @@ def estimate_q_adaptive_many(
     resolution: float = 0.01,
     z: float = DEFAULT_Z,
     noise_free_trials: int = 0,
+    first_action_steps: int = 1,
 ) -> list[QEstimate]:
     """Q̂ with adaptive allocation: rollouts in rounds until each state's labels are decided.
 
@@ -231,7 +262,7 @@ def estimate_q_adaptive_many(
 
     Parameters
     ----------
-    domain, policy, horizon :
+    domain, policy, horizon, first_action_steps :
         As for :func:`estimate_q`.
     states : sequence of Tensor
         One ``[n_j, d]`` probe set per attempt.
@@ -259,6 +290,7 @@ def estimate_q_adaptive_many(
     """
     _check_counts(max_rollouts, horizon)
     _check_counts(round_size, horizon, "round_size")
+    _check_hold(first_action_steps, horizon)
     _check_quiet(noise_free_trials, round_size, "round_size")
     _check_sets(domain, states, list(range(len(states))))
     A, R = domain.n_actions, int(round_size)
@@ -304,6 +336,7 @@ def estimate_q_adaptive_many(
             policy,
             torch.cat(start),
             first_actions=torch.cat(first),
+            first_action_steps=first_action_steps,
             max_steps=int(horizon),
             noise=noise,
         )
