@@ -15,9 +15,10 @@ environment (reset seeds 0–99), deterministic actions, beside the success rate
 **Transitions.** DQN learns from one stream of environment steps: its count is
 ``n_timesteps``. torchdrcpi learns with a *generative model*: it resets its simulator to
 any state it likes and runs many rollouts at once, which a real environment does not
-allow; its count is every transition it simulated (rollouts, candidate evaluations and
-the speculative work of batched attempts). The two counts measure different kinds of
-access to the environment; read them side by side, not as a ratio of sample efficiency.
+allow; its count is every transition it simulated (rollouts, candidate evaluations, the
+speculative work of batched attempts and, with ``runs > 1``, the runs not kept). The two
+counts measure different kinds of access to the environment; read them side by side, not
+as a ratio of sample efficiency.
 
 Run: ``python benchmarks/gym_tasks.py [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
 ``--quick`` for a smoke test with tiny settings (seconds, not a result). Needs gymnasium
@@ -137,6 +138,8 @@ def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
         + r.evaluation_steps
         + r.speculative.simulation_steps
         + r.speculative.evaluation_steps
+        + r.other_runs.simulation_steps  # several runs (runs > 1): the runs not kept
+        + r.other_runs.evaluation_steps
     )
     act = torchdrcpi.gym.agent(r.policy, gym.make(gym_id))
     mean, std, success = score(act, gym_id)

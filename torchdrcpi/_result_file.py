@@ -124,6 +124,12 @@ def save_result(result: FitResult, path: str | os.PathLike) -> None:
         "stopped_by": result.stopped_by,
         "speculative": dataclasses.asdict(result.speculative),
         **{k: _evaluation_dict(getattr(result, k)) for k in _EVALUATIONS},
+        # several runs (Config.runs): which was kept, every run's score, the others' work
+        "runs": {
+            "kept": int(result.run),
+            "selection": [_evaluation_dict(e) for e in result.run_selection],
+            "other_runs": dataclasses.asdict(result.other_runs),
+        },
         "history": history,
     }
     meta_json = json.dumps(meta, sort_keys=True)
@@ -285,6 +291,25 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                 for f in dataclasses.fields(SpeculativeWork)
             }
         )
+        kept, selection, other_runs = 0, (), SpeculativeWork()
+        if "runs" in meta:  # (absent from files written before Config.runs)
+            runs = c.get(meta, "runs", "runs", dict)
+            kept = c.count(runs, "kept", "runs.kept")
+            listed = c.get(runs, "selection", "runs.selection", list)
+            selection = tuple(
+                c.evaluation(dict(enumerate(listed)), i, f"runs.selection[{i}]")
+                for i in range(len(listed))
+            )
+            spent = c.get(runs, "other_runs", "runs.other_runs", dict)
+            other_runs = SpeculativeWork(
+                **{
+                    f.name: c.count(spent, f.name, f"runs.other_runs.{f.name}")
+                    for f in dataclasses.fields(SpeculativeWork)
+                }
+            )
+            if (selection or kept) and not kept < len(selection) == config.runs:
+                shown_runs = f"keeps run {kept} of {len(selection)}"
+                raise c.fail("runs", f"{shown_runs}, but config.runs is {config.runs}")
         history = []
         for i, h in enumerate(c.get(meta, "history", "history", list)):
             base = f"history[{i}]"
@@ -357,4 +382,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
         wall_time_s=c.number(meta, "wall_time_s", "wall_time_s"),
         stopped_by=stopped_by,
         **{k: c.evaluation(meta, k, k) for k in _EVALUATIONS},
+        run=kept,
+        run_selection=selection,
+        other_runs=other_runs,
     )

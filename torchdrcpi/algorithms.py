@@ -27,6 +27,7 @@ depend on the batching.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Callable
@@ -82,6 +83,8 @@ class _Streams:
         "final",
         "probes",
         "visited",
+        "runs",
+        "selection",
     )
 
     def __init__(self, seed: int, device: torch.device) -> None:
@@ -97,11 +100,12 @@ class _Streams:
         return torch.Generator(device=device).manual_seed(self.seed_of(purpose, *key))
 
 
-def _reporter(progress, goal: bool = True) -> Callable[[AttemptRecord], None]:
+def _reporter(progress, goal: bool = True, prefix: str = "") -> Callable[[AttemptRecord], None]:
     """Where records go: ``True`` prints them (through :mod:`torchdrcpi._progress`; the loop
-    itself never prints), a callable receives them, ``False``/``None`` drops them."""
+    itself never prints; ``prefix`` names the run of several), a callable receives them,
+    ``False``/``None`` drops them."""
     if progress is True:
-        return record_printer(lambda r: format_record(r, goal))
+        return record_printer(lambda r: prefix + format_record(r, goal))
     if progress is False or progress is None:
         return lambda r: None
     if callable(progress):
@@ -561,6 +565,9 @@ def policy_iteration(
 ) -> RunOutcome:
     """Run RCPI or DRCPI (``config.algorithm``) on ``domain`` from a seeded π0.
 
+    With ``config.runs > 1``, that many independent runs, and the one whose final policy
+    scores best on shared episodes (see :class:`~torchdrcpi.config.Config`).
+
     Parameters
     ----------
     domain : Domain
@@ -575,7 +582,50 @@ def policy_iteration(
     -------
     RunOutcome
     """
-    report = _reporter(progress, domain.termination_is_success)
+    goal = domain.termination_is_success
+    if config.runs == 1:
+        return _one_run(domain, config, seed, _reporter(progress, goal))
+    streams = _Streams(seed, domain.device)
+    outcomes = []
+    for r in range(config.runs):
+        report = _reporter(progress, goal, f"run {r + 1}/{config.runs} ")
+        run_seed = seed if r == 0 else streams.seed_of("runs", r)
+        outcomes.append(_one_run(domain, config, run_seed, report))
+    return _keep_best(domain, config, seed, outcomes)
+
+
+def _keep_best(domain: Domain, config: Config, seed: int, outcomes: list[RunOutcome]):
+    """The run whose final policy scores best on one shared set of episodes (the first of
+    equals), with every run's score and the other runs' work."""
+    run = _Run(domain, config, seed)
+    shared = run.streams.generator("selection")  # one generator object: the same episodes
+    policies = [o.policy for o in outcomes]
+    scores, transitions = run.evaluate_blocks(policies, [shared] * len(policies), None)
+    kept = max(range(len(outcomes)), key=lambda i: run.score(scores[i]))
+    others = SpeculativeWork(evaluation_steps=transitions)
+    for i, o in enumerate(outcomes):
+        if i != kept:
+            others.add(_work(o))
+    return dataclasses.replace(outcomes[kept], run=kept, selection=tuple(scores), other_runs=others)
+
+
+def _work(outcome: RunOutcome) -> SpeculativeWork:
+    """Everything one run simulated: its attempts, their evaluations, π0's and the
+    speculative work."""
+    h = outcome.history
+    work = SpeculativeWork(
+        attempts=len(h),
+        rollouts=sum(r.rollouts for r in h),
+        simulation_steps=sum(r.simulation_steps for r in h),
+        evaluation_steps=outcome.initial_evaluation.total_steps
+        + sum(r.evaluation_steps for r in h),
+    )
+    work.add(outcome.speculative)
+    return work
+
+
+def _one_run(domain: Domain, config: Config, seed: int, report) -> RunOutcome:
+    """One run of the loop from the π0 of ``seed``."""
     run = _Run(domain, config, seed)
     policy: Policy = RandomGridPolicy(
         domain, run.streams.seed_of("initial_policy"), config.initial_resolution
@@ -591,7 +641,7 @@ def policy_iteration(
             stopped_by = "max_iterations"
             warnings.warn(
                 f"stopped after max_iterations={config.max_iterations} improvements",
-                stacklevel=2,
+                stacklevel=3,  # the caller of policy_iteration
             )
             break
         boundary = _boundary(run, policy)

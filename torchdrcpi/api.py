@@ -7,7 +7,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -148,6 +148,15 @@ class FitResult:
         π0 under the acceptance evaluation.
     stopped_by : str
         ``"no improvement"`` (the algorithm's own stop) or ``"max_iterations"``.
+    run : int
+        With ``runs > 1`` (a :class:`~torchdrcpi.config.Config` field): which run was kept
+        (0 is the seed's own); the history, counts and evaluations above are that run's.
+    run_selection : tuple of Evaluation
+        With ``runs > 1``: every run's final policy on the shared episodes that chose
+        between them, in run order; empty with one run.
+    other_runs : SpeculativeWork
+        The work of the runs not kept, and the selection's evaluation transitions; zero
+        with one run. Total work is the counts above plus ``speculative`` plus this.
     """
 
     policy: Policy
@@ -166,6 +175,9 @@ class FitResult:
     initial_evaluation: Evaluation
     stopped_by: str
     evaluation_noise_free: Evaluation
+    run: int = 0
+    run_selection: tuple[Evaluation, ...] = ()
+    other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)
 
     def summary(self) -> str:
         """A few readable lines: what ran, what it cost, how good the policy is.
@@ -195,6 +207,15 @@ class FitResult:
         if c.success_steps is not None:
             what = "reaching the goal within" if goal else "not failing during"
             lines.append(f"  (success: {what} {c.success_steps} steps)")
+        if self.run_selection:
+            returns = ", ".join(f"{e.mean_return:.4f}" for e in self.run_selection)
+            o = self.other_runs
+            lines.append(
+                f"  kept run {self.run + 1} of {len(self.run_selection)} (mean returns on "
+                f"{self.run_selection[0].episodes} shared episodes: {returns}); the other "
+                f"runs and the choice: simulation steps {o.simulation_steps:,}, evaluation "
+                f"steps {o.evaluation_steps:,}"
+            )
         return "\n".join(lines)
 
     @property
@@ -503,6 +524,9 @@ def fit(
         initial_evaluation=outcome.initial_evaluation,
         stopped_by=outcome.stopped_by,
         evaluation_noise_free=outcome.final_evaluation_noise_free,
+        run=outcome.run,
+        run_selection=outcome.selection,
+        other_runs=outcome.other_runs,
     )
     if progress is True:
         print(result.summary(), flush=True)

@@ -41,6 +41,7 @@ class LoopSettings:
     restarts: int
     restart_below: float
     keep_improving: bool
+    runs: int
 
 
 @dataclass(frozen=True)
@@ -273,6 +274,14 @@ class Config:
         does not fail during them. The episodes still run ``evaluation_steps`` steps, so
         the return keeps ranking policies that are late. None (the paper's): success is
         reaching the goal in fewer than ``evaluation_steps`` steps.
+    runs : int
+        Independent runs of the whole loop, each from its own π0. Run 0 is the seed's own
+        run (the run of ``runs=1``); run r > 0 runs from a seed derived from the seed and r.
+        The fit keeps the run whose final policy scores best under ``acceptance`` on one
+        shared set of ``evaluation_episodes`` episodes from D (a stream of their own), and
+        counts the other runs' work too. A run can end in a local optimum (e.g. a
+        mountain-car policy that swings once more than it needs to from part of the
+        starts); that every run does is less likely. 1 is the paper's.
     first_action_steps : int
         In [1, ``horizon``]: every rollout from a probe state takes the action under test
         for this many transitions, then follows π_k, so Q̂ compares holding each action
@@ -316,6 +325,7 @@ class Config:
     success_steps: int | None = None
     visited_fraction: float = 0.0
     first_action_steps: int = 1
+    runs: int = 1
 
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
@@ -403,6 +413,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "success_steps": _optional(v.positive_int),
     "visited_fraction": v.probability,
     "first_action_steps": v.positive_int,
+    "runs": v.positive_int,
 }
 
 

@@ -112,6 +112,15 @@ class RunOutcome:
         ``"no improvement"`` or ``"max_iterations"``.
     speculative : SpeculativeWork
         Extra work of batched iterations (zero when no iteration was batched).
+    run : int
+        Which of ``config.runs`` independent runs this is (0 with one run).
+    selection : tuple of Evaluation
+        With several runs: each run's final policy on the shared selection episodes, in run
+        order (empty with one run).
+    other_runs : SpeculativeWork
+        The work of the runs not kept (their attempts, rollouts, rollout transitions and
+        evaluation transitions, speculative work included) and the selection's evaluation
+        transitions; zero with one run.
     """
 
     policy: Policy
@@ -122,3 +131,6 @@ class RunOutcome:
     iterations: int
     stopped_by: str
     speculative: SpeculativeWork
+    run: int = 0
+    selection: tuple[Evaluation, ...] = ()
+    other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)

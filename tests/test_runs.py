@@ -1,0 +1,92 @@
+"""Several independent runs in one fit (``Config.runs``): run 0 is the seed's own run, the
+kept run is the best on the shared selection episodes, and the others' work is counted."""
+
+import os
+
+import pytest
+import torch
+
+import torchdrcpi
+from torchdrcpi.config import Config, score
+
+SMALL = dict(
+    K=4,
+    U=30,
+    L=2,
+    evaluation_episodes=10,
+    evaluation_steps=100,
+    max_iterations=2,
+    batch_attempts=False,
+)
+
+
+def _fit(seed, runs, **kw):
+    records = []
+    result = torchdrcpi.fit(
+        "pendulum", seed=seed, progress=records.append, runs=runs, **SMALL, **kw
+    )
+    return result, records
+
+
+def _split(records):
+    """The progress records of consecutive runs: each run starts at iteration 1, attempt 1."""
+    starts = [i for i, r in enumerate(records) if (r.iteration, r.attempt) == (1, 1)]
+    return [records[a:b] for a, b in zip(starts, [*starts[1:], len(records)], strict=True)]
+
+
+def _same_records(a, b):
+    assert [(r.iteration, r.attempt, r.accepted, r.simulation_steps) for r in a] == [
+        (r.iteration, r.attempt, r.accepted, r.simulation_steps) for r in b
+    ]
+    for x, y in zip(a, b, strict=True):
+        assert x.evaluation == y.evaluation
+        assert torch.equal(x.probe_states, y.probe_states)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("seed", [0, 3])
+def test_runs_are_independent_the_first_is_the_seeds_own_and_the_best_is_kept(seed):
+    one, one_records = _fit(seed, 1)
+    three, records = _fit(seed, 3)
+    runs = _split(records)
+    assert len(runs) == 3
+    _same_records(runs[0], one_records)  # run 0 is exactly the fit with runs=1
+    assert runs[1][0].evaluation != runs[0][0].evaluation  # another π0, other streams
+    # the kept run: the best score on the shared episodes (the first of equals)
+    scores = [score(e, three.config.acceptance, False) for e in three.run_selection]
+    assert len(scores) == 3 and three.run == scores.index(max(scores))
+    _same_records(three.history, runs[three.run])
+    # every run's final policy was scored on the same initial states
+    assert len({e.episodes for e in three.run_selection}) == 1
+    # the work of the other runs is counted, beside the kept run's own
+    others = [r for i, run in enumerate(runs) if i != three.run for r in run]
+    assert three.other_runs.attempts == len(others)
+    assert three.other_runs.simulation_steps == sum(r.simulation_steps for r in others)
+    assert three.other_runs.rollouts == sum(r.rollouts for r in others)
+    assert three.other_runs.evaluation_steps > sum(r.evaluation_steps for r in others)
+    assert three.simulation_steps == sum(r.simulation_steps for r in runs[three.run])
+    # reproducible from the seed
+    again, _ = _fit(seed, 3)
+    assert again.run == three.run and again.run_selection == three.run_selection
+    assert again.evaluation == three.evaluation
+    # one run: nothing to choose, nothing else spent
+    assert one.run == 0 and one.run_selection == () and one.other_runs.attempts == 0
+    assert "kept run" in three.summary() and "kept run" not in one.summary()
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_fit_of_several_runs_saves_and_loads_its_choice(tmp_path):
+    result, _ = _fit(1, 2)
+    path = os.path.join(tmp_path, "r.pt")
+    result.save(path)
+    back = torchdrcpi.load_result(path)
+    assert back.run == result.run and back.run_selection == result.run_selection
+    assert back.other_runs == result.other_runs and back.config.runs == 2
+
+
+def test_bad_runs_are_refused_before_any_work():
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="runs must be an integer >= 1"):
+            Config(runs=bad)
+    with pytest.raises(ValueError, match="runs must be an integer >= 1"):
+        torchdrcpi.fit("pendulum", runs=0, progress=False)
