@@ -16,7 +16,7 @@ environment (reset seeds 0–99), deterministic actions, beside the success rate
 ``n_timesteps``. torchdrcpi learns with a *generative model*: it resets its simulator to
 any state it likes and runs many rollouts at once, which a real environment does not
 allow; its count is every transition it simulated (rollouts, candidate evaluations, the
-speculative work of batched attempts and, with ``runs > 1``, the runs not kept). The two
+speculative work of batched attempts and, with ``best_of > 1``, the runs not kept). The two
 counts measure different kinds of access to the environment; read them side by side, not
 as a ratio of sample efficiency.
 
@@ -138,7 +138,7 @@ def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
         + r.evaluation_steps
         + r.speculative.simulation_steps
         + r.speculative.evaluation_steps
-        + r.other_runs.simulation_steps  # several runs (runs > 1): the runs not kept
+        + r.other_runs.simulation_steps  # several runs (best_of > 1): the runs not kept
         + r.other_runs.evaluation_steps
     )
     act = torchdrcpi.gym.agent(r.policy, gym.make(gym_id))

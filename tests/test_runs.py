@@ -1,4 +1,4 @@
-"""Several independent runs in one fit (``Config.runs``): run 0 is the seed's own run, the
+"""Several independent runs in one fit (``Config.best_of``): run 0 is the seed's own run, the
 kept run is the best on the shared selection episodes, and the others' work is counted."""
 
 import os
@@ -23,7 +23,7 @@ SMALL = dict(
 def _fit(seed, runs, **kw):
     records = []
     result = torchdrcpi.fit(
-        "pendulum", seed=seed, progress=records.append, runs=runs, **SMALL, **kw
+        "pendulum", seed=seed, progress=records.append, best_of=runs, **SMALL, **kw
     )
     return result, records
 
@@ -54,23 +54,23 @@ def test_runs_are_independent_the_first_is_the_seeds_own_and_the_best_is_kept(se
     assert runs[1][0].evaluation != runs[0][0].evaluation  # another π0, other streams
     # the kept run: the best score on the shared episodes (the first of equals)
     scores = [score(e, three.config.acceptance, False) for e in three.run_selection]
-    assert len(scores) == 3 and three.run == scores.index(max(scores))
-    _same_records(three.history, runs[three.run])
+    assert len(scores) == 3 and three.kept_run == scores.index(max(scores))
+    _same_records(three.history, runs[three.kept_run])
     # every run's final policy was scored on the same initial states
     assert len({e.episodes for e in three.run_selection}) == 1
     # the work of the other runs is counted, beside the kept run's own
-    others = [r for i, run in enumerate(runs) if i != three.run for r in run]
+    others = [r for i, run in enumerate(runs) if i != three.kept_run for r in run]
     assert three.other_runs.attempts == len(others)
     assert three.other_runs.simulation_steps == sum(r.simulation_steps for r in others)
     assert three.other_runs.rollouts == sum(r.rollouts for r in others)
     assert three.other_runs.evaluation_steps > sum(r.evaluation_steps for r in others)
-    assert three.simulation_steps == sum(r.simulation_steps for r in runs[three.run])
+    assert three.simulation_steps == sum(r.simulation_steps for r in runs[three.kept_run])
     # reproducible from the seed
     again, _ = _fit(seed, 3)
-    assert again.run == three.run and again.run_selection == three.run_selection
+    assert again.kept_run == three.kept_run and again.run_selection == three.run_selection
     assert again.evaluation == three.evaluation
     # one run: nothing to choose, nothing else spent
-    assert one.run == 0 and one.run_selection == () and one.other_runs.attempts == 0
+    assert one.kept_run == 0 and one.run_selection == () and one.other_runs.attempts == 0
     assert "kept run" in three.summary() and "kept run" not in one.summary()
 
 
@@ -80,13 +80,13 @@ def test_a_fit_of_several_runs_saves_and_loads_its_choice(tmp_path):
     path = os.path.join(tmp_path, "r.pt")
     result.save(path)
     back = torchdrcpi.load_result(path)
-    assert back.run == result.run and back.run_selection == result.run_selection
-    assert back.other_runs == result.other_runs and back.config.runs == 2
+    assert back.kept_run == result.kept_run and back.run_selection == result.run_selection
+    assert back.other_runs == result.other_runs and back.config.best_of == 2
 
 
 def test_bad_runs_are_refused_before_any_work():
     for bad in (0, -1, 1.5, True, "2"):
-        with pytest.raises(ValueError, match="runs must be an integer >= 1"):
-            Config(runs=bad)
-    with pytest.raises(ValueError, match="runs must be an integer >= 1"):
-        torchdrcpi.fit("pendulum", runs=0, progress=False)
+        with pytest.raises(ValueError, match="best_of must be an integer >= 1"):
+            Config(best_of=bad)
+    with pytest.raises(ValueError, match="best_of must be an integer >= 1"):
+        torchdrcpi.fit("pendulum", best_of=0, progress=False)

@@ -124,9 +124,9 @@ def save_result(result: FitResult, path: str | os.PathLike) -> None:
         "stopped_by": result.stopped_by,
         "speculative": dataclasses.asdict(result.speculative),
         **{k: _evaluation_dict(getattr(result, k)) for k in _EVALUATIONS},
-        # several runs (Config.runs): which was kept, every run's score, the others' work
+        # several runs (Config.best_of): which was kept, every run's score, the others' work
         "runs": {
-            "kept": int(result.run),
+            "kept": int(result.kept_run),
             "selection": [_evaluation_dict(e) for e in result.run_selection],
             "other_runs": dataclasses.asdict(result.other_runs),
         },
@@ -292,7 +292,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
             }
         )
         kept, selection, other_runs = 0, (), SpeculativeWork()
-        if "runs" in meta:  # (absent from files written before Config.runs)
+        if "runs" in meta:  # (absent from files written before Config.best_of)
             runs = c.get(meta, "runs", "runs", dict)
             kept = c.count(runs, "kept", "runs.kept")
             listed = c.get(runs, "selection", "runs.selection", list)
@@ -307,9 +307,9 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                     for f in dataclasses.fields(SpeculativeWork)
                 }
             )
-            if (selection or kept) and not kept < len(selection) == config.runs:
+            if (selection or kept) and not kept < len(selection) == config.best_of:
                 shown_runs = f"keeps run {kept} of {len(selection)}"
-                raise c.fail("runs", f"{shown_runs}, but config.runs is {config.runs}")
+                raise c.fail("runs", f"{shown_runs}, but config.best_of is {config.best_of}")
         history = []
         for i, h in enumerate(c.get(meta, "history", "history", list)):
             base = f"history[{i}]"
@@ -382,7 +382,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
         wall_time_s=c.number(meta, "wall_time_s", "wall_time_s"),
         stopped_by=stopped_by,
         **{k: c.evaluation(meta, k, k) for k in _EVALUATIONS},
-        run=kept,
+        kept_run=kept,
         run_selection=selection,
         other_runs=other_runs,
     )

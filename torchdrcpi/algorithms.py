@@ -565,7 +565,7 @@ def policy_iteration(
 ) -> RunOutcome:
     """Run RCPI or DRCPI (``config.algorithm``) on ``domain`` from a seeded π0.
 
-    With ``config.runs > 1``, that many independent runs, and the one whose final policy
+    With ``config.best_of > 1``, that many independent runs, and the one whose final policy
     scores best on shared episodes (see :class:`~torchdrcpi.config.Config`).
 
     Parameters
@@ -583,12 +583,12 @@ def policy_iteration(
     RunOutcome
     """
     goal = domain.termination_is_success
-    if config.runs == 1:
+    if config.best_of == 1:
         return _one_run(domain, config, seed, _reporter(progress, goal))
     streams = _Streams(seed, domain.device)
     outcomes = []
-    for r in range(config.runs):
-        report = _reporter(progress, goal, f"run {r + 1}/{config.runs} ")
+    for r in range(config.best_of):
+        report = _reporter(progress, goal, f"run {r + 1}/{config.best_of} ")
         run_seed = seed if r == 0 else streams.seed_of("runs", r)
         outcomes.append(_one_run(domain, config, run_seed, report))
     return _keep_best(domain, config, seed, outcomes)
@@ -606,7 +606,8 @@ def _keep_best(domain: Domain, config: Config, seed: int, outcomes: list[RunOutc
     for i, o in enumerate(outcomes):
         if i != kept:
             others.add(_work(o))
-    return dataclasses.replace(outcomes[kept], run=kept, selection=tuple(scores), other_runs=others)
+    best = outcomes[kept]
+    return dataclasses.replace(best, kept_run=kept, selection=tuple(scores), other_runs=others)
 
 
 def _work(outcome: RunOutcome) -> SpeculativeWork:

@@ -148,11 +148,11 @@ class FitResult:
         π0 under the acceptance evaluation.
     stopped_by : str
         ``"no improvement"`` (the algorithm's own stop) or ``"max_iterations"``.
-    run : int
-        With ``runs > 1`` (a :class:`~torchdrcpi.config.Config` field): which run was kept
+    kept_run : int
+        With ``best_of > 1`` (a :class:`~torchdrcpi.config.Config` field): which run was kept
         (0 is the seed's own); the history, counts and evaluations above are that run's.
     run_selection : tuple of Evaluation
-        With ``runs > 1``: every run's final policy on the shared episodes that chose
+        With ``best_of > 1``: every run's final policy on the shared episodes that chose
         between them, in run order; empty with one run.
     other_runs : SpeculativeWork
         The work of the runs not kept, and the selection's evaluation transitions; zero
@@ -175,7 +175,7 @@ class FitResult:
     initial_evaluation: Evaluation
     stopped_by: str
     evaluation_noise_free: Evaluation
-    run: int = 0
+    kept_run: int = 0
     run_selection: tuple[Evaluation, ...] = ()
     other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)
 
@@ -211,7 +211,7 @@ class FitResult:
             returns = ", ".join(f"{e.mean_return:.4f}" for e in self.run_selection)
             o = self.other_runs
             lines.append(
-                f"  kept run {self.run + 1} of {len(self.run_selection)} (mean returns on "
+                f"  kept run {self.kept_run + 1} of {len(self.run_selection)} (mean returns on "
                 f"{self.run_selection[0].episodes} shared episodes: {returns}); the other "
                 f"runs and the choice: simulation steps {o.simulation_steps:,}, evaluation "
                 f"steps {o.evaluation_steps:,}"
@@ -524,7 +524,7 @@ def fit(
         initial_evaluation=outcome.initial_evaluation,
         stopped_by=outcome.stopped_by,
         evaluation_noise_free=outcome.final_evaluation_noise_free,
-        run=outcome.run,
+        kept_run=outcome.kept_run,
         run_selection=outcome.selection,
         other_runs=outcome.other_runs,
     )

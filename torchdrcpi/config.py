@@ -41,7 +41,7 @@ class LoopSettings:
     restarts: int
     restart_below: float
     keep_improving: bool
-    runs: int
+    best_of: int
 
 
 @dataclass(frozen=True)
@@ -274,9 +274,9 @@ class Config:
         does not fail during them. The episodes still run ``evaluation_steps`` steps, so
         the return keeps ranking policies that are late. None (the paper's): success is
         reaching the goal in fewer than ``evaluation_steps`` steps.
-    runs : int
+    best_of : int
         Independent runs of the whole loop, each from its own π0. Run 0 is the seed's own
-        run (the run of ``runs=1``); run r > 0 runs from a seed derived from the seed and r.
+        run (the run of ``best_of=1``); run r > 0 runs from a seed derived from the seed and r.
         The fit keeps the run whose final policy scores best under ``acceptance`` on one
         shared set of ``evaluation_episodes`` episodes from D (a stream of their own), and
         counts the other runs' work too. A run can end in a local optimum (e.g. a
@@ -325,7 +325,7 @@ class Config:
     success_steps: int | None = None
     visited_fraction: float = 0.0
     first_action_steps: int = 1
-    runs: int = 1
+    best_of: int = 1
 
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
@@ -413,7 +413,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "success_steps": _optional(v.positive_int),
     "visited_fraction": v.probability,
     "first_action_steps": v.positive_int,
-    "runs": v.positive_int,
+    "best_of": v.positive_int,
 }
 
 

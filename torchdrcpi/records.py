@@ -112,8 +112,8 @@ class RunOutcome:
         ``"no improvement"`` or ``"max_iterations"``.
     speculative : SpeculativeWork
         Extra work of batched iterations (zero when no iteration was batched).
-    run : int
-        Which of ``config.runs`` independent runs this is (0 with one run).
+    kept_run : int
+        Which of ``config.best_of`` independent runs this is (0 with one run).
     selection : tuple of Evaluation
         With several runs: each run's final policy on the shared selection episodes, in run
         order (empty with one run).
@@ -131,6 +131,6 @@ class RunOutcome:
     iterations: int
     stopped_by: str
     speculative: SpeculativeWork
-    run: int = 0
+    kept_run: int = 0
     selection: tuple[Evaluation, ...] = ()
     other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)
