@@ -92,7 +92,9 @@ class GymTask:
 #   improvement) but counts a success only within gymnasium's 200 (success_steps), and
 #   keeps improving once it succeeds (keep_improving, with 16 restarts of 500 probes); the
 #   statistical rule and a narrower RBF (kernel_gamma 10) let the policy follow the
-#   switching curve of the time-optimal one. Measured in docs/gymnasium.md.
+#   switching curve of the time-optimal one. A run can still end in a local optimum (a
+#   policy that swings once more than it needs to from part of the starts), so the fit keeps
+#   the better of two independent runs (best_of). Measured in docs/gymnasium.md.
 # - Acrobot-v1 keeps improving too (16 restarts), and half of every uniform probe set comes
 #   from the states the policy visits from D (visited_fraction): gymnasium only scores the
 #   swing-up from rest, a thin part of the 4-D box.
@@ -112,6 +114,7 @@ GYM_TASKS: dict[str, GymTask] = {
                 ("n_uniform", 500),
                 ("keep_improving", True),
                 ("restarts", 16),
+                ("best_of", 2),
             ),
             max_episode_steps=200,
             reward_threshold=-110.0,
