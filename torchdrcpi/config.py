@@ -281,7 +281,8 @@ class Config:
         shared set of ``evaluation_episodes`` episodes from D (a stream of their own), and
         counts the other runs' work too. A run can end in a local optimum (e.g. a
         mountain-car policy that swings once more than it needs to from part of the
-        starts); that every run does is less likely. 1 is the paper's.
+        starts); that every run does is less likely. Progress reports every run's attempts
+        in turn (printed lines start with ``run r/n``). 1 is the paper's.
     first_action_steps : int
         In [1, ``horizon``]: every rollout from a probe state takes the action under test
         for this many transitions, then follows π_k, so Q̂ compares holding each action
