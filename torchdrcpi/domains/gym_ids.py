@@ -97,7 +97,8 @@ class GymTask:
 #   the better of two independent runs (best_of). Measured in docs/gymnasium.md.
 # - Acrobot-v1 keeps improving too (16 restarts), and half of every uniform probe set comes
 #   from the states the policy visits from D (visited_fraction): gymnasium only scores the
-#   swing-up from rest, a thin part of the 4-D box.
+#   swing-up from rest, a thin part of the 4-D box; and it keeps the better of two runs
+#   (best_of), since a run can stall at a policy that needs the noise to swing up.
 GYM_TASKS: dict[str, GymTask] = {
     task.gym_id: task
     for task in (
@@ -123,7 +124,12 @@ GYM_TASKS: dict[str, GymTask] = {
             gym_id="Acrobot-v1",
             domain="acrobot",
             domain_params=(("dt", 0.2), ("variant", "book"), ("noise_std", math.sqrt(0.2))),
-            settings=(("keep_improving", True), ("restarts", 16), ("visited_fraction", 0.5)),
+            settings=(
+                ("keep_improving", True),
+                ("restarts", 16),
+                ("visited_fraction", 0.5),
+                ("best_of", 2),
+            ),
             max_episode_steps=500,
             reward_threshold=-100.0,
         ),
