@@ -605,24 +605,10 @@ def _keep_best(domain: Domain, config: Config, seed: int, outcomes: list[RunOutc
     others = SpeculativeWork(evaluation_steps=transitions)
     for i, o in enumerate(outcomes):
         if i != kept:
-            others.add(_work(o))
+            others.add(o.work())
+            others.add(o.speculative)
     best = outcomes[kept]
     return dataclasses.replace(best, kept_run=kept, selection=tuple(scores), other_runs=others)
-
-
-def _work(outcome: RunOutcome) -> SpeculativeWork:
-    """Everything one run simulated: its attempts, their evaluations, π0's and the
-    speculative work."""
-    h = outcome.history
-    work = SpeculativeWork(
-        attempts=len(h),
-        rollouts=sum(r.rollouts for r in h),
-        simulation_steps=sum(r.simulation_steps for r in h),
-        evaluation_steps=outcome.initial_evaluation.total_steps
-        + sum(r.evaluation_steps for r in h),
-    )
-    work.add(outcome.speculative)
-    return work
 
 
 def _one_run(domain: Domain, config: Config, seed: int, report) -> RunOutcome:

@@ -505,19 +505,18 @@ def fit(
     with thread_policy(domain_obj.device, threads):
         outcome = policy_iteration(domain_obj, config, seed=seed, progress=progress)
     wall = time.perf_counter() - t0
-    history = outcome.history
+    work = outcome.work()
     result = FitResult(
         policy=outcome.policy,
         domain=domain_obj,
         config=config,
         seed=seed,
-        history=history,
+        history=outcome.history,
         iterations=outcome.iterations,
-        attempts=len(history),
-        rollouts=sum(r.rollouts for r in history),
-        simulation_steps=sum(r.simulation_steps for r in history),
-        evaluation_steps=outcome.initial_evaluation.total_steps
-        + sum(r.evaluation_steps for r in history),
+        attempts=work.attempts,
+        rollouts=work.rollouts,
+        simulation_steps=work.simulation_steps,
+        evaluation_steps=work.evaluation_steps,
         speculative=outcome.speculative,
         wall_time_s=wall,
         evaluation=outcome.final_evaluation,

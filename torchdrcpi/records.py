@@ -61,7 +61,8 @@ class AttemptRecord:
 
 @dataclass
 class SpeculativeWork:
-    """Work a batched iteration did beyond the sequential definition's cost.
+    """Work a batched iteration did beyond the sequential definition's cost (and, in
+    :attr:`RunOutcome.other_runs`, the work of runs that were not kept).
 
     Attributes
     ----------
@@ -134,3 +135,21 @@ class RunOutcome:
     kept_run: int = 0
     selection: tuple[Evaluation, ...] = ()
     other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)
+
+    def work(self) -> SpeculativeWork:
+        """This run's counts as the sequential definition runs it: its attempts, their
+        rollouts and rollout transitions, and the evaluation transitions (π0's included);
+        neither ``speculative`` nor ``other_runs``.
+
+        Returns
+        -------
+        SpeculativeWork
+        """
+        h = self.history
+        return SpeculativeWork(
+            attempts=len(h),
+            rollouts=sum(r.rollouts for r in h),
+            simulation_steps=sum(r.simulation_steps for r in h),
+            evaluation_steps=self.initial_evaluation.total_steps
+            + sum(r.evaluation_steps for r in h),
+        )
