@@ -212,6 +212,11 @@ def append_record(path: str, row: Row) -> None:
         os.fsync(f.fileno())
 
 
+def _ratio(wall: float, dqn: float) -> str:
+    """torchdrcpi's wall time over DQN's: ``1/n`` when faster, ``n.n×`` when slower."""
+    return f"1/{dqn / wall:.0f}" if wall <= dqn else f"{wall / dqn:.1f}×"
+
+
 def summary(rows: list[Row]) -> str:
     """Per task and method: seeds solved, worst and mean reward, mean transitions and wall
     time, and torchdrcpi's wall time as a fraction of DQN's (means over seeds)."""
@@ -227,7 +232,7 @@ def summary(rows: list[Row]) -> str:
             if not rs:
                 continue
             wall = float(np.mean([r.wall_s for r in rs]))
-            ratio = f"1/{np.mean(dqn) / wall:.0f}" if dqn and method == "torchdrcpi" else ""
+            ratio = _ratio(wall, float(np.mean(dqn))) if dqn and method == "torchdrcpi" else ""
             lines.append(
                 f"| {task} | {method} | {len(rs)} | {sum(r.solved for r in rs)}/{len(rs)} | "
                 f"{sum(r.meets_target for r in rs)}/{len(rs)} | "
