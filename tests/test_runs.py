@@ -90,3 +90,41 @@ def test_bad_runs_are_refused_before_any_work():
             Config(best_of=bad)
     with pytest.raises(ValueError, match="best_of must be an integer >= 1"):
         torchdrcpi.fit("pendulum", best_of=0, progress=False)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_result_file_whose_choice_does_not_fit_its_config_is_refused(tmp_path):
+    import json
+
+    from torchdrcpi._result_file import _checksum
+
+    result, _ = _fit(1, 2)
+    path = os.path.join(tmp_path, "r.pt")
+    result.save(path)
+
+    def tampered(change):
+        payload = torch.load(path, weights_only=True)
+        meta = json.loads(payload["meta"])
+        change(meta)
+        payload["meta"] = json.dumps(meta)
+        payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
+        out = os.path.join(tmp_path, "bad.pt")
+        torch.save(payload, out)
+        return out
+
+    def kept_out_of_range(meta):
+        meta["runs"]["kept"] = 2
+
+    def fewer_runs_in_config(meta):
+        meta["config"]["best_of"] = 3
+
+    for change in (kept_out_of_range, fewer_runs_in_config):
+        with pytest.raises(ValueError, match="runs keeps run .* but config.best_of is"):
+            torchdrcpi.load_result(tampered(change))
+
+    def written_before_best_of(meta):  # an older file: no "runs" entry, one run
+        del meta["runs"]
+        meta["config"].pop("best_of")
+
+    older = torchdrcpi.load_result(tampered(written_before_best_of))
+    assert older.kept_run == 0 and older.run_selection == () and older.config.best_of == 1
