@@ -130,6 +130,43 @@ def test_recorded_step_equals_eager_step(pendulum_policies):
     assert out[0].transitions == out[1].transitions
 
 
+def test_steps_are_recorded_only_once_a_layout_has_run_long(monkeypatch):
+    """Short calls stay eager; a long one records its step at _RECORD_AFTER, and a set of
+    policies records again after its layout shrinks; the episodes are those of eager."""
+    import torchdrcpi.episodes as engine
+
+    recorded = []
+    real = engine._record
+
+    def counting(fn, args, who):
+        recorded.append(int(args[0].shape[0]))
+        return real(fn, args, who)
+
+    monkeypatch.setattr(engine, "_record", counting)
+    walk, after = Walk(), engine._RECORD_AFTER
+    states = torch.zeros(32, 1, dtype=torch.float64)
+    runs = {}
+    for steps in (after - 1, after + 40):
+        for trace in (True, False):
+            recorded.clear()
+            ep = simulate(walk, always(0), states, max_steps=steps, trace=trace)  # never ends
+            runs[steps, trace] = (ep, list(recorded))
+    assert runs[after - 1, True][1] == []  # too short: never recorded
+    assert runs[after + 40, True][1] == [32]
+    assert runs[after - 1, False][1] == runs[after + 40, False][1] == []
+    for steps in (after - 1, after + 40):
+        a, b = runs[steps, True][0], runs[steps, False][0]
+        assert torch.equal(a.returns, b.returns) and torch.equal(a.lengths, b.lengths)
+        assert a.lengths.tolist() == [steps] * 32
+    # two blocks, the first of which ends after 4 steps: the set runs its first layout
+    # eagerly and records the one left (one block) once that has run long enough
+    recorded.clear()
+    both = PolicySet([always(1), always(0)])
+    ep = simulate(walk, both, torch.cat([states, states]), max_steps=2 * after, trace=True)
+    assert ep.lengths.tolist() == [4] * 32 + [2 * after] * 32
+    assert recorded == [32]
+
+
 def test_shared_noise_rows_give_identical_episodes():
     pend = domains.make("pendulum")
     s = pend.sample_initial(3, torch.Generator().manual_seed(0))

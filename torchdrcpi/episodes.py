@@ -15,9 +15,11 @@ states), and an episode's noise does not depend on when the other episodes end.
 Per-step cost: on a CPU, small batches (evaluation episodes) are bound by the overhead of
 each tensor operation, not by arithmetic. When the domain declares its transition
 branch-free (:attr:`~torchdrcpi.domains.Domain.traceable`, true for the built-in domains),
-one step (policy, controls, transition, bookkeeping) is recorded once per call with
-``torch.jit.trace`` and replayed, which halves that overhead; the recording is checked
-against the eager step on the same inputs before it is used.
+one step (policy, controls, transition, bookkeeping) is recorded with ``torch.jit.trace``
+and replayed, which cuts that overhead; the recording is checked against the eager step on
+the same inputs before it is used. A recording costs about what a few hundred replayed
+steps save, so a call records its step only once it has run ``_RECORD_AFTER`` steps in one
+batch layout: short calls (most rollouts) stay eager and never pay for it.
 
 Non-finite values: a transition that overflows (a huge time step or force, a custom domain
 returning NaN) gives NaN states, and as every comparison with NaN is false such an episode
@@ -49,6 +51,9 @@ _COMPACT_FRACTION = 0.125
 # Check that the live states and returns are finite every this many steps and at the end:
 # one reduction and one host transfer per check, next to the per-step one that exists.
 _FINITE_EVERY = 64
+# Record the step (with trace) once it has run this many steps eagerly in one layout: a
+# recording costs 10-30 ms on a CPU, about what 250 replayed steps save (~50-100 µs each).
+_RECORD_AFTER = 256
 
 
 @dataclass(frozen=True)
@@ -246,7 +251,8 @@ def simulate(
     noise : NoiseStreams, optional
         Several noise streams, or rows shared between episodes (common random numbers).
     trace : bool, optional
-        Record the step with ``torch.jit.trace``; default: when the domain is
+        Record the step with ``torch.jit.trace`` once it has run 256 steps in one batch
+        layout (shorter calls stay eager); default: when the domain is
         :attr:`~torchdrcpi.domains.Domain.traceable`. Results are identical either way.
     on_blocks : callable, optional
         With a ``PolicySet``: called after every step ``t`` (from 0) as
@@ -327,7 +333,8 @@ def simulate(
         discounts.append(d)
         d *= domain.gamma
     discounts = torch.tensor(discounts, dtype=dtype, device=device)
-    step = None  # the policy + domain step, recorded once the policy's output is checked
+    step = None  # the policy + domain step, eager until recorded (see _RECORD_AFTER)
+    eager_steps = 0  # steps run eagerly in the current layout
     with torch.no_grad():
         for t in range(max_steps):
             eps = noise.draw(dtype, device).index_select(0, rows) if noise_std > 0 else zero_noise
@@ -339,11 +346,14 @@ def simulate(
                 _check_actions(a, s.shape[0], domain, who)
                 a = a if a.dtype == torch.int64 else a.long()
                 s, alive, returns, lengths = advance(s, a, eps, alive, returns, lengths, disc)
-                step = _make_step(
-                    act, advance, trace, (s, eps, alive, returns, lengths, disc), domain
-                )
+                step, eager_steps = _make_step(act, advance, False, None, domain), 1
             else:
                 s, alive, returns, lengths = step(s, eps, alive, returns, lengths, disc)
+                eager_steps += 1
+                if trace and eager_steps == _RECORD_AFTER:  # long enough to pay for it
+                    step = _make_step(
+                        act, advance, True, (s, eps, alive, returns, lengths, disc), domain
+                    )
             stop: set[int] = set()
             if live_members is None:
                 n_alive = int(alive.sum())
@@ -400,11 +410,8 @@ def simulate(
             if ids.numel() == 0:  # every remaining block was stopped
                 break
             if finished is not None:
-                # the new layout (fewer blocks) needs its own recording
-                eps = eps[keep] if eps.numel() else eps  # (no noise: an empty tensor)
-                step = _make_step(
-                    act, advance, trace, (s, eps, alive, returns, lengths, disc), domain
-                )
+                # the new layout (fewer blocks) needs its own step, recorded in its turn
+                step, eager_steps = _make_step(act, advance, False, None, domain), 0
         if ids.numel():
             out_returns[ids] = returns
             out_lengths[ids] = lengths
@@ -528,16 +535,17 @@ def _make_step(act, advance, trace, args, domain):
 
     The library's own policies are recorded with the domain in one graph; a user's policy
     (which may branch on values) stays eager and only the domain part is recorded.
-    ``args`` are example inputs ``(states, noise, alive, returns, lengths, discount)``.
+    ``args`` are example inputs ``(states, noise, alive, returns, lengths, discount)``
+    (only read when ``trace``).
     """
-    who = f"domain {domain.name!r}"
-    s = args[0]
 
     def step(s, eps, alive, returns, lengths, disc):
         return advance(s, act(s), eps, alive, returns, lengths, disc)
 
     if not trace:
         return step
+    who = f"domain {domain.name!r}"
+    s = args[0]
     if getattr(act, "recordable_rows", 0) >= s.shape[0]:
         return _record(step, args, who)
     a = act(s)
