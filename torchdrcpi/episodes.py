@@ -346,9 +346,10 @@ def simulate(
                 _check_actions(a, s.shape[0], domain, who)
                 a = a if a.dtype == torch.int64 else a.long()
                 s, alive, returns, lengths = advance(s, a, eps, alive, returns, lengths, disc)
-                step, eager_steps = _make_step(act, advance, False, None, domain), 1
+                step = _make_step(act, advance, False, None, domain)
             else:
                 s, alive, returns, lengths = step(s, eps, alive, returns, lengths, disc)
+            if step is not None:
                 eager_steps += 1
                 if trace and eager_steps == _RECORD_AFTER:  # long enough to pay for it
                     step = _make_step(
