@@ -23,9 +23,9 @@ as a ratio of sample efficiency.
 Run: ``python benchmarks/gym_tasks.py [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
 ``--quick`` for a smoke test with tiny settings (seconds, not a result). Needs gymnasium
 and, for DQN, stable-baselines3 (a benchmark-only dependency; ``--no-dqn`` skips it).
-The full run takes about an hour for torchdrcpi's 30 fits (50 minutes of it for the
-acrobot's 10, which keep the better of two runs each) and 4–6 minutes per DQN run on
-a 2-core CPU; ``--records FILE`` makes it resumable.
+The full run takes about 50 minutes for torchdrcpi's 30 fits (40 of them for the
+acrobot's 10) and 4–6 minutes per DQN run on a 2-core CPU; ``--records FILE`` makes it
+resumable.
 """
 
 from __future__ import annotations

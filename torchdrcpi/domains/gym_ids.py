@@ -95,10 +95,11 @@ class GymTask:
 #   switching curve of the time-optimal one. A run can still end in a local optimum (a
 #   policy that swings once more than it needs to from part of the starts), so the fit keeps
 #   the better of two independent runs (best_of). Measured in docs/gymnasium.md.
-# - Acrobot-v1 keeps improving too (16 restarts), and half of every uniform probe set comes
-#   from the states the policy visits from D (visited_fraction): gymnasium only scores the
-#   swing-up from rest, a thin part of the 4-D box; and it keeps the better of two runs
-#   (best_of), since a run can stall at a policy that needs the noise to swing up.
+# - Acrobot-v1 keeps improving too (16 restarts), and every uniform probe set comes from the
+#   states the policy visits from D (visited_fraction 1): gymnasium only scores the swing-up
+#   from rest, a thin part of the 4-D box. With half of them visited, a run could stall at a
+#   policy that needs the noise to swing up (it kept the better of two runs then); with all
+#   of them, one run did better on the tuning and the held-out seeds, for less work.
 GYM_TASKS: dict[str, GymTask] = {
     task.gym_id: task
     for task in (
@@ -127,8 +128,7 @@ GYM_TASKS: dict[str, GymTask] = {
             settings=(
                 ("keep_improving", True),
                 ("restarts", 16),
-                ("visited_fraction", 0.5),
-                ("best_of", 2),
+                ("visited_fraction", 1.0),
             ),
             max_episode_steps=500,
             reward_threshold=-100.0,
