@@ -115,10 +115,10 @@ def test_a_result_file_whose_choice_does_not_fit_its_config_is_refused(tmp_path)
     def kept_out_of_range(meta):
         meta["runs"]["kept"] = 2
 
-    def fewer_runs_in_config(meta):
+    def more_runs_in_config(meta):
         meta["config"]["best_of"] = 3
 
-    for change in (kept_out_of_range, fewer_runs_in_config):
+    for change in (kept_out_of_range, more_runs_in_config):
         with pytest.raises(ValueError, match="runs keeps run .* but config.best_of is"):
             torchdrcpi.load_result(tampered(change))
 
