@@ -18,8 +18,11 @@ from torchdrcpi.policies.base import as_actor
 
 __all__ = ["KernelActor", "PolicySet", "kernel_key"]
 
-# Rows of states per decision-function call: bounds the [rows, n_SV] kernel block in memory.
-_DECISION_CHUNK_ELEMENTS = 1 << 24
+# Rows of states per kernel block: the [rows, n_SV] block is built, exponentiated and
+# contracted in about 2 MiB, so it stays in a core's cache between those passes; a 128 MiB
+# block made each pass a trip to memory and the rollouts 2-3x slower (docs/performance.md).
+_DECISION_BLOCK_BYTES = 1 << 21
+_MIN_BLOCK_ROWS = 64
 
 
 def kernel_key(policy: Any) -> Hashable:
@@ -99,7 +102,8 @@ class KernelActor:
         )
         self.n_sv = S = self.expansion.n_sv
         # Rows per kernel block: bounds its memory for large rollout batches.
-        self.chunk = max(1024, _DECISION_CHUNK_ELEMENTS // max(1, S * P))
+        elements = _DECISION_BLOCK_BYTES // torch.empty(0, dtype=dtype).element_size()
+        self.chunk = max(_MIN_BLOCK_ROWS, elements // max(1, S * P))
         self.recordable_rows = self.chunk * P  # beyond it, __call__ branches on the size
 
     def decision(self, states: Tensor) -> Tensor:

@@ -523,7 +523,15 @@ class StackedExpansion:
             W[j, : m.shape[0]] = m
         self.intercept = torch.stack(list(intercepts))[:, None, :]
         self.sv_t = sv.transpose(1, 2).contiguous()  # [P, d, S]
-        self.neg_gamma_sv_sq = -self.gamma * (sv * sv).sum(2)[:, None, :]  # [P, 1, S]
+        # −γ‖z − sv‖² = [z, ‖z‖², 1] · [2γ sv; −γ; −γ‖sv‖²]: the exponent in one product
+        self.exponent = torch.cat(
+            (
+                (2.0 * self.gamma) * self.sv_t,
+                torch.full((P, 1, S), -self.gamma, dtype=dtype, device=device),
+                -self.gamma * (sv * sv).sum(2)[:, None, :],
+            ),
+            dim=1,
+        )  # [P, d + 2, S]
         self.ones = torch.ones(1, d, 1, dtype=dtype, device=device)
         self.W = W
         self.primal = None
@@ -550,11 +558,13 @@ class StackedExpansion:
             feats = polynomial_features(z, self.gamma, self.coef0, self.degree)
             return torch.baddbmm(self.intercept, feats, self.primal)
         if self.spec.name == "rbf":
-            # exp(−γ‖z − sv‖²) = exp(2γ z·sv − γ‖sv‖² − γ‖z‖²), the exponent clamped at 0;
-            # ‖z‖² as a product with ones: a reduction over 2–4 columns is ~6× slower
-            G = torch.baddbmm(self.neg_gamma_sv_sq, z, self.sv_t, alpha=2.0 * self.gamma)
+            # The [n, S] block costs one product and one exponential per element (a pass
+            # subtracting ‖z‖² and one clamping at 0 took 1.6x the time); rounding may
+            # leave an exponent of about +1e-15, harmless in exp. ‖z‖² as a product with
+            # ones: a reduction over 2–4 columns is ~6× slower.
             zz = torch.bmm(z * z, self.ones.expand(z.shape[0], -1, -1))
-            G.sub_(zz, alpha=self.gamma).clamp_max_(0.0).exp_()
+            G = torch.bmm(torch.cat((z, zz, torch.ones_like(zz)), dim=2), self.exponent)
+            G.exp_()
         else:
             G = torch.bmm(z, self.sv_t).mul_(self.gamma).add_(self.coef0).pow_(self.degree)
         return torch.baddbmm(self.intercept, G, self.W)
