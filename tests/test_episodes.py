@@ -387,7 +387,7 @@ def test_batched_policies_beyond_the_chunk_size_and_a_float32_domain(monkeypatch
     cands = [r.candidate for r in result.history if r.candidate is not None]
     cands = [cands[0], cands[-1] if len(cands) > 1 else result.policy]
     pend = cands[0].domain
-    monkeypatch.setattr(P, "_DECISION_BLOCK_BYTES", 64)  # tiny blocks: 64 rows each
+    monkeypatch.setattr(P, "_DECISION_BLOCK_BYTES", 64)  # tiny blocks: 1024 rows each
     together = evaluate_many(pend, cands, 1100, 20, [torch.Generator().manual_seed(3)] * 2)
     for c, e in zip(cands, together, strict=True):
         assert e == evaluate(pend, c, 1100, 20, torch.Generator().manual_seed(3))

@@ -21,8 +21,10 @@ __all__ = ["KernelActor", "PolicySet", "kernel_key"]
 # Rows of states per kernel block: the [rows, n_SV] block is built, exponentiated and
 # contracted in about 2 MiB, so it stays in a core's cache between those passes; a 128 MiB
 # block made each pass a trip to memory and the rollouts 2-3x slower (docs/performance.md).
+# Batches up to 1024 rows per policy stay one block: they are bound by the cost per
+# operation, and their step is recorded with the policy inside only while it is one block.
 _DECISION_BLOCK_BYTES = 1 << 21
-_MIN_BLOCK_ROWS = 64
+_MIN_BLOCK_ROWS = 1024
 
 
 def kernel_key(policy: Any) -> Hashable:
