@@ -43,8 +43,12 @@ def test_svm_policy_learns_a_rule_and_handles_any_batch_size():
     assert pi(states[:1]).shape == (1,)
     assert pi(states[:0]).shape == (0,)
     big = mc.sample_uniform(70_000, torch.Generator().manual_seed(1))
-    chunked = pi(big)  # more rows than one decision chunk
-    assert torch.equal(chunked, pi.decision_function(big).argmax(1))
+    chunked = pi(big)  # more rows than one kernel block
+    reference = pi.decision_function(big)  # the classifier's own kernel expansion
+    assert torch.equal(chunked, reference.argmax(1))
+    # the fast path's one-product exponent, block by block, gives the same values
+    fast = torch.cat([pi._actor().decision(part)[0] for part in big.split(5000)])
+    torch.testing.assert_close(fast, reference, rtol=0, atol=1e-12)
 
 
 def test_save_load_round_trip_is_exact(tmp_path):
