@@ -103,7 +103,7 @@ class KernelActor:
             features=key[1],
         )
         self.n_sv = S = self.expansion.n_sv
-        # Rows per kernel block: bounds its memory for large rollout batches.
+        # Rows per kernel block (see _DECISION_BLOCK_BYTES): larger batches are cut.
         elements = _DECISION_BLOCK_BYTES // torch.empty(0, dtype=dtype).element_size()
         self.chunk = max(_MIN_BLOCK_ROWS, elements // max(1, S * P))
         self.recordable_rows = self.chunk * P  # beyond it, __call__ branches on the size

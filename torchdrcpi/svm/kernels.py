@@ -559,7 +559,7 @@ class StackedExpansion:
             return torch.baddbmm(self.intercept, feats, self.primal)
         if self.spec.name == "rbf":
             # The [n, S] block costs one product and one exponential per element (a pass
-            # subtracting ‖z‖² and one clamping at 0 took 1.6x the time); rounding may
+            # subtracting ‖z‖² and one clamping at 0 took 1.7x the time); rounding may
             # leave an exponent of about +1e-15, harmless in exp. ‖z‖² as a product with
             # ones: a reduction over 2–4 columns is ~6× slower.
             zz = torch.bmm(z * z, self.ones.expand(z.shape[0], -1, -1))
