@@ -104,7 +104,7 @@ class KernelActor:
         )
         self.n_sv = S = self.expansion.n_sv
         # Rows per kernel block (see _DECISION_BLOCK_BYTES): larger batches are cut.
-        elements = _DECISION_BLOCK_BYTES // torch.empty(0, dtype=dtype).element_size()
+        elements = _DECISION_BLOCK_BYTES // dtype.itemsize
         self.chunk = max(_MIN_BLOCK_ROWS, elements // max(1, S * P))
         self.recordable_rows = self.chunk * P  # beyond it, __call__ branches on the size
 
@@ -130,7 +130,7 @@ class KernelActor:
 
     def __call__(self, states: Tensor) -> Tensor:
         P = self.n_policies
-        if states.shape[0] <= self.chunk * P:
+        if states.shape[0] <= self.recordable_rows:  # one block
             return self._act_block(states)
         if P == 1:
             return torch.cat([self._act_block(part) for part in states.split(self.chunk)])
