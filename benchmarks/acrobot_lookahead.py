@@ -14,8 +14,9 @@ result), then reports, noise-free in torchdrcpi's simulator from starts of gymna
 reset distribution:
 
 - π's mean steps to the goal, and its mean reward in gymnasium's own environment;
-- the lookahead policy's mean steps from its own starts, and how many of the states it
-  visits it acts differently from π there ("changed" states);
+- the lookahead policy's mean steps from its own starts, its mean reward in gymnasium's
+  environment (gymnasium steps the episodes, the lookahead runs in torchdrcpi's simulator),
+  and at how many of the states it visits it acts differently from π ("changed" states);
 - SVMs trained on the lookahead policy's choices along its trajectories (for every state:
   the chosen action positive, the strictly worse ones negative), for several costs C and
   widths γ: the share of the changed states whose choice each reproduces, the share of the
@@ -125,6 +126,35 @@ def gym_reward(policy) -> float:
     return torchdrcpi.gym.evaluate(policy, gym.make("Acrobot-v1")).mean_reward
 
 
+def lookahead_gym_reward(quiet, policy, episodes: int = 100) -> float:
+    """The lookahead policy's mean episode reward in gymnasium's own ``Acrobot-v1`` (reset
+    seeds 0–99): gymnasium steps every episode; the lookahead at the episodes' current
+    states runs in torchdrcpi's simulator, all episodes in one batch."""
+    import gymnasium as gym
+    import numpy as np
+
+    envs = [gym.make("Acrobot-v1") for _ in range(episodes)]
+    obs = {k: env.reset(seed=k)[0] for k, env in enumerate(envs)}
+    total = np.zeros(episodes)
+    while obs:
+        live = list(obs)
+        o = torch.tensor(np.array([obs[k] for k in live]), dtype=quiet.dtype)
+        # observation (cos θ, sin θ, cos ψ, sin ψ, θ̇, ψ̇) -> state (θ, θ̇, ψ, ψ̇)
+        states = torch.stack(
+            [torch.atan2(o[:, 1], o[:, 0]), o[:, 4], torch.atan2(o[:, 3], o[:, 2]), o[:, 5]], 1
+        )
+        q = action_steps(quiet, policy, states)
+        mine = policy(states).long()
+        keep = q.gather(1, mine[:, None])[:, 0] == q.min(1).values
+        chosen = torch.where(keep, mine, q.argmin(1))
+        for k, a in zip(live, chosen.tolist(), strict=True):
+            obs[k], reward, terminated, truncated, _ = envs[k].step(a)
+            total[k] += reward
+            if terminated or truncated:
+                del obs[k]
+    return float(total.mean())
+
+
 def fitted(seed: int, folder: str | None):
     path = os.path.join(folder, f"Acrobot-v1_{seed}.pt") if folder else None
     if path and os.path.exists(path):
@@ -168,7 +198,8 @@ def main() -> None:
         states, steps, own, lengths = lookahead_episodes(quiet, policy, starts)
         changed = steps.gather(1, own[:, None])[:, 0] > steps.min(1).values
         note = f"{int(changed.sum())}/{len(own)} changed"
-        row = f"{seed:>5} {'lookahead of π':<28}{lengths.double().mean().item():>8.2f}{'—':>12}"
+        look = lookahead_gym_reward(quiet, policy)
+        row = f"{seed:>5} {'lookahead of π':<28}{lengths.double().mean().item():>8.2f}{look:>12.2f}"
         print(f"{row}{note:>27}{'':>8}{time.perf_counter() - t0:>8.1f}", flush=True)
 
         best = steps.min(1, keepdim=True).values
