@@ -64,6 +64,13 @@ def action_steps(quiet, policy, states: torch.Tensor) -> torch.Tensor:
     return lengths.view(n, A)
 
 
+def lookahead_choice(steps: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
+    """``[n]`` the lookahead's action: π's own (``own``) where it is among the fewest
+    ``steps``, else the first action with the fewest."""
+    keep = steps.gather(1, own[:, None])[:, 0] == steps.min(1).values
+    return torch.where(keep, own, steps.argmin(1))
+
+
 def lookahead_episodes(quiet, policy, starts: torch.Tensor):
     """The lookahead policy from ``starts``, all episodes in one batch.
 
@@ -78,10 +85,8 @@ def lookahead_episodes(quiet, policy, starts: torch.Tensor):
             break
         q = action_steps(quiet, policy, s)
         mine = policy(s).long()
-        keep = q.gather(1, mine[:, None])[:, 0] == q.min(1).values
-        chosen = torch.where(keep, mine, q.argmin(1))
         seen.append(s), steps.append(q), own.append(mine)
-        s, _, terminated = quiet.step(s, chosen, None, validate=False)
+        s, _, terminated = quiet.step(s, lookahead_choice(q, mine), None, validate=False)
         lengths[alive] += 1
         alive, s = alive[~terminated], s[~terminated]
     return torch.cat(seen), torch.cat(steps), torch.cat(own), lengths
@@ -90,10 +95,8 @@ def lookahead_episodes(quiet, policy, starts: torch.Tensor):
 def distil(domain, config, states, steps, own, C: float, gamma: float) -> SVMPolicy:
     """A one-vs-rest SVM on the lookahead policy's choices (positive) and the strictly worse
     actions (negative); actions tied with the choice are left out of their problem."""
-    best = steps.min(1, keepdim=True).values
-    tied = steps == best
-    keep_own = tied.gather(1, own[:, None])[:, 0]
-    chosen = torch.where(keep_own, own, steps.argmin(1))
+    tied = steps == steps.min(1, keepdim=True).values
+    chosen = lookahead_choice(steps, own)
     positive = torch.zeros_like(tied)
     positive[torch.arange(len(chosen)), chosen] = True
     negative = ~tied
@@ -139,14 +142,12 @@ def lookahead_gym_reward(quiet, policy, episodes: int = 100) -> float:
     while obs:
         live = list(obs)
         o = torch.tensor(np.array([obs[k] for k in live]), dtype=quiet.dtype)
-        # observation (cos θ, sin θ, cos ψ, sin ψ, θ̇, ψ̇) -> state (θ, θ̇, ψ, ψ̇)
+        # observation (cos θ, sin θ, cos ψ, sin ψ, θ̇, ψ̇) -> state (θ, θ̇, ψ, ψ̇), as
+        # torchdrcpi.gym's agent reads it, for all live episodes at once
         states = torch.stack(
             [torch.atan2(o[:, 1], o[:, 0]), o[:, 4], torch.atan2(o[:, 3], o[:, 2]), o[:, 5]], 1
         )
-        q = action_steps(quiet, policy, states)
-        mine = policy(states).long()
-        keep = q.gather(1, mine[:, None])[:, 0] == q.min(1).values
-        chosen = torch.where(keep, mine, q.argmin(1))
+        chosen = lookahead_choice(action_steps(quiet, policy, states), policy(states).long())
         for k, a in zip(live, chosen.tolist(), strict=True):
             obs[k], reward, terminated, truncated, _ = envs[k].step(a)
             total[k] += reward
@@ -203,7 +204,7 @@ def main() -> None:
         print(f"{row}{note:>27}{'':>8}{time.perf_counter() - t0:>8.1f}", flush=True)
 
         best = steps.min(1, keepdim=True).values
-        chosen = torch.where(changed, steps.argmin(1), own)
+        chosen = lookahead_choice(steps, own)
         agree, dist = neighbour_agreement(domain, states, steps, chosen, changed)
         agree_others, _ = neighbour_agreement(domain, states, steps, chosen, ~changed)
         top2 = policy.decision_function(states).detach().topk(2, dim=1).values
