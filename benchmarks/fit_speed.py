@@ -81,6 +81,7 @@ print(json.dumps({
     "wall": wall, "phases": dict(T), "steps": dict(steps), "threads": threads[0],
     "success": r.evaluation.success_rate, "iterations": r.iterations, "attempts": r.attempts,
     "rollouts": r.rollouts, "simulation_steps": r.simulation_steps,
+    "mean_return": r.evaluation.mean_return, "evaluation_steps": r.evaluation_steps,
 }))
 """
 
@@ -107,6 +108,12 @@ def _mean(runs: list[dict]) -> dict:
     out["threads"] = runs[0]["threads"]
     out["iterations"] = sum(r["iterations"] for r in runs)
     out["attempts"] = sum(r["attempts"] for r in runs)
+    # what the fits learned, seed by seed (older revisions may not report every key)
+    out["outcome"] = [
+        [r.get(k) for k in ("iterations", "attempts", "simulation_steps", "mean_return")]
+        for r in runs
+    ]
+    out["evaluation_steps"] = sum(r.get("evaluation_steps") or 0 for r in runs) / n
     for key in ("phases", "steps"):
         names = {k for r in runs for k in r[key]}
         out[key] = {k: sum(r[key].get(k, 0) for r in runs) / n for k in names}
@@ -178,7 +185,7 @@ def main() -> None:
     if args.set or args.tree_set:
         print(f"parameters: {params}; this tree: {tree_params}")
     print(head)
-    base = {}
+    base, outcomes = {}, {}
     for domain, label, r in rows:
         ph, st = r["phases"], r["steps"]
         roll_rate = st.get("rollouts", 0) / ph["rollouts"] / 1e6 if ph.get("rollouts") else 0
@@ -195,9 +202,15 @@ def main() -> None:
         print(line)
         if label != "this tree":
             base.setdefault(domain, {})[label] = r["wall"]
+            outcomes[domain] = r["outcome"]
         else:
             ups = ", ".join(f"{w / r['wall']:.2f}x over {k}" for k, w in base[domain].items())
-            print(f"{'':<13} speed-up {ups}")
+            same = outcomes[domain] == r["outcome"]
+            print(
+                f"{'':<13} speed-up {ups}; same fits as {args.revision} (iterations, "
+                f"attempts, rollout transitions, final return, every seed): "
+                f"{'yes' if same else 'NO'}"
+            )
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ import torchdrcpi
 from tests.walk import Walk
 from torchdrcpi import domains
 from torchdrcpi.episodes import NoiseStreams, simulate
-from torchdrcpi.evaluation import evaluate, evaluate_many
+from torchdrcpi.evaluation import Evaluation, evaluate, evaluate_many
 from torchdrcpi.policies import PolicySet, RandomGridPolicy
 from torchdrcpi.rollouts import estimate_q, estimate_q_many
 from torchdrcpi.threads import thread_policy
@@ -284,11 +284,11 @@ def test_batched_evaluation_stops_candidates_that_cannot_matter():
         # the first candidate is sure to be better as soon as its low bound beats π0's high
         return [2, 3, 4] if bounds[1].return_low > bounds[0].return_high else []
 
-    from torchdrcpi.evaluation import _evaluate_blocks
+    from torchdrcpi.evaluation import Stopped, _evaluate_blocks
 
     out, transitions = _evaluate_blocks(walk, members, 4, 200, [gen] * 4 + [gen], rule)
-    assert out[0] is not None and out[1] is not None
-    assert out[2] is None and out[3] is None and out[4] is None
+    assert not isinstance(out[0], Stopped) and not isinstance(out[1], Stopped)
+    assert all(isinstance(e, Stopped) for e in out[2:])
     assert out[1] == evaluate(walk, right, 4, 200, torch.Generator().manual_seed(0))
     assert transitions < 5 * 4 * 200  # the stopped blocks did not run all 200 steps
 
@@ -375,7 +375,7 @@ def test_early_stop_bounds_survive_an_underflowing_discount():
     members = [right, left, right, right]
     gen = torch.Generator().manual_seed(0)
     out, _ = _evaluate_blocks(walk, members, 3, 1100, [gen] * 4, rule)
-    assert all(e is not None for e in out)  # left (−1.8) is worse than right (−1.75)
+    assert all(isinstance(e, Evaluation) for e in out)  # left (−1.8) is worse than right (−1.75)
     assert out[1].mean_return < out[0].mean_return
 
 

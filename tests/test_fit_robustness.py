@@ -13,7 +13,7 @@ import torch
 
 import torchdrcpi
 from tests.walk import Walk
-from torchdrcpi.evaluation import _evaluate_blocks, evaluate
+from torchdrcpi.evaluation import Stopped, _evaluate_blocks, evaluate
 from torchdrcpi.policies import RandomGridPolicy
 
 
@@ -135,10 +135,11 @@ def test_stopped_blocks_leave_the_others_exactly_as_alone(case):
     assert len(out) == P
     for j, policy in enumerate(members):
         alone = evaluate(walk, policy, E, T, torch.Generator().manual_seed(seed))
-        if out[j] is not None:
-            assert out[j] == alone
+        if isinstance(out[j], Stopped):  # a set of one can be stopped too
+            assert j in victims and out[j].step == when + 1 < T
+            assert 0 < out[j].steps <= E * (when + 1)
         else:
-            assert P > 1 and j in victims
+            assert out[j] == alone
     assert 0 <= transitions <= P * E * T
 
 
@@ -151,7 +152,7 @@ def test_a_set_whose_blocks_all_end_or_stop_in_the_same_step():
     gen = torch.Generator().manual_seed(0)
     # block 0 ends at step 0 (all reach the goal); block 1 is stopped at the same step
     out, _ = _evaluate_blocks(walk, [right, left], 3, 10, [gen, gen], lambda b: [1])
-    assert out[0] is not None and out[0].success_rate == 1.0 and out[1] is None
+    assert out[0].success_rate == 1.0 and out[1] == Stopped(step=1, steps=3)
 
 
 @pytest.mark.slow

@@ -361,6 +361,11 @@ def format_record(r: Any, goal: bool = True) -> str:
     neg = sum(n for _, n in r.training_sizes)
     head = f"iteration {r.iteration} attempt {r.attempt}"
     where = f"{len(r.probe_states)} {r.probe_kind} probes, data +{pos}/-{neg}"
+    if r.evaluation is None and getattr(r, "rejected_at", None) is not None:
+        return (
+            f"{head}: rejected at evaluation step {r.rejected_at}, sure not to beat the "
+            f"current policy ({where}, SVs {r.support_vectors}, {r.seconds:.1f} s)"
+        )
     if r.evaluation is None:
         return f"{head}: no training data ({where}, {r.seconds:.1f} s)"
     e = r.evaluation

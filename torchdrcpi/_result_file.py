@@ -106,6 +106,7 @@ def save_result(result: FitResult, path: str | os.PathLike) -> None:
                 "seconds": r.seconds,
                 "boundary": None,
                 "candidate": False,
+                "rejected_at": r.rejected_at,
             }
             b = r.boundary
             if b is not None:
@@ -369,6 +370,12 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                     seconds=c.number(h, "seconds", f"{base}.seconds"),
                     boundary=boundary,
                     candidate=candidate,
+                    # absent from files written before candidates could be rejected early
+                    rejected_at=(
+                        c.count(h, "rejected_at", f"{base}.rejected_at")
+                        if h.get("rejected_at") is not None
+                        else None
+                    ),
                 )
             )
     stopped_by = c.get(meta, "stopped_by", "stopped_by", str)

@@ -61,7 +61,7 @@ from torchdrcpi.dominance import (
     training_summary,
 )
 from torchdrcpi.episodes import visited_states
-from torchdrcpi.evaluation import Bounds, Evaluation, _evaluate_blocks
+from torchdrcpi.evaluation import Bounds, Evaluation, Stopped, _evaluate_blocks
 from torchdrcpi.policies import Policy, RandomGridPolicy, SVMPolicy
 from torchdrcpi.records import AttemptRecord, RunOutcome, SpeculativeWork
 from torchdrcpi.rollouts import QEstimate, estimate_q_adaptive_many, estimate_q_many
@@ -179,9 +179,10 @@ class _Run:
     def score(self, evaluation: Evaluation) -> tuple:
         return score(evaluation, self.config.acceptance, self.domain.termination_is_success)
 
-    def improves(self, candidate: Evaluation | None, current: Evaluation) -> bool:
-        """The acceptance rule: perf(π') > perf(π_k) (a candidate without data never is)."""
-        return candidate is not None and self.score(candidate) > self.score(current)
+    def improves(self, candidate: Evaluation | Stopped | None, current: Evaluation) -> bool:
+        """The acceptance rule: perf(π') > perf(π_k) (a candidate without data, or one
+        whose evaluation was stopped as sure to lose, never is)."""
+        return isinstance(candidate, Evaluation) and self.score(candidate) > self.score(current)
 
     # -- the steps of an attempt
     def probes(
@@ -275,12 +276,14 @@ class _Run:
         self,
         attempt: _Attempt,
         iteration: int,
-        evaluation: Evaluation | None,
+        evaluation: Evaluation | Stopped | None,
         accepted: bool,
         seconds: float,
         boundary: BoundaryProjections | None,
     ) -> AttemptRecord:
         cand = attempt.candidate
+        rejected = evaluation if isinstance(evaluation, Stopped) else None
+        evaluation = None if rejected else evaluation
         return AttemptRecord(
             iteration=iteration,
             attempt=attempt.number,
@@ -292,10 +295,13 @@ class _Run:
             accepted=accepted,
             rollouts=attempt.estimate.rollouts,
             simulation_steps=attempt.estimate.simulation_steps + attempt.probe_steps,
-            evaluation_steps=evaluation.total_steps if evaluation else 0,
+            evaluation_steps=(
+                rejected.steps if rejected else evaluation.total_steps if evaluation else 0
+            ),
             seconds=seconds,
             boundary=boundary if attempt.kind == "directed" else None,
             candidate=cand,
+            rejected_at=rejected.step if rejected else None,
         )
 
 
@@ -426,8 +432,10 @@ def _run_one_by_one(run, policy, iteration, boundary, group, out, report) -> Non
         t0 = time.perf_counter()
         attempt = _attempt(run, policy, iteration, number, boundary)
         evaluation = None
-        if attempt.candidate is not None:
-            evaluation = run.evaluate([attempt.candidate], [run.acceptance_generator()])[0]
+        if attempt.candidate is not None:  # stopped early once it cannot beat π_k
+            rule = _stop_rule(run, out.current, 0, 1, with_final=False)
+            gens = [run.acceptance_generator()]
+            evaluation = run.evaluate_blocks([attempt.candidate], gens, rule)[0][0]
         accepted = run.improves(evaluation, out.current)
         rec = run.record(
             attempt, iteration, evaluation, accepted, time.perf_counter() - t0, boundary
@@ -449,10 +457,10 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
     for a in attempts:
         run.improve(a, policy)
     measured_current = out.current is None
-    evaluated, transitions = _evaluate_candidates(run, policy, attempts, group, out)
+    evaluated, transitions, rejected = _evaluate_candidates(run, policy, attempts, group, out)
     accepted_at = None
     for i, (a, e) in enumerate(evaluated):  # in attempt order; those after it may be stopped
-        if a.candidate is not None and e is None:
+        if isinstance(e, Stopped) and i not in rejected:
             raise RuntimeError("internal error: an attempt needed for acceptance was stopped")
         if run.improves(e, out.current):
             accepted_at = i
@@ -486,8 +494,9 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
 def _evaluate_candidates(run, policy, attempts, group, out):
     """perf of every candidate of ``attempts`` in one loop, with π0's perf (first
     iteration) and π_k's final evaluation (``group.with_final``), which go to
-    ``out.current`` and ``out.final``. Returns ``([(attempt, evaluation or None)],
-    transitions)``."""
+    ``out.current`` and ``out.final``. Returns ``([(attempt, evaluation, Stopped or
+    None)], transitions, rejected)``: ``rejected`` holds the indices into ``attempts`` of
+    the candidates stopped as sure to lose (the others stopped came after a sure winner)."""
     shared = run.acceptance_generator()  # one generator object = the same episodes for all
     first = 1 if out.current is None else 0  # π0's perf rides along in the first iteration
     candidates = [a.candidate for a in attempts if a.candidate]
@@ -495,6 +504,7 @@ def _evaluate_candidates(run, policy, attempts, group, out):
     gens = [shared] * len(members)
     if group.with_final:
         members, gens = members + [policy], gens + [run.final_generator()]
+    rule = None
     if members:
         rule = _stop_rule(run, out.current, first, len(candidates), group.with_final)
         evaluations, transitions = run.evaluate_blocks(members, gens, rule)
@@ -504,56 +514,125 @@ def _evaluate_candidates(run, policy, attempts, group, out):
     if out.current is None:
         out.current = evaluations.pop(0)
     by_attempt = iter(evaluations)
-    return [(a, next(by_attempt) if a.candidate else None) for a in attempts], transitions
+    pairs = [(a, next(by_attempt) if a.candidate else None) for a in attempts]
+    # member index first + c is the c-th candidate; map the rule's losers to attempts
+    with_candidate = [i for i, a in enumerate(attempts) if a.candidate]
+    losers = rule.rejected if rule is not None else set()
+    rejected = {with_candidate[m - first] for m in losers}
+    return pairs, transitions, rejected
+
+
+class _StopRule:
+    """When to stop evaluating candidates early, without changing any decision.
+
+    - A candidate sure to lose to perf(π_k), its highest reachable score below π_k's, is
+      rejected there (:class:`~torchdrcpi.evaluation.Stopped`; its index joins
+      :attr:`rejected`). This needs perf(π_k) known (not π0's, riding along in the first
+      iteration), so that a candidate stops at the same step batched or alone.
+    - Once some candidate is sure to beat perf(π_k), the first accepted attempt is at or
+      before it: the candidates after it and π_k's final evaluation cannot matter any
+      more. Sure means: with return acceptance, its lowest reachable mean return is above
+      π_k's highest; with success acceptance on a goal domain, its lowest reachable success
+      rate is above π_k's highest.
+
+    Members are ``[π0 (first iteration only)] + candidates + [π_k final (when
+    with_final)]``; with paired evaluations blocks ``members + j`` are their noise-free
+    twins, judged (and stopped) with them.
+    """
+
+    def __init__(self, run: _Run, best: Evaluation | None, first: int, n_candidates: int,
+                 with_final: bool) -> None:
+        self.run, self.best, self.first = run, best, first
+        self.final = first + n_candidates
+        self.members = self.final + (1 if with_final else 0)
+        self.with_final = with_final
+        self.rejected: set[int] = set()
+        # the bounds are sums in the domain's dtype: stay far above their rounding
+        self.tolerance = max(1e-9, 1e3 * torch.finfo(run.domain.dtype).eps)
+        # success rates are multiples of 1/E: half of that separates two of them
+        self.half = 0.5 / run.config.evaluation_episodes
+        acceptance, dom = run.config.acceptance, run.domain
+        self.robust = acceptance == "robust"
+        self.acceptance = "success" if self.robust else acceptance
+        # winners: with return acceptance the bounds need reward_range; success is only
+        # known at the last step for survival domains
+        self.winners = not (
+            (self.acceptance == "return" and dom.reward_range is None)
+            or (self.acceptance == "success" and not dom.termination_is_success)
+        )
+
+    def _pairs(self, bounds: list[Bounds]) -> list[Bounds]:
+        """One bound per member: a paired member's worse success and mean return of the
+        two (robust acceptance's score)."""
+        if not self.run.paired:
+            return bounds
+        m = self.members
+        return [
+            Bounds(
+                0.5 * (b.return_low + q.return_low),
+                0.5 * (b.return_high + q.return_high),
+                min(b.success_low, q.success_low),
+                min(b.success_high, q.success_high),
+            )
+            for b, q in zip(bounds[:m], bounds[m:], strict=True)
+        ]
+
+    def _margin(self, value: float) -> float:
+        return self.tolerance * (1.0 + abs(value))  # far above the rounding of a mean
+
+    def _loses(self, b: Bounds) -> bool:
+        """Whether no outcome within ``b`` can beat perf(π_k)."""
+        best, half = self.best, self.half
+        if self.acceptance == "return":
+            return b.return_high < best.mean_return - self._margin(best.mean_return)
+        success = best.worse_success_rate if self.robust else best.success_rate
+        if b.success_high < success - half:
+            return True
+        if b.success_high > success + half:
+            return False
+        # at most π_k's success: the return breaks the tie (robust acceptance: the mean of
+        # both returns; success acceptance on a goal domain ranks steps first: not bounded)
+        if self.robust:
+            quiet = best.noise_free or best
+            ret = 0.5 * (best.mean_return + quiet.mean_return)
+        elif not self.run.domain.termination_is_success:
+            ret = best.mean_return
+        else:
+            return False
+        return b.return_high < ret - self._margin(ret)
+
+    def __call__(self, bounds: list[Bounds]) -> list[int]:
+        pairs = self._pairs(bounds)
+        first, final = self.first, self.final
+        stop: list[int] = []
+        if self.best is not None:
+            for m in range(first, final):
+                if m not in self.rejected and self._loses(pairs[m]):
+                    self.rejected.add(m)
+                    stop.append(m)
+        if self.winners:
+            if self.acceptance == "return":
+                best_high = pairs[0].return_high if self.best is None else self.best.mean_return
+                lows = [b.return_low for b in pairs]
+            else:
+                best = self.best
+                best_high = pairs[0].success_high if best is None else best.worse_success_rate
+                lows = [b.success_low for b in pairs]
+            margin = self._margin(best_high)
+            for m in range(first, final):
+                if m not in self.rejected and lows[m] > best_high + margin:
+                    stop += [*range(m + 1, final)] + ([final] if self.with_final else [])
+                    break
+        if self.run.paired:
+            stop += [self.members + j for j in stop]
+        return stop
 
 
 def _stop_rule(
     run: _Run, best: Evaluation | None, first: int, n_candidates: int, with_final: bool = True
-):
-    """When to stop evaluating candidates of a batched iteration early.
-
-    Once some candidate is sure to beat perf(π_k), the first accepted attempt is at or
-    before it: the candidates after it and π_k's final evaluation cannot matter any more.
-    Sure means: with return acceptance, its lowest reachable mean return is above π_k's
-    highest; with success acceptance on a goal domain, its lowest reachable success rate is
-    above π_k's highest. Members are ``[π0 (first iteration only)] + candidates +
-    [π_k final (when with_final)]``.
-    """
-    acceptance = run.config.acceptance
-    if acceptance == "robust":  # success (the worse of the pair) first
-        acceptance = "success"
-    if acceptance == "return" and run.domain.reward_range is None:
-        return None
-    if acceptance == "success" and not run.domain.termination_is_success:
-        return None  # survival: success is only known at the last step
-    final = first + n_candidates
-    # the bounds are sums in the domain's dtype: stay far above their rounding
-    tolerance = max(1e-9, 1e3 * torch.finfo(run.domain.dtype).eps)
-
-    members = final + (1 if with_final else 0)
-
-    def rule(bounds) -> list[int]:
-        if run.paired:  # blocks members + j are the noise-free twins: the worse of the two
-            bounds = [
-                Bounds(
-                    0.0, 0.0, min(b.success_low, q.success_low), min(b.success_high, q.success_high)
-                )
-                for b, q in zip(bounds[:members], bounds[members:], strict=True)
-            ]
-        if acceptance == "return":
-            best_high = bounds[0].return_high if best is None else best.mean_return
-            lows = [b.return_low for b in bounds]
-        else:
-            best_high = bounds[0].success_high if best is None else best.worse_success_rate
-            lows = [b.success_low for b in bounds]
-        margin = tolerance * (1.0 + abs(best_high))  # far above the rounding of a mean
-        for m in range(first, final):
-            if lows[m] > best_high + margin:
-                stop = [*range(m + 1, final)] + ([final] if with_final else [])
-                return stop + [members + j for j in stop] if run.paired else stop
-        return []
-
-    return rule
+) -> _StopRule:
+    """The stop rule of one evaluation loop (see :class:`_StopRule`)."""
+    return _StopRule(run, best, first, n_candidates, with_final)
 
 
 def policy_iteration(

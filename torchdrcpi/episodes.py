@@ -384,7 +384,8 @@ def simulate(
                 # rest keep their layout.
                 keep_blocks = [j for j, f in enumerate(finished) if not f]
                 for j, f in enumerate(finished):
-                    if f and live_blocks[j] in stop:
+                    # a block whose episodes all ended at this step is complete, not stopped
+                    if f and counts[j] > 0 and live_blocks[j] in stop:
                         out_stopped[ids[j * block : (j + 1) * block]] = True
                 keep = torch.cat(
                     [torch.arange(j * block, (j + 1) * block, device=device) for j in keep_blocks]

@@ -65,6 +65,22 @@ class Evaluation:
         return min(self.success_rate, quiet.success_rate)
 
 
+@dataclass(frozen=True)
+class Stopped:
+    """A policy's evaluation that a stop rule ended early (the episode engine's blocks).
+
+    Attributes
+    ----------
+    step : int
+        Steps the evaluation ran before it was stopped.
+    steps : int
+        Transitions it simulated, its noise-free twin's included (paired evaluations).
+    """
+
+    step: int
+    steps: int
+
+
 def _check_seed(seed, name: str = "seed") -> int:
     """``seed`` as an int; ``ValueError`` unless a non-negative integer (not bool or float)."""
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
@@ -164,9 +180,10 @@ def evaluate_many(
     list of Evaluation or None
         One per policy, in order; None for a stopped one.
     """
-    return _evaluate_blocks(
+    out = _evaluate_blocks(
         domain, policies, episodes, max_steps, generators, stop_when, success_steps=success_steps
     )[0]
+    return [None if isinstance(e, Stopped) else e for e in out]
 
 
 def _evaluate_blocks(
@@ -179,12 +196,14 @@ def _evaluate_blocks(
     paired=False,
     success_steps=None,
 ):
-    """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too).
+    """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too); a
+    stopped policy gets a :class:`Stopped` (where it stopped, what it cost) instead of None.
 
     With ``paired`` every policy also runs its episodes without noise, from the same
     initial states, in the same batch: blocks ``P + j`` are the noise-free twins of blocks
     ``j`` (``stop_when`` sees ``2P`` bounds and may stop any of them), and each evaluation
-    gets its twin as ``noise_free`` (None where either was stopped).
+    gets its twin as ``noise_free`` (a :class:`Stopped` of both where either was stopped).
+    With ``stop_when`` a single policy runs as a set of one, so that it can be stopped too.
     """
     if not isinstance(domain, Domain):
         hint = (
@@ -230,7 +249,7 @@ def _evaluate_blocks(
         policies = list(policies) * 2
     noise = NoiseStreams(streams, [E] * len(streams), rows, zero_row=paired)
     on_blocks = None
-    if stop_when is not None and len(policies) > 1:
+    if stop_when is not None:
         r_min, r_max = domain.reward_range or (-math.inf, math.inf)
         # an episode that terminates earns 0 from then on: the bounds must cover 0 too
         r_min, r_max = min(r_min, 0.0), max(r_max, 0.0)
@@ -273,20 +292,27 @@ def _evaluate_blocks(
                 )
             return stop_when(bounds)
 
-    batch = policies[0] if len(policies) == 1 else PolicySet(policies)
+    batch = policies[0] if len(policies) == 1 and on_blocks is None else PolicySet(policies)
     ep = simulate(domain, batch, states, max_steps=max_steps, noise=noise, on_blocks=on_blocks)
-    out = [
-        None
-        if bool(ep.stopped[j * E])
-        else _summary(ep, j * E, E, max_steps, domain, success_steps)
-        for j in range(len(policies))
-    ]
+
+    def block(j: int) -> Evaluation | Stopped:
+        if bool(ep.stopped[j * E]):
+            lengths = ep.lengths[j * E : (j + 1) * E]
+            return Stopped(step=int(lengths.max()), steps=int(lengths.sum()))
+        return _summary(ep, j * E, E, max_steps, domain, success_steps)
+
+    out = [block(j) for j in range(len(policies))]
     if paired:
-        out = [
-            None if e is None or q is None else dataclasses.replace(e, noise_free=q)
-            for e, q in zip(out[:P], out[P:], strict=True)
-        ]
+        out = [_pair(e, q) for e, q in zip(out[:P], out[P:], strict=True)]
     return out, ep.transitions
+
+
+def _pair(e: Evaluation | Stopped, q: Evaluation | Stopped) -> Evaluation | Stopped:
+    """A paired evaluation from its two halves; stopped if either half was."""
+    if isinstance(e, Evaluation) and isinstance(q, Evaluation):
+        return dataclasses.replace(e, noise_free=q)
+    step = max(x.step if isinstance(x, Stopped) else 0 for x in (e, q))
+    return Stopped(step=step, steps=sum(x.steps for x in (e, q)))
 
 
 class Bounds(NamedTuple):

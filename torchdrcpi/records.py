@@ -22,7 +22,9 @@ class AttemptRecord:
     the L of a failed iteration, :attr:`Config.restarts`). ``training_sizes`` holds
     (positives, negatives) per action; ``support_vectors`` the support-vector count per
     action of the candidate; ``evaluation`` is None when the probes gave no training data
-    at all. ``iteration`` counts from 1, as ``attempt`` does. ``seconds`` is the attempt's
+    at all, or when the candidate's evaluation was stopped as soon as it could no longer
+    beat π_k (``rejected_at``: the step it stopped at; ``evaluation_steps`` then counts the
+    transitions it ran). ``iteration`` counts from 1, as ``attempt`` does. ``seconds`` is the attempt's
     wall time; in a batch of attempts, the batch's time shared equally by the attempts
     recorded from it.
     """
@@ -41,15 +43,17 @@ class AttemptRecord:
     seconds: float
     boundary: BoundaryProjections | None = None
     candidate: SVMPolicy | None = field(default=None, repr=False)
+    rejected_at: int | None = None
 
     def __repr__(self) -> str:
         # shapes, not tensors: a history of 30 attempts stays readable
         e = self.evaluation
-        perf = (
-            "None"
-            if e is None
-            else f"<success {100 * e.success_rate:.3g}%, steps {e.mean_steps:.0f}>"
-        )
+        if e is not None:
+            perf = f"<success {100 * e.success_rate:.3g}%, steps {e.mean_steps:.0f}>"
+        elif self.rejected_at is not None:
+            perf = f"<rejected at step {self.rejected_at}>"
+        else:
+            perf = "None"
         return (
             f"AttemptRecord(iteration={self.iteration}, attempt={self.attempt}, "
             f"probe_kind={self.probe_kind!r}, probe_states=<{list(self.probe_states.shape)}>, "
