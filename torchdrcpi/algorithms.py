@@ -433,7 +433,7 @@ def _run_one_by_one(run, policy, iteration, boundary, group, out, report) -> Non
         attempt = _attempt(run, policy, iteration, number, boundary)
         evaluation = None
         if attempt.candidate is not None:  # stopped early once it cannot beat π_k
-            rule = _stop_rule(run, out.current, 0, 1, with_final=False)
+            rule = _StopRule(run, out.current, 1, with_final=False)
             gens = [run.acceptance_generator()]
             evaluation = run.evaluate_blocks([attempt.candidate], gens, rule)[0][0]
         accepted = run.improves(evaluation, out.current)
@@ -449,17 +449,18 @@ def _run_one_by_one(run, policy, iteration, boundary, group, out, report) -> Non
 
 def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
     """The attempts of ``group`` as one batch; the first improving one in attempt order is
-    accepted, as one by one. π0's perf (first iteration) and, with ``group.with_final``,
-    π_k's final evaluation ride in the same evaluation loop as the candidates."""
+    accepted, as one by one. With ``group.with_final``, π_k's final evaluation rides in the
+    same evaluation loop as the candidates."""
+    if out.current is None:  # π0's perf, before the candidates (as one by one)
+        out.current = run.evaluate([policy], [run.acceptance_generator()])[0]
     t0 = time.perf_counter()
     attempts = [run.probes(policy, iteration, number, boundary) for number in group.numbers]
     run.rollouts(policy, attempts, iteration)
     for a in attempts:
         run.improve(a, policy)
-    measured_current = out.current is None
     evaluated, transitions, rejected = _evaluate_candidates(run, policy, attempts, group, out)
     accepted_at = None
-    for i, (a, e) in enumerate(evaluated):  # in attempt order; those after it may be stopped
+    for i, (_, e) in enumerate(evaluated):  # in attempt order; those after it may be stopped
         if isinstance(e, Stopped) and i not in rejected:
             raise RuntimeError("internal error: an attempt needed for acceptance was stopped")
         if run.improves(e, out.current):
@@ -482,7 +483,6 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
         extra.rollouts += a.estimate.rollouts
         extra.simulation_steps += a.estimate.simulation_steps + a.probe_steps
     needed = sum(r.evaluation_steps for r in records)
-    needed += out.current.total_steps if measured_current else 0
     if accepted_at is not None:
         out.accepted, out.final = records[-1], None
     elif out.final is not None:
@@ -492,34 +492,31 @@ def _run_batched(run, policy, iteration, boundary, group, out, report) -> None:
 
 
 def _evaluate_candidates(run, policy, attempts, group, out):
-    """perf of every candidate of ``attempts`` in one loop, with π0's perf (first
-    iteration) and π_k's final evaluation (``group.with_final``), which go to
-    ``out.current`` and ``out.final``. Returns ``([(attempt, evaluation, Stopped or
-    None)], transitions, rejected)``: ``rejected`` holds the indices into ``attempts`` of
-    the candidates stopped as sure to lose (the others stopped came after a sure winner)."""
+    """perf of every candidate of ``attempts`` in one loop, with π_k's final evaluation
+    (``group.with_final``), which goes to ``out.final``. Returns ``([(attempt, Evaluation,
+    Stopped or None)], transitions, rejected)``: ``rejected`` holds the indices into
+    ``attempts`` of the candidates stopped as sure to lose (the others stopped came after a
+    sure winner)."""
     shared = run.acceptance_generator()  # one generator object = the same episodes for all
-    first = 1 if out.current is None else 0  # π0's perf rides along in the first iteration
-    candidates = [a.candidate for a in attempts if a.candidate]
-    members = ([policy] if out.current is None else []) + candidates
+    members = [a.candidate for a in attempts if a.candidate]
     gens = [shared] * len(members)
+    n_candidates = len(members)
     if group.with_final:
         members, gens = members + [policy], gens + [run.final_generator()]
     rule = None
     if members:
-        rule = _stop_rule(run, out.current, first, len(candidates), group.with_final)
+        rule = _StopRule(run, out.current, n_candidates, group.with_final)
         evaluations, transitions = run.evaluate_blocks(members, gens, rule)
-    else:  # no attempt gave training data, and π_k's perf is known: nothing to evaluate
+    else:  # no attempt gave training data: nothing to evaluate
         evaluations, transitions = [], 0
-    out.final = evaluations.pop() if group.with_final else None
-    if out.current is None:
-        out.current = evaluations.pop(0)
+    final = evaluations.pop() if group.with_final else None
+    out.final = final if isinstance(final, Evaluation) else None  # stopped: a sure winner
     by_attempt = iter(evaluations)
     pairs = [(a, next(by_attempt) if a.candidate else None) for a in attempts]
-    # member index first + c is the c-th candidate; map the rule's losers to attempts
+    # member c is the c-th candidate; map the rule's losers to attempts
     with_candidate = [i for i, a in enumerate(attempts) if a.candidate]
     losers = rule.rejected if rule is not None else set()
-    rejected = {with_candidate[m - first] for m in losers}
-    return pairs, transitions, rejected
+    return pairs, transitions, {with_candidate[m] for m in losers}
 
 
 class _StopRule:
@@ -527,23 +524,21 @@ class _StopRule:
 
     - A candidate sure to lose to perf(π_k), its highest reachable score below π_k's, is
       rejected there (:class:`~torchdrcpi.evaluation.Stopped`; its index joins
-      :attr:`rejected`). This needs perf(π_k) known (not π0's, riding along in the first
-      iteration), so that a candidate stops at the same step batched or alone.
+      :attr:`rejected`). It depends on its own episodes and perf(π_k) only, so a candidate
+      stops at the same step batched or alone.
     - Once some candidate is sure to beat perf(π_k), the first accepted attempt is at or
       before it: the candidates after it and π_k's final evaluation cannot matter any
       more. Sure means: with return acceptance, its lowest reachable mean return is above
       π_k's highest; with success acceptance on a goal domain, its lowest reachable success
       rate is above π_k's highest.
 
-    Members are ``[π0 (first iteration only)] + candidates + [π_k final (when
-    with_final)]``; with paired evaluations blocks ``members + j`` are their noise-free
-    twins, judged (and stopped) with them.
+    Members are ``candidates + [π_k final (when with_final)]``; with paired evaluations
+    blocks ``members + j`` are their noise-free twins, judged (and stopped) with them.
     """
 
-    def __init__(self, run: _Run, best: Evaluation | None, first: int, n_candidates: int,
-                 with_final: bool) -> None:
-        self.run, self.best, self.first = run, best, first
-        self.final = first + n_candidates
+    def __init__(self, run: _Run, best: Evaluation, n_candidates: int, with_final: bool) -> None:
+        self.run, self.best = run, best
+        self.final = n_candidates
         self.members = self.final + (1 if with_final else 0)
         self.with_final = with_final
         self.rejected: set[int] = set()
@@ -603,36 +598,24 @@ class _StopRule:
 
     def __call__(self, bounds: list[Bounds]) -> list[int]:
         pairs = self._pairs(bounds)
-        first, final = self.first, self.final
-        stop: list[int] = []
-        if self.best is not None:
-            for m in range(first, final):
-                if m not in self.rejected and self._loses(pairs[m]):
-                    self.rejected.add(m)
-                    stop.append(m)
+        final, stop = self.final, []
+        for m in range(final):
+            if m not in self.rejected and self._loses(pairs[m]):
+                self.rejected.add(m)
+                stop.append(m)
         if self.winners:
             if self.acceptance == "return":
-                best_high = pairs[0].return_high if self.best is None else self.best.mean_return
-                lows = [b.return_low for b in pairs]
+                best_high, lows = self.best.mean_return, [b.return_low for b in pairs]
             else:
-                best = self.best
-                best_high = pairs[0].success_high if best is None else best.worse_success_rate
-                lows = [b.success_low for b in pairs]
+                best_high, lows = self.best.worse_success_rate, [b.success_low for b in pairs]
             margin = self._margin(best_high)
-            for m in range(first, final):
+            for m in range(final):
                 if m not in self.rejected and lows[m] > best_high + margin:
                     stop += [*range(m + 1, final)] + ([final] if self.with_final else [])
                     break
         if self.run.paired:
             stop += [self.members + j for j in stop]
         return stop
-
-
-def _stop_rule(
-    run: _Run, best: Evaluation | None, first: int, n_candidates: int, with_final: bool = True
-) -> _StopRule:
-    """The stop rule of one evaluation loop (see :class:`_StopRule`)."""
-    return _StopRule(run, best, first, n_candidates, with_final)
 
 
 def policy_iteration(

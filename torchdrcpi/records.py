@@ -24,9 +24,9 @@ class AttemptRecord:
     action of the candidate; ``evaluation`` is None when the probes gave no training data
     at all, or when the candidate's evaluation was stopped as soon as it could no longer
     beat π_k (``rejected_at``: the step it stopped at; ``evaluation_steps`` then counts the
-    transitions it ran). ``iteration`` counts from 1, as ``attempt`` does. ``seconds`` is the attempt's
-    wall time; in a batch of attempts, the batch's time shared equally by the attempts
-    recorded from it.
+    transitions it ran). ``iteration`` counts from 1, as ``attempt`` does. ``seconds`` is
+    the attempt's wall time; in a batch of attempts, the batch's time shared equally by the
+    attempts recorded from it.
     """
 
     iteration: int

@@ -1,0 +1,167 @@
+"""Candidates sure to lose are rejected early, and nothing the fit decides changes.
+
+A candidate's evaluation stops once no outcome of its remaining episodes could beat perf(π_k)
+(its record then has ``rejected_at`` and no evaluation). These tests check the claim two
+independent ways: every rejected candidate, evaluated in full on the same episodes, is
+indeed not better than π_k; and a fit with the rejection switched off (the stop rule's test
+patched to "never sure") learns exactly the same policies.
+"""
+
+import warnings
+
+import pytest
+import torch
+
+import torchdrcpi
+import torchdrcpi.algorithms as alg
+from tests.walk import Walk
+from torchdrcpi.config import score
+from torchdrcpi.evaluation import Evaluation, Stopped, _evaluate_blocks
+
+# keep_improving with restarts: iterations after the first success, where most candidates
+# lose; success_steps < evaluation_steps makes success known early (gymnasium's time limit)
+MC = {
+    "evaluation_episodes": 12,
+    "evaluation_steps": 800,
+    "success_steps": 300,
+    "keep_improving": True,
+    "restarts": 3,
+    "progress": False,
+}
+
+
+def _fit(domain, seed, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # small budgets: poor-policy and max_iterations notes
+        return torchdrcpi.fit(domain, seed=seed, **kw)
+
+
+def _without_rejection(monkeypatch):
+    monkeypatch.setattr(alg._StopRule, "_loses", lambda self, b: False)
+
+
+def _currents(result):
+    """perf(π_k) when each attempt ran: the initial evaluation, then each accepted one's."""
+    current, out = result.initial_evaluation, []
+    for r in result.history:
+        out.append(current)
+        if r.accepted:
+            current = r.evaluation
+    return out
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_every_rejected_candidate_is_no_better_in_full(seed):
+    result = _fit("mountain_car", seed, **MC)
+    pairs = zip(result.history, _currents(result), strict=True)
+    rejected = [(r, cur) for r, cur in pairs if r.rejected_at is not None]
+    assert rejected, "this configuration must reject some candidates early"
+    dom, c = result.domain, result.config
+    goal = dom.termination_is_success
+    for r, current in rejected:
+        assert r.evaluation is None and not r.accepted and r.candidate is not None
+        assert 1 <= r.rejected_at < c.evaluation_steps
+        assert 0 < r.evaluation_steps < 2 * c.evaluation_episodes * c.evaluation_steps
+        gen = alg._Streams(seed, dom.device).generator("evaluation")  # the same episodes
+        (full,), _ = _evaluate_blocks(
+            dom,
+            [r.candidate],
+            c.evaluation_episodes,
+            c.evaluation_steps,
+            [gen],
+            paired=True,
+            success_steps=c.success_steps,
+        )
+        assert isinstance(full, Evaluation)
+        assert score(full, c.acceptance, goal) <= score(current, c.acceptance, goal)
+        # it ran fewer transitions than the full evaluation
+        assert r.evaluation_steps < full.total_steps
+
+
+@pytest.mark.parametrize(
+    ("domain", "seed", "kw"),
+    [
+        ("mountain_car", 3, MC),
+        ("mountain_car", 2, {**MC, "acceptance": "return", "batch_attempts": False}),
+        (
+            "pendulum",
+            0,
+            {
+                "K": 4,
+                "U": 40,
+                "M": 10,
+                "L": 3,
+                "H": 40,
+                "evaluation_episodes": 10,
+                "evaluation_steps": 300,
+                "max_iterations": 3,
+                "progress": False,
+            },
+        ),
+    ],
+)
+def test_fits_with_and_without_rejection_learn_the_same(monkeypatch, domain, seed, kw):
+    a = _fit(domain, seed, **kw)
+    with monkeypatch.context() as m:
+        _without_rejection(m)
+        b = _fit(domain, seed, **kw)
+    assert [(r.iteration, r.attempt, r.accepted) for r in a.history] == [
+        (r.iteration, r.attempt, r.accepted) for r in b.history
+    ]
+    for ra, rb in zip(a.history, b.history, strict=True):
+        assert rb.rejected_at is None
+        if ra.rejected_at is None:
+            assert ra.evaluation == rb.evaluation
+            assert ra.evaluation_steps == rb.evaluation_steps
+        else:  # b evaluated it in full, and did not accept it either
+            assert rb.evaluation is not None and not rb.accepted
+            assert ra.evaluation_steps < rb.evaluation_steps
+        assert ra.training_sizes == rb.training_sizes
+    assert a.evaluation == b.evaluation and a.evaluation_noise_free == b.evaluation_noise_free
+    assert (a.iterations, a.rollouts, a.simulation_steps) == (
+        b.iterations,
+        b.rollouts,
+        b.simulation_steps,
+    )
+    assert a.evaluation_steps <= b.evaluation_steps
+    sa, sb = a.policy.classifier, b.policy.classifier
+    assert torch.equal(sa.support_vectors_, sb.support_vectors_)
+    assert any(r.rejected_at is not None for r in a.history)  # or the test shows nothing
+
+
+def test_a_single_candidate_stops_once_its_return_cannot_win():
+    # the walk with a cost per step: "left" never reaches the goal, so its mean return falls
+    # below "right"'s as soon as its episodes have run longer than right's
+    walk = Walk(step=0.25, noise_std=0.0)
+    walk.reward_range = (0.0, 1.0)
+    right = torchdrcpi.policies.RandomGridPolicy(walk, 0, 1)
+    left = torchdrcpi.policies.RandomGridPolicy(walk, 0, 1)
+    right.table = torch.ones_like(right.table)
+    left.table = torch.zeros_like(left.table)
+    cfg = alg.Config(acceptance="return", evaluation_episodes=5, evaluation_steps=400)
+    run = alg._Run(walk, cfg, seed=0)
+    best = run.evaluate([right], [run.acceptance_generator()])[0]
+    rule = alg._StopRule(run, best, 1, with_final=False)
+    out, transitions = run.evaluate_blocks([left], [run.acceptance_generator()], rule)
+    assert isinstance(out[0], Stopped) and rule.rejected == {0}
+    # left earns 0; it is sure to lose once the most it can still earn, γ^t summed over the
+    # remaining steps, is below right's mean return
+    g, T = walk.gamma, cfg.evaluation_steps
+    t = next(t for t in range(T) if (g ** (t + 1) - g**T) / (1 - g) < best.mean_return)
+    assert out[0].step == t + 1 and out[0].steps == transitions == 5 * (t + 1)
+    # a better candidate is never stopped as a loser
+    rule = alg._StopRule(run, best, 1, with_final=False)
+    out, _ = run.evaluate_blocks([right], [run.acceptance_generator()], rule)
+    assert out[0] == best and rule.rejected == set()
+
+
+def test_the_progress_line_and_the_result_file_say_where_a_candidate_was_rejected(tmp_path):
+    result = _fit("mountain_car", 2, **MC)
+    r = next(r for r in result.history if r.rejected_at is not None)
+    line = torchdrcpi.algorithms.format_record(r)
+    assert f"rejected at evaluation step {r.rejected_at}" in line and "ACCEPTED" not in line
+    assert f"rejected at step {r.rejected_at}" in repr(r)
+    path = tmp_path / "fit.pt"
+    result.save(path)
+    back = torchdrcpi.load_result(path)
+    assert [h.rejected_at for h in back.history] == [h.rejected_at for h in result.history]
