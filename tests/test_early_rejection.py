@@ -145,9 +145,13 @@ def test_a_single_candidate_stops_once_its_return_cannot_win():
     out, transitions = run.evaluate_blocks([left], [run.acceptance_generator()], rule)
     assert isinstance(out[0], Stopped) and rule.rejected == {0}
     # left earns 0; it is sure to lose once the most it can still earn, γ^t summed over the
-    # remaining steps, is below right's mean return
-    g, T = walk.gamma, cfg.evaluation_steps
-    t = next(t for t in range(T) if (g ** (t + 1) - g**T) / (1 - g) < best.mean_return)
+    # remaining steps, is below right's mean return (the rule looks every _STOP_EVERY steps)
+    g, T, every = walk.gamma, cfg.evaluation_steps, alg._STOP_EVERY
+    t = next(
+        t
+        for t in range(T)
+        if (t + 1) % every == 0 and (g ** (t + 1) - g**T) / (1 - g) < best.mean_return
+    )
     assert out[0].step == t + 1 and out[0].steps == transitions == 5 * (t + 1)
     # a better candidate is never stopped as a loser
     rule = alg._StopRule(run, best, 1, with_final=False)
@@ -165,3 +169,28 @@ def test_the_progress_line_and_the_result_file_say_where_a_candidate_was_rejecte
     result.save(path)
     back = torchdrcpi.load_result(path)
     assert [h.rejected_at for h in back.history] == [h.rejected_at for h in result.history]
+
+
+def test_the_engine_passes_return_sums_every_sums_every_steps_only():
+    from torchdrcpi.episodes import simulate
+    from torchdrcpi.policies import PolicySet
+
+    walk = Walk(step=0.01, noise_std=0.0)  # from x ≤ 0 the goal takes over 100 steps
+    left, right = (torchdrcpi.policies.RandomGridPolicy(walk, 0, 1) for _ in range(2))
+    left.table, right.table = torch.zeros_like(left.table), torch.ones_like(right.table)
+    states = torch.zeros(4, 1, dtype=walk.dtype)
+    seen = []
+
+    def watch(t, sums, alive):
+        seen.append((t, sums is not None, list(alive)))
+        return []
+
+    ep = simulate(
+        walk, PolicySet([left, right]), states, max_steps=30, on_blocks=watch, sums_every=8
+    )
+    assert [t for t, with_sums, _ in seen if with_sums] == [7, 15, 23]
+    assert [t for t, _, _ in seen] == list(range(30))  # after every step
+    assert all(alive == [2, 2] for _, _, alive in seen)  # nobody reaches the goal in 30
+    assert not ep.stopped.any()
+    with pytest.raises(ValueError, match="sums_every must be an integer >= 1"):
+        simulate(walk, PolicySet([left, right]), states, max_steps=3, on_blocks=watch, sums_every=0)

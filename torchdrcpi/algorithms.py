@@ -129,6 +129,11 @@ class _Attempt:
     probe_steps: int = 0  # transitions spent finding the probes (visited states)
 
 
+# The stop rule runs after every this many evaluation steps: a stop comes up to 7 steps
+# later than it could, for an eighth of the rule's Python cost per step.
+_STOP_EVERY = 8
+
+
 class _Run:
     """One run's fixed context: the domain, the parameters and the random streams."""
 
@@ -174,6 +179,7 @@ class _Run:
             stop_when,
             paired=self.paired,
             success_steps=c.success_steps,
+            stop_every=_STOP_EVERY,
         )
 
     def score(self, evaluation: Evaluation) -> tuple:

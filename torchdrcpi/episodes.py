@@ -223,7 +223,8 @@ def simulate(
     generator: torch.Generator | None = None,
     noise: NoiseStreams | None = None,
     trace: bool | None = None,
-    on_blocks: Callable[[int, list[float], list[int]], Sequence[int]] | None = None,
+    on_blocks: Callable[[int, list[float] | None, list[int]], Sequence[int]] | None = None,
+    sums_every: int = 1,
 ) -> Episodes:
     """Run one episode from every row of ``states``, all in one batch.
 
@@ -261,6 +262,10 @@ def simulate(
         set order); it returns the blocks to stop now (e.g. candidates whose evaluation can
         no longer change a decision). Stopped episodes are flagged in
         :attr:`Episodes.stopped`.
+    sums_every : int
+        With ``on_blocks``: the return sums are computed (one more reduction and host
+        transfer) only after every ``sums_every``-th step; after the other steps
+        ``on_blocks`` gets None for them, and the live counts as always.
 
     Returns
     -------
@@ -281,6 +286,8 @@ def simulate(
             f"first_action_steps must be an integer in [1, max_steps] = [1, {max_steps}], "
             f"got {first_action_steps!r}"
         )
+    if isinstance(sums_every, bool) or not isinstance(sums_every, int) or sums_every < 1:
+        raise ValueError(f"sums_every must be an integer >= 1, got {sums_every!r}")
     if first_action_steps > 1 and first_actions is None:
         raise ValueError("first_action_steps > 1 needs first_actions (the action to hold)")
     forced = None
@@ -361,8 +368,12 @@ def simulate(
                 finished = None
             else:  # one host transfer per step: the live count (and return sum) of each block
                 shape = (len(live_members), block)
-                if on_blocks is None:
+                if on_blocks is None or (t + 1) % sums_every:
                     counts = alive.view(shape).sum(1).tolist()
+                    if on_blocks is not None:
+                        for j, c in zip(live_blocks, counts, strict=True):
+                            block_alive[j] = c
+                        stop = {int(j) for j in on_blocks(t, None, list(block_alive))}
                 else:
                     both = torch.stack(
                         (alive.view(shape).sum(1).to(dtype), returns.view(shape).sum(1))

@@ -195,6 +195,7 @@ def _evaluate_blocks(
     stop_when=None,
     paired=False,
     success_steps=None,
+    stop_every=1,
 ):
     """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too); a
     stopped policy gets a :class:`Stopped` (where it stopped, what it cost) instead of None.
@@ -204,6 +205,8 @@ def _evaluate_blocks(
     ``j`` (``stop_when`` sees ``2P`` bounds and may stop any of them), and each evaluation
     gets its twin as ``noise_free`` (a :class:`Stopped` of both where either was stopped).
     With ``stop_when`` a single policy runs as a set of one, so that it can be stopped too.
+    ``stop_every`` > 1 asks ``stop_when`` only after every ``stop_every``-th step: the
+    bounds and the rule cost about what a step of a small batch does.
     """
     if not isinstance(domain, Domain):
         hint = (
@@ -271,6 +274,8 @@ def _evaluate_blocks(
                 return []
             if success_steps is not None and t + 1 == success_steps:
                 frozen[:] = [(E - a) / E for a in alive]
+            if sums is None:  # a step between two checks (stop_every)
+                return []
             bounds = []
             for j, (r, a) in enumerate(zip(sums, alive, strict=True)):
                 # an episode that ended before the last step ended by termination
@@ -293,7 +298,15 @@ def _evaluate_blocks(
             return stop_when(bounds)
 
     batch = policies[0] if len(policies) == 1 and on_blocks is None else PolicySet(policies)
-    ep = simulate(domain, batch, states, max_steps=max_steps, noise=noise, on_blocks=on_blocks)
+    ep = simulate(
+        domain,
+        batch,
+        states,
+        max_steps=max_steps,
+        noise=noise,
+        on_blocks=on_blocks,
+        sums_every=stop_every,
+    )
 
     def block(j: int) -> Evaluation | Stopped:
         if bool(ep.stopped[j * E]):
