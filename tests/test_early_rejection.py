@@ -170,6 +170,33 @@ def test_the_progress_line_and_the_result_file_say_where_a_candidate_was_rejecte
     back = torchdrcpi.load_result(path)
     assert [h.rejected_at for h in back.history] == [h.rejected_at for h in result.history]
 
+    import json
+
+    from torchdrcpi._result_file import _checksum
+
+    def tampered(change):
+        payload = torch.load(path, weights_only=True)
+        meta = json.loads(payload["meta"])
+        change(meta["history"])
+        payload["meta"] = json.dumps(meta)
+        payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
+        out = tmp_path / "changed.pt"
+        torch.save(payload, out)
+        return out
+
+    def older_file(history):  # written before rejected_at existed: loads, with None
+        for h in history:
+            del h["rejected_at"]
+
+    assert all(h.rejected_at is None for h in torchdrcpi.load_result(tampered(older_file)).history)
+    i = next(i for i, h in enumerate(result.history) if h.accepted)
+
+    def accepted_and_rejected(history):
+        history[i]["rejected_at"] = 5
+
+    with pytest.raises(ValueError, match=rf"history\[{i}\]\.rejected_at is set on an attempt"):
+        torchdrcpi.load_result(tampered(accepted_and_rejected))
+
 
 def test_the_engine_passes_return_sums_every_sums_every_steps_only():
     from torchdrcpi.episodes import simulate
@@ -194,3 +221,90 @@ def test_the_engine_passes_return_sums_every_sums_every_steps_only():
     assert not ep.stopped.any()
     with pytest.raises(ValueError, match="sums_every must be an integer >= 1"):
         simulate(walk, PolicySet([left, right]), states, max_steps=3, on_blocks=watch, sums_every=0)
+
+
+def test_a_block_that_ends_between_two_checks_reports_its_final_return_sum():
+    # the bug this guards against: a block that left the batch between two checks kept the
+    # sum of the check before, and a later check read a stale (too high or too low) bound
+    from torchdrcpi.episodes import simulate
+    from torchdrcpi.policies import PolicySet
+
+    walk = Walk(step=0.25, noise_std=0.0)  # "right" from x = 0 ends at the 4th step
+    left, right = (torchdrcpi.policies.RandomGridPolicy(walk, 0, 1) for _ in range(2))
+    left.table, right.table = torch.zeros_like(left.table), torch.ones_like(right.table)
+    states = torch.zeros(6, 1, dtype=walk.dtype)
+    seen = {}
+
+    def watch(t, sums, alive):
+        if sums is not None:
+            seen[t] = (list(sums), list(alive))
+        return []
+
+    ep = simulate(
+        walk, PolicySet([left, right]), states, max_steps=30, on_blocks=watch, sums_every=8
+    )
+    assert int(ep.lengths[3:].max()) == 4  # right's block ended at step 4, between checks
+    sums, alive = seen[7]
+    assert alive == [3, 0]
+    assert sums[1] == pytest.approx(float(ep.returns[3:].sum()), rel=1e-12) and sums[1] > 0
+
+
+class _CostlyWalk(Walk):
+    """The walk with costs (−1 per step to the right, −0.9 to the left, 0 at the goal):
+    negative rewards, where a stale or loose return bound would err the other way."""
+
+    reward_range = (-1.0, 0.0)
+
+    def _transition(self, states, controls):
+        x, _, terminated = super()._transition(states, controls)
+        cost = torch.where(controls > 0, -1.0, -0.9).to(self.dtype)
+        return x, torch.where(terminated, 0.0, cost), terminated
+
+
+@pytest.mark.parametrize("acceptance", ["return", "robust", "success"])
+def test_the_rule_on_random_candidates_with_costs_batched_alone_and_in_full(acceptance):
+    """Random candidates on the walk with costs (negative rewards; blocks end at any step):
+    each candidate stops at the same step batched as alone, and every one stopped as a
+    loser is no better than π_k in full."""
+    rejected = sum(_random_candidates(acceptance, case) for case in range(12))
+    assert rejected > 0  # or the test shows nothing
+
+
+def _random_candidates(acceptance: str, case: int) -> int:
+    import random
+
+    from tests.test_fit_robustness import _Sometimes
+
+    rng = random.Random(6000 + case)
+    walk = _CostlyWalk(step=0.25, noise_std=rng.choice([0.0, 0.3]))
+    E, T = rng.choice([3, 8]), rng.choice([30, 60])
+    success_steps = rng.choice([None, T // 2 - 1])  # success known early, between checks
+    cfg = alg.Config(
+        acceptance=acceptance,
+        evaluation_episodes=E,
+        evaluation_steps=T,
+        success_steps=success_steps,
+    )
+    run = alg._Run(walk, cfg, seed=rng.randint(0, 999))
+    goal = walk.termination_is_success
+    incumbent = _Sometimes(rng.random(), rng.randint(0, 99))
+    best = run.evaluate([incumbent], [run.acceptance_generator()])[0]
+    cands = [_Sometimes(rng.random(), rng.randint(0, 99)) for _ in range(rng.randint(1, 5))]
+    rule = alg._StopRule(run, best, len(cands), with_final=False)
+    together, _ = run.evaluate_blocks(cands, [run.acceptance_generator()] * len(cands), rule)
+    winner = next(
+        (i for i, e in enumerate(together) if isinstance(e, Evaluation) and run.improves(e, best)),
+        None,
+    )
+    for i, (cand, e) in enumerate(zip(cands, together, strict=True)):
+        alone_rule = alg._StopRule(run, best, 1, with_final=False)
+        (alone,), _ = run.evaluate_blocks([cand], [run.acceptance_generator()], alone_rule)
+        (full,), _ = run.evaluate_blocks([cand], [run.acceptance_generator()], None)
+        if i in rule.rejected or winner is None or i <= winner:
+            assert e == alone  # the same Evaluation, or stopped at the same step
+        if isinstance(alone, Stopped):
+            assert alone_rule.rejected == {0}
+            assert score(full, acceptance, goal) <= score(best, acceptance, goal)
+        else:
+            assert alone == full
+    return len(rule.rejected)

@@ -354,6 +354,15 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                     policies[f"candidate.{i}"], folder, dom, shown, f"the candidate of {base}"
                 )
             kind = c.get(h, "probe_kind", f"{base}.probe_kind", str)
+            # absent from files written before candidates could be rejected early
+            rejected_at = None
+            if h.get("rejected_at") is not None:
+                rejected_at = c.count(h, "rejected_at", f"{base}.rejected_at")
+                if accepted or h.get("evaluation") is not None:
+                    raise c.fail(
+                        f"{base}.rejected_at",
+                        "is set on an attempt that was accepted or has an evaluation",
+                    )
             history.append(
                 AttemptRecord(
                     iteration=c.count(h, "iteration", f"{base}.iteration"),
@@ -370,12 +379,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                     seconds=c.number(h, "seconds", f"{base}.seconds"),
                     boundary=boundary,
                     candidate=candidate,
-                    # absent from files written before candidates could be rejected early
-                    rejected_at=(
-                        c.count(h, "rejected_at", f"{base}.rejected_at")
-                        if h.get("rejected_at") is not None
-                        else None
-                    ),
+                    rejected_at=rejected_at,
                 )
             )
     stopped_by = c.get(meta, "stopped_by", "stopped_by", str)

@@ -264,8 +264,9 @@ def simulate(
         :attr:`Episodes.stopped`.
     sums_every : int
         With ``on_blocks``: the return sums are computed (one more reduction and host
-        transfer) only after every ``sums_every``-th step; after the other steps
-        ``on_blocks`` gets None for them, and the live counts as always.
+        transfer) only after every ``sums_every``-th step, and for the blocks that end
+        (so that a block that has left the batch reports its final sum); after the other
+        steps ``on_blocks`` gets None for them, and the live counts as always.
 
     Returns
     -------
@@ -373,6 +374,11 @@ def simulate(
                     if on_blocks is not None:
                         for j, c in zip(live_blocks, counts, strict=True):
                             block_alive[j] = c
+                        if 0 in counts:  # a block leaves now: keep its final return sum
+                            sums = returns.view(shape).sum(1).tolist()
+                            for j, c, r in zip(live_blocks, counts, sums, strict=True):
+                                if c == 0:
+                                    block_sums[j] = r
                         stop = {int(j) for j in on_blocks(t, None, list(block_alive))}
                 else:
                     both = torch.stack(

@@ -169,7 +169,8 @@ def evaluate_many(
     stop_when : callable, optional
         Called after every step with one :class:`Bounds` per policy: the range that its
         final mean return and success rate can still reach; returns the policies whose
-        evaluation is no longer needed, which are stopped and get ``None``. The return
+        evaluation is no longer needed, which are stopped and get ``None`` (a single
+        policy too). The return
         bounds need the domain's :attr:`~torchdrcpi.domains.Domain.reward_range` (infinite
         without it).
     success_steps : int, optional
