@@ -213,7 +213,12 @@ def test_directed_attempts_probe_m_states_and_totals_add_up():
     assert result.evaluation_steps == initial.steps + initial.noise_free.steps + sum(
         r.evaluation_steps for r in result.history
     )
-    assert second.evaluation_steps == second.evaluation.steps + second.evaluation.noise_free.steps
+    if second.evaluation is not None:
+        e = second.evaluation
+        assert second.evaluation_steps == e.steps + e.noise_free.steps
+    else:  # rejected early: part of its 2 × 10 episodes of at most 200 steps
+        assert second.rejected_at is not None and not second.accepted
+        assert 0 < second.evaluation_steps < 2 * 10 * 200
     assert result.simulation_steps == sum(r.simulation_steps for r in result.history)
 
 
