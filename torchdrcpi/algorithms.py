@@ -561,6 +561,16 @@ class _StopRule:
             (self.acceptance == "return" and dom.reward_range is None)
             or (self.acceptance == "success" and not dom.termination_is_success)
         )
+        # π_k's score, once: its success (the worse of the pair, or its only one) and the
+        # return that breaks a tie in success (None: steps rank first, not bounded)
+        self.best_success = best.worse_success_rate
+        quiet = best.noise_free or best
+        if self.robust:
+            self.tie_return = 0.5 * (best.mean_return + quiet.mean_return)
+        elif not dom.termination_is_success:
+            self.tie_return = best.mean_return
+        else:
+            self.tie_return = None
 
     def _pairs(self, bounds: list[Bounds]) -> list[Bounds]:
         """One bound per member: a paired member's worse success and mean return of the
@@ -583,24 +593,15 @@ class _StopRule:
 
     def _loses(self, b: Bounds) -> bool:
         """Whether no outcome within ``b`` can beat perf(π_k)."""
-        best, half = self.best, self.half
         if self.acceptance == "return":
-            return b.return_high < best.mean_return - self._margin(best.mean_return)
-        success = best.worse_success_rate if self.robust else best.success_rate
-        if b.success_high < success - half:
+            best = self.best.mean_return
+            return b.return_high < best - self._margin(best)
+        if b.success_high < self.best_success - self.half:
             return True
-        if b.success_high > success + half:
+        if b.success_high > self.best_success + self.half or self.tie_return is None:
             return False
-        # at most π_k's success: the return breaks the tie (robust acceptance: the mean of
-        # both returns; success acceptance on a goal domain ranks steps first: not bounded)
-        if self.robust:
-            quiet = best.noise_free or best
-            ret = 0.5 * (best.mean_return + quiet.mean_return)
-        elif not self.run.domain.termination_is_success:
-            ret = best.mean_return
-        else:
-            return False
-        return b.return_high < ret - self._margin(ret)
+        # at most π_k's success: the return breaks the tie
+        return b.return_high < self.tie_return - self._margin(self.tie_return)
 
     def __call__(self, bounds: list[Bounds]) -> list[int]:
         pairs = self._pairs(bounds)
@@ -613,7 +614,7 @@ class _StopRule:
             if self.acceptance == "return":
                 best_high, lows = self.best.mean_return, [b.return_low for b in pairs]
             else:
-                best_high, lows = self.best.worse_success_rate, [b.success_low for b in pairs]
+                best_high, lows = self.best_success, [b.success_low for b in pairs]
             margin = self._margin(best_high)
             for m in range(final):
                 if m not in self.rejected and lows[m] > best_high + margin:

@@ -367,27 +367,20 @@ def simulate(
             if live_members is None:
                 n_alive = int(alive.sum())
                 finished = None
-            else:  # one host transfer per step: the live count (and return sum) of each block
+            else:  # one host transfer per step: the live count of each block (and return sums)
                 shape = (len(live_members), block)
-                if on_blocks is None or (t + 1) % sums_every:
-                    counts = alive.view(shape).sum(1).tolist()
-                    if on_blocks is not None:
-                        for j, c in zip(live_blocks, counts, strict=True):
-                            block_alive[j] = c
-                        if 0 in counts:  # a block leaves now: keep its final return sum
-                            sums = returns.view(shape).sum(1).tolist()
-                            for j, c, r in zip(live_blocks, counts, sums, strict=True):
-                                if c == 0:
-                                    block_sums[j] = r
-                        stop = {int(j) for j in on_blocks(t, None, list(block_alive))}
-                else:
-                    both = torch.stack(
-                        (alive.view(shape).sum(1).to(dtype), returns.view(shape).sum(1))
-                    ).tolist()
-                    counts = [int(c) for c in both[0]]
-                    for j, c, r in zip(live_blocks, counts, both[1], strict=True):
-                        block_alive[j], block_sums[j] = c, r
-                    stop = {int(j) for j in on_blocks(t, list(block_sums), list(block_alive))}
+                counts = alive.view(shape).sum(1).tolist()
+                if on_blocks is not None:
+                    check = (t + 1) % sums_every == 0
+                    if check or 0 in counts:  # a block that leaves keeps its final sum
+                        sums = returns.view(shape).sum(1).tolist()
+                        for j, c, r in zip(live_blocks, counts, sums, strict=True):
+                            if check or c == 0:
+                                block_sums[j] = r
+                    for j, c in zip(live_blocks, counts, strict=True):
+                        block_alive[j] = c
+                    given = list(block_sums) if check else None
+                    stop = {int(j) for j in on_blocks(t, given, list(block_alive))}
                 n_alive = sum(counts)
                 finished = [c == 0 or j in stop for c, j in zip(counts, live_blocks, strict=True)]
             if n_alive == 0 or t + 1 == max_steps or (t + 1) % _FINITE_EVERY == 0:
