@@ -221,3 +221,21 @@ def test_adaptive_crn_recovery_batched_equals_sequential():
     assert a.evaluation == b.evaluation
     for ra, rb in zip(a.history, b.history, strict=True):
         assert ra.training_sizes == rb.training_sizes and ra.probe_kind == rb.probe_kind
+
+
+def test_adaptive_budget_is_rounded_up_to_whole_rounds():
+    # The documented rounding: K = 5 with rounds of 4 spends up to 8, exactly as K = 8.
+    dom = domains.make("pendulum")
+    pi = RandomGridPolicy(dom, seed=4, resolution=5)
+    sets = [dom.sample_uniform(12, torch.Generator().manual_seed(3))]
+
+    def run(k):
+        gens = lambda j, r: torch.Generator().manual_seed(100 * j + r)  # noqa: E731
+        kw = {"round_size": 4, "rule": "statistical"}
+        return estimate_q_adaptive_many(dom, pi, sets, k, 25, gens, **kw)[0]
+
+    five, eight = run(5), run(8)
+    assert int(five.counts.max()) == 8  # some state used the whole rounded-up budget
+    torch.testing.assert_close(five.q, eight.q, rtol=0, atol=0)
+    assert torch.equal(five.counts, eight.counts)
+    assert int(run(4).counts.max()) == 4

@@ -169,7 +169,8 @@ class Config:
     attempts : int
         L, improvement attempts per iteration.
     n_rollouts : int
-        K, rollouts per (state, action).
+        K, rollouts per (state, action) (with ``rollouts="adaptive"``, the most per
+        (state, action), rounded up to a multiple of ``round_size``).
     horizon : int
         H, transitions per rollout.
     epsilon : float
@@ -223,7 +224,9 @@ class Config:
         rounds of ``round_size``; a state leaves the pool once its labels are decided at
         confidence 1 − ``confidence_delta`` (one action better than the others by the
         dominance margin, or all within it) or its K (``n_rollouts``) are spent; undecided
-        states give no data (see :func:`torchdrcpi.dominance.sequential_decision`).
+        states give no data (see :func:`torchdrcpi.dominance.sequential_decision`). K is
+        rounded up to whole rounds: with the default ``round_size`` of 10,
+        ``n_rollouts=5`` spends up to 10 rollouts per (state, action), as 10 does.
     crn : bool
         Common random numbers across actions: rollout k of every action from a state shares
         its noise sequence (and adaptive allocation then uses paired bounds).
