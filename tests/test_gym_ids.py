@@ -1,10 +1,8 @@
 """fit by gymnasium id: the table, the domain it builds, and gym.agent on the default envs."""
 
 import dataclasses
-import unittest.mock
 
 import pytest
-import torch
 
 import torchdrcpi
 from torchdrcpi import cli, domains
@@ -45,9 +43,6 @@ def test_fit_by_id_builds_the_documented_domain_and_the_default_env_is_accepted(
     assert result.domain.name == task.domain
     expected = dataclasses.replace(domains.make(task.domain).params, **dict(task.domain_params))
     assert result.domain.params == expected
-    assert result.domain.dtype == getattr(torch, task.dtype)
-    if hasattr(result.policy, "classifier"):  # tiny fits may keep π0
-        assert result.policy.classifier.intercept_.dtype == getattr(torch, task.dtype)
     # the task's settings apply where the call gives none (TINY gives these)
     settings = task.defaults()
     for name, value in settings.items():
@@ -113,27 +108,3 @@ def test_cli_fits_by_id(capsys, tmp_path):
     assert "on acrobot" in capsys.readouterr().out
     policy = torchdrcpi.load_policy(path)
     tgym.agent(policy, gym.make("Acrobot-v1"))  # the saved policy keeps its dt and variant
-
-
-def test_an_ids_dtype_is_a_default_that_the_call_replaces():
-    assert gym_ids.get("Acrobot-v1").dtype == "float32"
-    assert gym_ids.get("MountainCar-v0").dtype == gym_ids.get("CartPole-v1").dtype == "float64"
-    assert torchdrcpi.fit("Acrobot-v1", **TINY).domain.dtype == torch.float32
-    r = torchdrcpi.fit("Acrobot-v1", dtype="float64", **TINY)
-    assert r.domain.dtype == torch.float64
-    # a domain by name keeps the library's default, whatever the id of the same domain uses
-    assert torchdrcpi.fit("acrobot", **TINY).domain.dtype == torch.float64
-    # the command line: no --dtype is the id's own, --dtype float64 replaces it
-    seen = []
-    real = torchdrcpi.api.fit
-
-    def spy(*args, **kw):
-        result = real(*args, **kw)
-        seen.append(result.domain.dtype)
-        return result
-
-    settings = [a for k, v in TINY.items() if k != "progress" for a in ("--set", f"{k}={v}")]
-    with unittest.mock.patch("torchdrcpi.api.fit", spy):
-        assert cli.main(["fit", "Acrobot-v1", "--quiet", *settings]) == 0
-        assert cli.main(["fit", "Acrobot-v1", "--quiet", "--dtype", "float64", *settings]) == 0
-    assert seen == [torch.float32, torch.float64]

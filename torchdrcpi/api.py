@@ -431,10 +431,9 @@ def fit(
         Makes the run reproducible: π0, noise, probes and evaluation all derive from it
         (any non-negative integer; streams come from :class:`numpy.random.SeedSequence`).
     device, dtype :
-        For a domain given by name (default CPU, float64, or a gymnasium id's own dtype:
-        float32 for ``"Acrobot-v1"``; ``dtype`` also as ``"float32"`` / ``"float64"``). A
-        domain object carries its own. A device this machine does not have is refused
-        with the list of those it has.
+        For a domain given by name (default CPU, float64; ``dtype`` also as ``"float32"`` /
+        ``"float64"``). A domain object carries its own. A device this machine does not
+        have is refused with the list of those it has.
     progress : bool, None or callable
         Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
         callable; False or None: nothing.
@@ -481,8 +480,6 @@ def fit(
     if task is not None:  # a gymnasium id: its domain, configured as the environment
         domain, domain_params = task.domain, {**dict(task.domain_params), **(domain_params or {})}
         params = with_task_settings(task, params)
-        if dtype is None:
-            dtype = v.dtype(task.dtype)
     if isinstance(domain, str):
         domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
     elif isinstance(domain, Domain):

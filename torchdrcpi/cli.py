@@ -133,11 +133,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)"
     )
     p_fit.add_argument(
-        "--dtype",
-        choices=("float64", "float32"),
-        default=None,
-        help="floating point type (default float64, or a gymnasium id's own: float32 for "
-        "Acrobot-v1)",
+        "--dtype", choices=("float64", "float32"), default="float64", help="floating point type"
     )
     p_fit.add_argument(
         "--threads",

@@ -41,9 +41,6 @@ class GymTask:
     reward_threshold : float
         gymnasium's ``reward_threshold``: the mean episode reward at which the task counts
         as solved.
-    dtype : str
-        The floating point type of the fit when the call names none (``"float64"``, the
-        library's default, or ``"float32"``); a ``dtype`` given to ``fit`` replaces it.
     """
 
     gym_id: str
@@ -52,7 +49,6 @@ class GymTask:
     settings: tuple[tuple[str, Any], ...]
     max_episode_steps: int
     reward_threshold: float
-    dtype: str = "float64"
 
     def defaults(self) -> dict[str, Any]:
         """The fit settings of this task: ``evaluation_steps`` (the episode limit) and
@@ -103,9 +99,7 @@ class GymTask:
 #   states the policy visits from D (visited_fraction 1): gymnasium only scores the swing-up
 #   from rest, a thin part of the 4-D box. With half of them visited, a run could stall at a
 #   policy that needs the noise to swing up (it kept the better of two runs then); with all
-#   of them, one run did better on the tuning and the held-out seeds, for less work. It
-#   computes in float32: its fits are nearly all SVM decisions along rollouts, which single
-#   precision makes about 1.7x faster, with the same scores (gymnasium judges the policy).
+#   of them, one run did better on the tuning and the held-out seeds, for less work.
 GYM_TASKS: dict[str, GymTask] = {
     task.gym_id: task
     for task in (
@@ -138,7 +132,6 @@ GYM_TASKS: dict[str, GymTask] = {
             ),
             max_episode_steps=500,
             reward_threshold=-100.0,
-            dtype="float32",
         ),
         GymTask(
             gym_id="CartPole-v1",
