@@ -169,8 +169,8 @@ class Config:
     attempts : int
         L, improvement attempts per iteration.
     n_rollouts : int
-        K, rollouts per (state, action) (with ``rollouts="adaptive"``, the most per
-        (state, action), rounded up to a multiple of ``round_size``).
+        K, rollouts per (state, action) (with ``rollouts="adaptive"``, the most; see
+        ``rollouts``).
     horizon : int
         H, transitions per rollout.
     epsilon : float
