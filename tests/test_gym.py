@@ -143,6 +143,22 @@ def test_evaluate_counts_episodes_and_agrees_with_a_hand_loop():
         tgym.evaluate(policy, env, episodes=0)
 
 
+def test_evaluate_in_batches_runs_the_same_episodes():
+    # episodes of different lengths side by side, some cut by max_steps, a last group
+    # smaller than the others; the caller's env is one of the copies
+    policy = RandomGridPolicy(domains.make("mountain_car"), seed=2)
+    env = gym.make("MountainCar-v0")
+    one = tgym.evaluate(policy, env, episodes=7, seed=5, max_steps=150)
+    for batch in (3, 7, 50):
+        assert tgym.evaluate(policy, env, episodes=7, seed=5, max_steps=150, batch=batch) == one
+    cart = RandomGridPolicy(domains.make("cartpole"), seed=1)
+    env = gym.make("CartPole-v1")
+    assert tgym.evaluate(cart, env, episodes=6, batch=4) == tgym.evaluate(cart, env, episodes=6)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="batch must be an integer >= 1"):
+            tgym.evaluate(cart, env, episodes=2, batch=bad)
+
+
 def test_cartpole_episode_reward_equals_a_hand_loop_and_success_is_surviving():
     domain = domains.make("cartpole")
     policy = RandomGridPolicy(domain, seed=5)

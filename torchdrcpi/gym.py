@@ -26,6 +26,7 @@ the ``gym`` extra).
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 from collections.abc import Callable
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation, _check_seed
@@ -386,7 +388,12 @@ def _has_time_limit(env: Any) -> bool:
 
 
 def evaluate(
-    policy: Any, env: Any, episodes: int = 100, seed: int = 0, max_steps: int | None = None
+    policy: Any,
+    env: Any,
+    episodes: int = 100,
+    seed: int = 0,
+    max_steps: int | None = None,
+    batch: int = 1,
 ) -> GymEvaluation:
     """Run ``policy`` in ``env`` for ``episodes`` episodes and summarise them.
 
@@ -412,6 +419,12 @@ def evaluate(
     max_steps : int, optional
         Stop an episode after this many steps even if the environment has not; default
         no limit beyond the environment's own.
+    batch : int
+        Episodes run side by side (≥ 1), each in its own copy of ``env``
+        (``copy.deepcopy``), with one policy call per step for all of them: the same
+        episodes and rewards, faster for a policy whose calls cost more than the
+        environment's steps (a :class:`~torchdrcpi.policies.LookaheadPolicy`). Default 1:
+        one episode at a time in ``env`` itself.
 
     Returns
     -------
@@ -427,7 +440,7 @@ def evaluate(
     Raises
     ------
     ValueError
-        For a bad ``episodes``, ``seed`` or ``max_steps``, an environment without a time
+        For a bad ``episodes``, ``seed``, ``max_steps`` or ``batch``, an environment without a time
         limit and no ``max_steps``, or one that does not match (see :func:`agent`).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, numbers.Integral) or episodes < 1:
@@ -438,33 +451,51 @@ def evaluate(
         isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 1
     ):
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    if isinstance(batch, bool) or not isinstance(batch, numbers.Integral) or batch < 1:
+        raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
     act = agent(policy, env)
     if max_steps is None and not _has_time_limit(env):
         raise ValueError(
             "the environment has no time limit: wrap it in gymnasium.wrappers.TimeLimit "
             "(gymnasium.make adds one) or pass max_steps"
         )
-    gamma = act.domain.gamma
+    batch = min(int(batch), episodes)
+    envs = [env] + [copy.deepcopy(env) for _ in range(batch - 1)]
+    domain, gamma = act.domain, act.domain.gamma
     returns, rewards, lengths, successes = [], [], [], []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=seed + k)
-        total, reward_sum, discount, steps, success = 0.0, 0.0, 1.0, 0, False
-        while True:
-            obs, reward, terminated, truncated, _ = env.step(act(obs))
-            total += discount * float(reward)
-            reward_sum += float(reward)
-            discount *= gamma
-            steps += 1
-            if terminated:
-                success = act.domain.termination_is_success
-                break
-            if truncated or (max_steps is not None and steps >= max_steps):
-                success = not act.domain.termination_is_success
-                break
-        returns.append(total)
-        rewards.append(reward_sum)
-        lengths.append(steps)
-        successes.append(success)
+    for first in range(0, episodes, batch):
+        group = range(first, min(first + batch, episodes))
+        obs = {k: envs[k - first].reset(seed=seed + k)[0] for k in group}
+        total = dict.fromkeys(group, 0.0)
+        reward_sum = dict.fromkeys(group, 0.0)
+        steps = dict.fromkeys(group, 0)
+        success = dict.fromkeys(group, False)
+        discount = 1.0
+        while obs:
+            live = list(obs)
+            states = np.stack([act.to_state(obs[k]) for k in live])
+            with torch.no_grad():
+                actions = act.policy(
+                    torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
+                ).tolist()
+            for k, a in zip(live, actions, strict=True):
+                obs[k], reward, terminated, truncated, _ = envs[k - first].step(int(a))
+                total[k] += discount * float(reward)
+                reward_sum[k] += float(reward)
+                steps[k] += 1
+                if terminated:
+                    success[k] = domain.termination_is_success
+                elif truncated or (max_steps is not None and steps[k] >= max_steps):
+                    success[k] = not domain.termination_is_success
+                else:
+                    continue
+                del obs[k]
+            discount *= gamma  # every live episode is at the same step
+        for k in group:
+            returns.append(total[k])
+            rewards.append(reward_sum[k])
+            lengths.append(steps[k])
+            successes.append(success[k])
     r = np.asarray(returns, dtype=np.float64)
     episode_rewards = np.asarray(rewards, dtype=np.float64)
     return GymEvaluation(

@@ -7,6 +7,9 @@
 * :class:`SVMPolicy` — the classifier policy: states are scaled to [−1, 1]^d by the domain,
   then the one-vs-rest SVM picks argmax_a f_a(s) **[choice: ties and "no positive" resolved
   by the largest decision value]**.
+* :class:`LookaheadPolicy` — a planner, not a fitted policy: at every state one
+  noise-free rollout per action of another policy, and the best action (one step of policy
+  iteration done online, with the simulator at every decision).
 * :class:`PolicySet` — several policies simulated in one batch of equal blocks.
 
 Both policies work for any ``N`` on the domain's device and dtype. :meth:`SVMPolicy.save`
@@ -36,11 +39,13 @@ if TYPE_CHECKING:
     )
     from torchdrcpi.policies.batch import PolicySet
     from torchdrcpi.policies.grid import RandomGridPolicy
+    from torchdrcpi.policies.lookahead import LookaheadPolicy
     from torchdrcpi.policies.svm import SVMPolicy
 
 __all__ = [
     "POLICY_FORMAT",
     "POLICY_FORMAT_VERSION",
+    "LookaheadPolicy",
     "READABLE_VERSIONS",
     "Policy",
     "PolicySet",
@@ -58,6 +63,7 @@ _LAZY = {
     "_checksum": "_format",
     "load_policy": "_format",
     "KernelActor": "batch",
+    "LookaheadPolicy": "lookahead",
     "PolicySet": "batch",
     "RandomGridPolicy": "grid",
     "SVMPolicy": "svm",
