@@ -5,9 +5,9 @@ learns that step.
 "take action a, then follow π" is exact after one noise-free rollout. The *lookahead
 policy* of π takes, at every state, the action with the fewest such steps (π's own action
 on ties): one step of exact policy iteration, with the simulator consulted at every
-decision. By the policy improvement theorem it is never worse than π. It is not a policy
-the library can hand to gymnasium, since it needs the simulator to act; it measures how much
-a classifier would gain if it could reproduce that step.
+decision. By the policy improvement theorem it is never worse than π. It needs the
+simulator to act (the library has it as a planner, ``LookaheadPolicy``); here it measures
+how much a classifier would gain if it could reproduce that step.
 
 For each seed this script fits ``torchdrcpi.fit("Acrobot-v1", seed=s)`` (or loads a saved
 result), then reports, noise-free in torchdrcpi's simulator from starts of gymnasium's
@@ -43,7 +43,7 @@ import torch
 import torchdrcpi
 import torchdrcpi.gym
 from torchdrcpi.episodes import simulate
-from torchdrcpi.policies import SVMPolicy
+from torchdrcpi.policies import LookaheadPolicy, SVMPolicy
 
 SVM_GRID = [(10.0, 1.0), (100.0, 10.0), (1000.0, 50.0)]  # (C, γ); the id fits with (10, 1)
 CAP = 500  # gymnasium's episode limit: a rollout that does not reach the goal counts CAP + 1
@@ -129,31 +129,15 @@ def gym_reward(policy) -> float:
     return torchdrcpi.gym.evaluate(policy, gym.make("Acrobot-v1")).mean_reward
 
 
-def lookahead_gym_reward(quiet, policy, episodes: int = 100) -> float:
+def lookahead_gym_reward(policy) -> float:
     """The lookahead policy's mean episode reward in gymnasium's own ``Acrobot-v1`` (reset
-    seeds 0–99): gymnasium steps every episode; the lookahead at the episodes' current
-    states runs in torchdrcpi's simulator, all episodes in one batch."""
+    seeds 0–99): the library's :class:`~torchdrcpi.policies.LookaheadPolicy` over
+    gymnasium's 500-step limit (its returns rank actions as the steps above do), gymnasium
+    stepping the episodes side by side."""
     import gymnasium as gym
-    import numpy as np
 
-    envs = [gym.make("Acrobot-v1") for _ in range(episodes)]
-    obs = {k: env.reset(seed=k)[0] for k, env in enumerate(envs)}
-    total = np.zeros(episodes)
-    while obs:
-        live = list(obs)
-        o = torch.tensor(np.array([obs[k] for k in live]), dtype=quiet.dtype)
-        # observation (cos θ, sin θ, cos ψ, sin ψ, θ̇, ψ̇) -> state (θ, θ̇, ψ, ψ̇), as
-        # torchdrcpi.gym's agent reads it, for all live episodes at once
-        states = torch.stack(
-            [torch.atan2(o[:, 1], o[:, 0]), o[:, 4], torch.atan2(o[:, 3], o[:, 2]), o[:, 5]], 1
-        )
-        chosen = lookahead_choice(action_steps(quiet, policy, states), policy(states).long())
-        for k, a in zip(live, chosen.tolist(), strict=True):
-            obs[k], reward, terminated, truncated, _ = envs[k].step(a)
-            total[k] += reward
-            if terminated or truncated:
-                del obs[k]
-    return float(total.mean())
+    planner = LookaheadPolicy(policy, horizon=CAP)
+    return torchdrcpi.gym.evaluate(planner, gym.make("Acrobot-v1"), batch=100).mean_reward
 
 
 def fitted(seed: int, folder: str | None):
@@ -199,7 +183,7 @@ def main() -> None:
         states, steps, own, lengths = lookahead_episodes(quiet, policy, starts)
         changed = steps.gather(1, own[:, None])[:, 0] > steps.min(1).values
         note = f"{int(changed.sum())}/{len(own)} changed"
-        look = lookahead_gym_reward(quiet, policy)
+        look = lookahead_gym_reward(policy)
         row = f"{seed:>5} {'lookahead of π':<28}{lengths.double().mean().item():>8.2f}{look:>12.2f}"
         print(f"{row}{note:>27}{'':>8}{time.perf_counter() - t0:>8.1f}", flush=True)
 

@@ -33,19 +33,20 @@ def _starts(domain, n, seed=0):
     return domain.sample_initial(n, torch.Generator().manual_seed(seed))
 
 
-def _hand_returns(domain, policy, state, first, horizon):
-    """One episode by the domain's step, one transition at a time: ``first``, then π."""
+def _hand_returns(domain, policy, state, first, horizon, steps=False):
+    """One episode by the domain's step, one transition at a time: ``first``, then π;
+    its discounted return (its length with ``steps``)."""
     quiet = domain.without_noise()
     s, total, discount = state[None, :], 0.0, 1.0
     a = torch.tensor([first])
-    for _ in range(horizon):
+    for t in range(1, horizon + 1):
         s, r, done = quiet.step(s, a, None)
         total += discount * float(r[0])
         discount *= domain.gamma
         if bool(done[0]):
             break
         a = policy(s)
-    return total
+    return t if steps else total
 
 
 def test_action_values_and_choices_equal_a_hand_loop():
@@ -60,6 +61,10 @@ def test_action_values_and_choices_equal_a_hand_loop():
         dtype=domain.dtype,
     )
     torch.testing.assert_close(q, hand, rtol=1e-12, atol=1e-14)
+    # every rollout ran until the goal (reached within the horizon here) or the horizon
+    assert planner.transitions == sum(
+        _hand_returns(domain, base, s, a, 150, steps=True) for s in states for a in range(3)
+    )
     own = base(states)
     best = hand.max(1)
     expected = torch.where(best.values > hand.gather(1, own[:, None])[:, 0], best.indices, own)

@@ -56,6 +56,9 @@ class LookaheadPolicy(Policy):
     horizon : int
     domain : Domain
         ``policy.domain``.
+    transitions : int
+        Transitions simulated so far by all calls (the planning cost; reset it to 0 to
+        count a stretch of calls).
 
     Examples
     --------
@@ -71,6 +74,7 @@ class LookaheadPolicy(Policy):
         self.base = policy
         self.domain = policy.domain
         self._quiet = policy.domain.without_noise()
+        self.transitions = 0
 
     def __call__(self, states: Tensor) -> Tensor:
         check_states(states, self.domain)
@@ -107,6 +111,7 @@ class LookaheadPolicy(Policy):
                 first_actions=first,
                 max_steps=self.horizon,
             )
+        self.transitions += episodes.transitions
         return episodes.returns.view(n, n_actions)
 
     def _choose(self, states: Tensor) -> Tensor:
