@@ -8,13 +8,14 @@
 from torchdrcpi import domains
 from torchdrcpi.api import FitResult, PoorPolicyWarning, fit, load_result
 from torchdrcpi.evaluation import Evaluation, evaluate
-from torchdrcpi.policies import RandomGridPolicy, SVMPolicy, load_policy
+from torchdrcpi.policies import LookaheadPolicy, RandomGridPolicy, SVMPolicy, load_policy
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Evaluation",
     "FitResult",
+    "LookaheadPolicy",
     "PoorPolicyWarning",
     "RandomGridPolicy",
     "SVMPolicy",

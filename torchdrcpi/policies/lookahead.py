@@ -137,6 +137,11 @@ class LookaheadPolicy(Policy):
         A lookahead policy is its base policy and one number, so there is no file format
         for it.
 
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file that was asked for (named in the message).
+
         Raises
         ------
         TypeError
