@@ -39,6 +39,8 @@ from torchdrcpi.domains import gym_ids
 from torchdrcpi.policies import LookaheadPolicy
 
 TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
+# the RL Zoo's level, as in benchmarks/gym_tasks.py
+TARGETS = {"MountainCar-v0": -110.0, "Acrobot-v1": -80.0, "CartPole-v1": 500.0}
 
 
 def fitted(task: str, seed: int, folder: str | None):
@@ -96,6 +98,31 @@ HEADER = (
 )
 
 
+def summary(rows: list[dict]) -> str:
+    """Per task: seeds, π's and the planner's worst and mean reward, the seeds at the RL
+    Zoo's level, the episodes where the planner did no worse, and its cost."""
+    lines = [
+        "| task | seeds | π: worst | π: mean | planner: worst | planner: mean | "
+        "planner at target | planner no worse (episodes) | transitions per decision | "
+        "planner eval s (mean) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for task in dict.fromkeys(r["task"] for r in rows):
+        rs = [r for r in rows if r["task"] == task]
+        n, at = len(rs), sum(r["planner_mean"] >= TARGETS[task] for r in rs)
+
+        def mean(key: str, rs=rs) -> float:
+            return sum(r[key] for r in rs) / len(rs)
+
+        lines.append(
+            f"| {task} | {n} | {min(r['base_mean'] for r in rs):.1f} | {mean('base_mean'):.1f} | "
+            f"{min(r['planner_mean'] for r in rs):.1f} | {mean('planner_mean'):.1f} | "
+            f"{at}/{n} | {sum(r['no_worse_episodes'] for r in rs)}/{100 * n} | "
+            f"{mean('planner_transitions_per_decision'):,.0f} | {mean('planner_eval_s'):.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
@@ -127,15 +154,8 @@ def main(argv=None) -> None:
                         os.fsync(f.fileno())
             rows.append(r)
             print(line(r), flush=True)
-    for task in dict.fromkeys(r["task"] for r in rows):
-        rs = [r for r in rows if r["task"] == task]
-        worst = min(r["planner_mean"] for r in rs)
-        mean = sum(r["planner_mean"] for r in rs) / len(rs)
-        base_worst = min(r["base_mean"] for r in rs)
-        print(
-            f"{task}: {len(rs)} seeds, planner worst {worst:.1f} mean {mean:.1f}; "
-            f"π worst {base_worst:.1f}"
-        )
+    print()
+    print(summary(rows), end="")
 
 
 if __name__ == "__main__":
