@@ -37,16 +37,17 @@ def _hand_returns(domain, policy, state, first, horizon, steps=False):
     """One episode by the domain's step, one transition at a time: ``first``, then π;
     its discounted return (its length with ``steps``)."""
     quiet = domain.without_noise()
-    s, total, discount = state[None, :], 0.0, 1.0
+    s, total, discount, n = state[None, :], 0.0, 1.0, 0
     a = torch.tensor([first])
-    for t in range(1, horizon + 1):
+    while n < horizon:
         s, r, done = quiet.step(s, a, None)
+        n += 1
         total += discount * float(r[0])
         discount *= domain.gamma
         if bool(done[0]):
             break
         a = policy(s)
-    return t if steps else total
+    return n if steps else total
 
 
 def test_action_values_and_choices_equal_a_hand_loop():
