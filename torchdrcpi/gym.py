@@ -287,7 +287,7 @@ class GymAgent:
 
     Parameters
     ----------
-    policy : SVMPolicy or RandomGridPolicy
+    policy : SVMPolicy, RandomGridPolicy or LookaheadPolicy
         The policy; its ``domain`` gives the state order.
     to_state : callable
         Observation → domain state ``[d]``.
@@ -328,9 +328,9 @@ def agent(policy: Any, env: Any) -> GymAgent:
 
     Parameters
     ----------
-    policy : SVMPolicy or RandomGridPolicy
+    policy : SVMPolicy, RandomGridPolicy or LookaheadPolicy
         A policy that :func:`torchdrcpi.fit` returned or :func:`torchdrcpi.load_policy`
-        read.
+        read, or a :class:`~torchdrcpi.policies.LookaheadPolicy` planner on top of one.
     env : gymnasium.Env
         ``MountainCar-v0`` for a mountain-car policy; an ``AcrobotEnv`` (``Acrobot-v1``)
         whose ``dt`` and ``book_or_nips`` match the acrobot domain's for an acrobot policy
@@ -404,7 +404,7 @@ def evaluate(
 
     Parameters
     ----------
-    policy : SVMPolicy or RandomGridPolicy
+    policy : SVMPolicy, RandomGridPolicy or LookaheadPolicy
         The policy.
     env : gymnasium.Env
         A matching environment (see :func:`agent`). Its time limit (``TimeLimit``
