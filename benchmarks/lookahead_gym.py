@@ -35,6 +35,7 @@ import torch
 
 import torchdrcpi
 import torchdrcpi.gym
+from torchdrcpi._records_file import append_line
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.policies import LookaheadPolicy
 
@@ -147,11 +148,8 @@ def main(argv=None) -> None:
             r = done.get((task, seed))
             if r is None:
                 r = run(task, seed, args.results)
-                if args.records:
-                    with open(args.records, "a") as f:  # one flushed line per row
-                        f.write(json.dumps(r) + "\n")
-                        f.flush()
-                        os.fsync(f.fileno())
+                if args.records:  # one whole, synced line per row
+                    append_line(args.records, json.dumps(r) + "\n")
             rows.append(r)
             print(line(r), flush=True)
     print()

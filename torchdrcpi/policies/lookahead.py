@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
+from torchdrcpi.episodes import simulate
 from torchdrcpi.policies.base import Policy, as_actor, check_states
 
 __all__ = ["LookaheadPolicy"]
@@ -98,9 +99,6 @@ class LookaheadPolicy(Policy):
         return self._values(states)
 
     def _values(self, states: Tensor) -> Tensor:
-        # imported here: the episode engine imports the policy base, not this module
-        from torchdrcpi.episodes import simulate
-
         n, n_actions = states.shape[0], self.domain.n_actions
         first = torch.arange(n_actions, device=states.device).repeat(n)
         with torch.no_grad():
