@@ -33,13 +33,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
 
 import torchdrcpi
 import torchdrcpi.gym
+from torchdrcpi._platform import describe as describe_platform
+from torchdrcpi._records_file import append_line, drop_torn_tail
 from torchdrcpi.domains import gym_ids
 
 TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
@@ -102,6 +104,9 @@ class Row:
     wall_s: float
     solved: bool
     meets_target: bool
+    # where it ran (FitResult.platform; older rows have none): fits are reproducible from
+    # their seed on one platform, not across processors
+    platform: dict[str, str] = field(default_factory=dict)
 
 
 def score(act, gym_id: str, episodes: int = 100) -> tuple[float, float, float]:
@@ -155,6 +160,7 @@ def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
         wall,
         mean >= threshold,
         mean >= TARGETS[gym_id],
+        r.platform,
     )
 
 
@@ -167,6 +173,7 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
     hp.pop("n_timesteps", None)
     if quick:
         hp["learning_starts"] = min(hp["learning_starts"], 500)
+    where = describe_platform("cpu")
     t0 = time.perf_counter()
     model = DQN("MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp)
     model.learn(total_timesteps=steps)
@@ -184,6 +191,7 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
         wall,
         mean >= threshold,
         mean >= TARGETS[gym_id],
+        where,
     )
 
 
@@ -193,6 +201,7 @@ def load_records(path: str) -> dict[tuple[str, str, int], Row]:
 
     if not os.path.exists(path):
         return {}
+    drop_torn_tail(path)  # a run killed while writing its last row runs that row again
     rows = {}
     with open(path) as f:
         for line in f:
@@ -204,12 +213,7 @@ def load_records(path: str) -> dict[tuple[str, str, int], Row]:
 
 def append_record(path: str, row: Row) -> None:
     """Append one row as a JSON line, flushed to disk (a killed run keeps what it finished)."""
-    import os
-
-    with open(path, "a") as f:
-        f.write(json.dumps(asdict(row)) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    append_line(path, json.dumps(asdict(row)) + "\n")
 
 
 def _ratio(wall: float, dqn: float) -> str:

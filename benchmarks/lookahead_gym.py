@@ -35,7 +35,7 @@ import torch
 
 import torchdrcpi
 import torchdrcpi.gym
-from torchdrcpi._records_file import append_line
+from torchdrcpi._records_file import append_line, drop_torn_tail
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.policies import LookaheadPolicy
 
@@ -58,7 +58,8 @@ def fitted(task: str, seed: int, folder: str | None):
 def run(task: str, seed: int, folder: str | None) -> dict:
     import gymnasium as gym
 
-    policy = fitted(task, seed, folder).policy
+    result = fitted(task, seed, folder)
+    policy = result.policy
     limit = gym_ids.get(task).max_episode_steps
     t0 = time.perf_counter()
     base = torchdrcpi.gym.evaluate(policy, gym.make(task))
@@ -80,6 +81,7 @@ def run(task: str, seed: int, folder: str | None) -> dict:
         "planner_transitions_per_decision": planner.transitions / plan.steps,
         "base_eval_s": t1 - t0,
         "planner_eval_s": t2 - t1,
+        "fit_platform": result.platform,  # where the fit ran (empty for older saved fits)
     }
 
 
@@ -136,6 +138,7 @@ def main(argv=None) -> None:
         os.makedirs(args.results, exist_ok=True)
     done = {}
     if args.records and os.path.exists(args.records):
+        drop_torn_tail(args.records)  # a row the last run died writing runs again
         with open(args.records) as f:
             for text in f:
                 if text.strip():

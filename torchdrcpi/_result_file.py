@@ -132,6 +132,7 @@ def save_result(result: FitResult, path: str | os.PathLike) -> None:
             "other_runs": dataclasses.asdict(result.other_runs),
         },
         "history": history,
+        "platform": dict(result.platform),
     }
     meta_json = json.dumps(meta, sort_keys=True)
     payload = {
@@ -383,6 +384,12 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                 )
             )
     stopped_by = c.get(meta, "stopped_by", "stopped_by", str)
+    where = {}
+    if "platform" in meta:  # (absent from files written before it was recorded)
+        where = c.get(meta, "platform", "platform", dict)
+        for key, value in where.items():
+            if not isinstance(value, str):
+                raise c.fail(f"platform.{key}", f"must be str, got {value!r}")
     return FitResult(
         policy=policy,
         domain=dom,
@@ -396,4 +403,5 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
         kept_run=kept,
         run_selection=selection,
         other_runs=other_runs,
+        platform=where,
     )

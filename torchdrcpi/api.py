@@ -15,6 +15,7 @@ import torch
 from torchdrcpi import _validate as v
 from torchdrcpi import domains
 from torchdrcpi._limits import check_memory
+from torchdrcpi._platform import describe as describe_platform
 from torchdrcpi._progress import format_performance
 from torchdrcpi.algorithms import (
     AttemptRecord,
@@ -157,6 +158,12 @@ class FitResult:
     other_runs : SpeculativeWork
         The work of the runs not kept, and the selection's evaluation transitions; zero
         with one run. Total work is the counts above plus ``speculative`` plus this.
+    platform : dict of str to str
+        Where the fit ran: the library's and torch's versions, the processor and the
+        kernels torch picked for it, the thread count, the device (see
+        :doc:`/devices`, "Reproducibility": a seed gives the same fit on the same
+        platform, not necessarily on another processor). Empty for result files written
+        before it was recorded.
     """
 
     policy: Policy
@@ -178,6 +185,7 @@ class FitResult:
     kept_run: int = 0
     run_selection: tuple[Evaluation, ...] = ()
     other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)
+    platform: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> str:
         """A few readable lines: what ran, what it cost, how good the policy is.
@@ -503,6 +511,7 @@ def fit(
 
     t0 = time.perf_counter()
     with thread_policy(domain_obj.device, threads):
+        where = describe_platform(domain_obj.device)  # inside: the fit's thread count
         outcome = policy_iteration(domain_obj, config, seed=seed, progress=progress)
     wall = time.perf_counter() - t0
     work = outcome.work()
@@ -526,6 +535,7 @@ def fit(
         kept_run=outcome.kept_run,
         run_selection=outcome.selection,
         other_runs=outcome.other_runs,
+        platform=where,
     )
     if progress is True:
         print(result.summary(), flush=True)
