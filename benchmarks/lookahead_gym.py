@@ -11,9 +11,10 @@ gymnasium's environment (reset seeds 0–99) of
   the episodes; the planner consults torchdrcpi's simulator at every decision.
 
 It also prints how many episodes the planner did no worse than π in (the improvement
-theorem says all of them, since the environments are deterministic and the simulator
-matches them), the planner's simulated transitions per decision, and the wall time of each
-100-episode evaluation (the planner's with ``batch=100``: all episodes side by side).
+theorem says all of them in the simulator; in gymnasium up to round-off, since the planner
+plans from the float32 observation and gymnasium steps its float64 state), the planner's
+simulated transitions per decision, and the wall time of each 100-episode evaluation (the
+planner's with ``batch=100``: all episodes side by side).
 
 The planner is not a fitted policy: it needs the simulator at every step, as a model-based
 planner does, so it is not the same kind of agent as DQN's network or π.

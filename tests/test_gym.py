@@ -146,17 +146,33 @@ def test_evaluate_counts_episodes_and_agrees_with_a_hand_loop():
 def test_evaluate_in_batches_runs_the_same_episodes():
     # episodes of different lengths side by side, some cut by max_steps, a last group
     # smaller than the others; the caller's env is one of the copies
-    policy = RandomGridPolicy(domains.make("mountain_car"), seed=2)
-    env = gym.make("MountainCar-v0")
-    one = tgym.evaluate(policy, env, episodes=7, seed=5, max_steps=150)
+    class Pump(RandomGridPolicy):
+        """Push with the velocity: reaches the goal, at different times from different starts."""
+
+        def __init__(self):
+            self.domain = domains.make("mountain_car")
+
+        def __call__(self, states):
+            return torch.where(states[:, 1] >= 0, 2, 0)
+
+    policy, env = Pump(), gym.make("MountainCar-v0")
+    one = tgym.evaluate(policy, env, episodes=7, seed=5, max_steps=121)
+    cut = [r == -121.0 for r in one.episode_rewards]
+    assert any(cut) and not all(cut) and len(set(one.episode_rewards)) >= 3
     for batch in (3, 7, 50):
-        assert tgym.evaluate(policy, env, episodes=7, seed=5, max_steps=150, batch=batch) == one
+        assert tgym.evaluate(policy, env, episodes=7, seed=5, max_steps=121, batch=batch) == one
     cart = RandomGridPolicy(domains.make("cartpole"), seed=1)
     env = gym.make("CartPole-v1")
     assert tgym.evaluate(cart, env, episodes=6, batch=4) == tgym.evaluate(cart, env, episodes=6)
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="batch must be an integer >= 1"):
             tgym.evaluate(cart, env, episodes=2, batch=bad)
+    # wrappers that record episodes would miss those run in the copies
+    recorded = gym.wrappers.RecordEpisodeStatistics(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="RecordEpisodeStatistics wrapper would not see them"):
+        tgym.evaluate(cart, recorded, episodes=6, batch=3)
+    tgym.evaluate(cart, recorded, episodes=6)
+    assert len(recorded.return_queue) == 6
 
 
 def test_cartpole_episode_reward_equals_a_hand_loop_and_success_is_surviving():

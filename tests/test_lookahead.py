@@ -108,6 +108,8 @@ def test_in_gymnasium_episode_by_episode_no_worse():
     domain = _mountain_car()
     base = Late(domain)
     env = gym.make("MountainCar-v0")
+    # exact in the simulator; in gymnasium up to round-off (float32 observations), which
+    # decides no near-tie on these four episodes
     mine = tgym.evaluate(base, env, episodes=4, seed=7)
     planned = tgym.evaluate(LookaheadPolicy(base, horizon=200), env, episodes=4, seed=7)
     assert all(p >= m for p, m in zip(planned.episode_rewards, mine.episode_rewards, strict=True))
@@ -129,3 +131,55 @@ def test_bad_arguments_are_refused_before_any_work():
     with pytest.raises(TypeError, match="base policy"):
         planner.save("x.pt")
     assert "horizon=10" in repr(planner) and "Late" in repr(planner)
+
+
+class Coast(Policy):
+    """Never pushes: from the valley's bottom no episode reaches the goal."""
+
+    def __init__(self, domain):
+        self.domain = domain
+        self.calls = 0
+
+    def __call__(self, states):
+        self.calls += 1
+        return torch.ones(states.shape[0], dtype=torch.int64)
+
+    def save(self, path):
+        raise NotImplementedError
+
+
+def test_the_count_is_the_planning_alone_in_long_simulated_episodes():
+    # past 256 steps simulate records its step; it must not call the policy once more to
+    # build an example input (a planner would plan, and count, one decision too many)
+    domain = _mountain_car()
+    starts = _starts(domain, 4, seed=3)
+    coast = Coast(domain)
+    ep = simulate(domain.without_noise(), coast, starts, max_steps=300)
+    assert not bool(ep.terminated.any()) and coast.calls == 300  # one per step
+    planner = LookaheadPolicy(Coast(domain), horizon=1)
+    ep = simulate(domain.without_noise(), planner, starts, max_steps=300)
+    assert not bool(ep.terminated.any())
+    assert planner.transitions == 300 * 4 * domain.n_actions  # N · n_actions per decision
+
+
+def test_states_of_another_floating_dtype_are_planned_in_the_domain_s():
+    domain = _mountain_car()
+    planner = LookaheadPolicy(Late(domain), horizon=150)
+    states = _starts(domain, 5, seed=4)
+    assert torch.equal(planner(states.float()), planner(states.float().double()))
+    assert planner.action_values(states.float()).dtype == domain.dtype
+
+
+def test_a_gain_within_round_off_keeps_the_base_action_and_a_larger_one_does_not():
+    domain = _mountain_car()
+    base = Late(domain)
+    planner = LookaheadPolicy(base, horizon=5)
+    states = _starts(domain, 2, seed=5)
+    own = base(states)
+    eps = torch.finfo(torch.float64).eps
+    q = torch.full((2, 3), 1.0, dtype=torch.float64)
+    other = (own + 1) % 3
+    q[0, other[0]] = 1.0 + 2 * eps  # round-off: below 4·eps·(1 + |q|)
+    q[1, other[1]] = 1.0 + 64 * eps  # a real (if tiny) gain
+    planner._values = lambda s: q
+    assert planner(states).tolist() == [int(own[0]), int(other[1])]

@@ -377,6 +377,26 @@ class GymEvaluation(Evaluation):
     episode_rewards: tuple[float, ...]
 
 
+# wrappers that record or show the episodes they see: with batch > 1 most episodes run in
+# copies of the environment, so these would miss them
+_RECORDING_WRAPPERS = (
+    "RecordEpisodeStatistics",
+    "RecordVideo",
+    "RenderCollection",
+    "HumanRendering",
+)
+
+
+def _recording_wrappers(env: Any) -> list[str]:
+    gymnasium = _gymnasium()
+    found, e = [], env
+    while isinstance(e, gymnasium.Wrapper):
+        if type(e).__name__ in _RECORDING_WRAPPERS:
+            found.append(type(e).__name__)
+        e = e.env
+    return found
+
+
 def _has_time_limit(env: Any) -> bool:
     gymnasium = _gymnasium()
     e = env
@@ -424,7 +444,9 @@ def evaluate(
         (``copy.deepcopy``), with one policy call per step for all of them: the same
         episodes and rewards, faster for a policy whose calls cost more than the
         environment's steps (a :class:`~torchdrcpi.policies.LookaheadPolicy`). Default 1:
-        one episode at a time in ``env`` itself.
+        one episode at a time in ``env`` itself. Wrappers that record or show
+        episodes (``RecordEpisodeStatistics``, ``RecordVideo``, ``RenderCollection``,
+        ``HumanRendering``) need ``batch=1``: the copies' episodes would bypass them.
 
     Returns
     -------
@@ -441,7 +463,8 @@ def evaluate(
     ------
     ValueError
         For a bad ``episodes``, ``seed``, ``max_steps`` or ``batch``, an environment without a time
-        limit and no ``max_steps``, or one that does not match (see :func:`agent`).
+        limit and no ``max_steps``, ``batch > 1`` with a wrapper that records episodes, or
+        an environment that does not match (see :func:`agent`).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, numbers.Integral) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
@@ -458,6 +481,12 @@ def evaluate(
         raise ValueError(
             "the environment has no time limit: wrap it in gymnasium.wrappers.TimeLimit "
             "(gymnasium.make adds one) or pass max_steps"
+        )
+    recording = _recording_wrappers(env) if batch > 1 else []
+    if recording:
+        raise ValueError(
+            f"batch={batch} runs most episodes in copies of the environment, so its "
+            f"{', '.join(recording)} wrapper would not see them; use batch=1 with it"
         )
     batch = min(int(batch), episodes)
     envs = [env] + [copy.deepcopy(env) for _ in range(batch - 1)]

@@ -30,8 +30,9 @@ class LookaheadPolicy(Policy):
     For states ``s`` and every action ``a``, it simulates "``a``, then ``policy``" for
     ``horizon`` transitions in the domain with the noise off (all ``N · n_actions`` rollouts
     in one batch) and takes the action of the largest discounted return. It keeps
-    ``policy``'s own action unless another one returns more by more than round-off (then
-    the first such action in action order).
+    ``policy``'s own action unless the best return beats its own by more than round-off;
+    then it takes the action of the best return (the first in action order among equal
+    bests).
 
     On a deterministic domain (gymnasium's classic-control tasks) and with ``horizon`` at
     least the episodes' remaining length, these returns are the exact values ``Q^π(s, a)``,
@@ -79,7 +80,7 @@ class LookaheadPolicy(Policy):
 
     def __call__(self, states: Tensor) -> Tensor:
         check_states(states, self.domain)
-        return self._choose(states)
+        return self._choose(states.to(self.domain.dtype))
 
     def action_values(self, states: Tensor) -> Tensor:
         """The noise-free return of every action followed by :attr:`base`, per state.
@@ -87,7 +88,8 @@ class LookaheadPolicy(Policy):
         Parameters
         ----------
         states : Tensor
-            ``[N, d]`` finite states on the domain's device.
+            ``[N, d]`` finite states on the domain's device (any floating dtype; computed
+            in the domain's).
 
         Returns
         -------
@@ -96,7 +98,7 @@ class LookaheadPolicy(Policy):
             where the episode ends), in the domain's dtype.
         """
         check_states(states, self.domain)
-        return self._values(states)
+        return self._values(states.to(self.domain.dtype))
 
     def _values(self, states: Tensor) -> Tensor:
         n, n_actions = states.shape[0], self.domain.n_actions
