@@ -560,9 +560,9 @@ def _make_step(act, advance, trace, args, domain):
     s = args[0]
     if getattr(act, "recordable_rows", 0) >= s.shape[0]:
         return _record(step, args, who)
-    # an example action of the right shape, not a policy call: a policy may cost a lot
+    # example actions (every action, in turn), not a policy call: a policy may cost a lot
     # (a planner) or count its calls, and only the domain part is recorded here
-    a = torch.zeros(s.shape[0], dtype=torch.int64, device=s.device)
+    a = torch.arange(s.shape[0], device=s.device) % domain.n_actions
     recorded = _record(advance, (s, a, *args[1:]), who)
     if recorded is advance:
         return step
