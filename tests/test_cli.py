@@ -102,3 +102,58 @@ def test_table_checks_its_parameters_once(dry_run, monkeypatch, tmp_path, capsys
     assert "K (n_rollouts) must be an integer >= 1, got 'abc'" in capsys.readouterr().err
     assert len(calls) == 1
     assert not (tmp_path / "r.jsonl").exists()  # refused before the sweep took its records
+
+
+def test_fit_by_id_judges_the_policy_in_gymnasium_s_own_environment(tmp_path, capsys):
+    import re
+
+    gym = pytest.importorskip("gymnasium")
+    path = tmp_path / "cartpole.pt"
+    small = ["--set", "attempts=2", "--set", "max_iterations=1"]
+    argv = ["fit", "CartPole-v1", "--quiet", "--gym-evaluate", "--save", str(path), *small]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    found = re.search(
+        r"in gymnasium's CartPole-v1: mean reward (\S+) ± (\S+) over 100 episodes "
+        r"\(reset seeds 0-99\), success (\d+)%; reward threshold 475: (solved|not solved)",
+        out,
+    )
+    assert found, out
+    # the same 100 episodes by hand, in gymnasium, with the saved policy
+    policy, env, totals = load_policy(path), gym.make("CartPole-v1"), []
+    for k in range(100):
+        obs, _ = env.reset(seed=k)
+        total, done = 0.0, False
+        while not done:
+            state = torch.tensor(obs, dtype=torch.float64)[None]
+            obs, reward, terminated, truncated, _ = env.step(int(policy(state)[0]))
+            total, done = total + reward, terminated or truncated
+        totals.append(total)
+    mean = sum(totals) / 100
+    assert float(found.group(1)) == pytest.approx(mean, abs=0.05)
+    assert found.group(4) == ("solved" if mean >= 475 else "not solved")
+    assert int(found.group(3)) == round(100 * sum(t == 500 for t in totals) / 100)
+
+
+def test_gym_evaluate_is_refused_before_the_fit(capsys, monkeypatch):
+    pytest.importorskip("gymnasium")
+    assert main(["fit", "pendulum", "--gym-evaluate"]) == 2
+    err = capsys.readouterr()
+    assert "--gym-evaluate needs a gymnasium id (MountainCar-v0, Acrobot-v1, CartPole-v1)" in (
+        err.err
+    )
+    assert err.out == ""  # nothing ran
+    # a simulator changed away from the environment: the mismatch, named, before the fit
+    assert main(["fit", "Acrobot-v1", "--gym-evaluate", "--domain-param", "dt=0.1"]) == 2
+    err = capsys.readouterr()
+    assert "dt: environment 0.2, domain 0.1" in err.err and "iteration" not in err.err
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "gymnasium" else real(name)
+    )
+    assert main(["fit", "CartPole-v1", "--gym-evaluate"]) == 2
+    assert 'needs gymnasium: install the gym extra: python -m pip install "torchdrcpi[gym]"' in (
+        capsys.readouterr().err
+    )

@@ -163,6 +163,13 @@ def _build_parser() -> argparse.ArgumentParser:
         help="set a parameter of the simulator (e.g. --domain-param noise_std=0.0); "
         "see `torchdrcpi domains`; repeatable",
     )
+    p_fit.add_argument(
+        "--gym-evaluate",
+        action="store_true",
+        help="with a gymnasium id: after the fit, judge the policy in gymnasium's own "
+        "environment (100 episodes, reset seeds 0-99: mean and std episode reward, success, "
+        "the id's reward threshold); needs gymnasium",
+    )
     p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
 
     p_table = _add_command(
@@ -413,6 +420,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         from torchdrcpi.plotting import check_figure_path
 
         check_figure_path(args.plot, "--plot")
+    env = _gym_env_to_judge(args, task, domain_params) if args.gym_evaluate else None
     with warnings.catch_warnings():  # reported below, in the CLI's words
         warnings.simplefilter("ignore", PoorPolicyWarning)
         result = fit(
@@ -441,7 +449,55 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         except Exception as exc:  # matplotlib raises many types (missing extra, bad format)
             _output_failed("the figure to", args.plot, exc)
             status = 2
+    if env is not None:
+        _print_gym_evaluation(result, env, task)
     return status
+
+
+def _gym_env_to_judge(args: argparse.Namespace, task, domain_params):
+    """gymnasium's environment of the id, checked against the domain the fit will build
+    (before the fit: a mismatch or a missing gymnasium is reported in seconds)."""
+    import importlib.util
+
+    from torchdrcpi import domains
+    from torchdrcpi.gym import GYM_INSTALL_HINT
+
+    if task is None:
+        raise ValueError(
+            f"--gym-evaluate needs a gymnasium id ({', '.join(gym_ids.ids())}), got "
+            f"{args.domain!r}; judge other domains with torchdrcpi.gym.evaluate"
+        )
+    if importlib.util.find_spec("gymnasium") is None:
+        raise ValueError(f"--gym-evaluate needs gymnasium: {GYM_INSTALL_HINT}")
+    import gymnasium
+    import numpy as np
+
+    from torchdrcpi.gym import observation_to_state
+
+    params = {**dict(task.domain_params), **(domain_params or {})}
+    domain = domains.make(task.domain, device=args.device, **params)
+    env = gymnasium.make(args.domain)
+    try:  # only the match is checked here (a zero observation: no random draw)
+        observation_to_state(env, domain, np.zeros(env.observation_space.shape))
+    except ValueError as exc:
+        env.close()
+        raise ValueError(f"--gym-evaluate: {exc}") from None
+    return env
+
+
+def _print_gym_evaluation(result, env, task) -> None:
+    from torchdrcpi.gym import evaluate
+
+    try:
+        ev = evaluate(result.policy, env)
+    finally:
+        env.close()
+    verdict = "solved" if ev.mean_reward >= task.reward_threshold else "not solved"
+    print(
+        f"in gymnasium's {task.gym_id}: mean reward {ev.mean_reward:.1f} ± {ev.std_reward:.1f} "
+        f"over {len(ev.episode_rewards)} episodes (reset seeds 0-{len(ev.episode_rewards) - 1}), "
+        f"success {ev.success_rate:.0%}; reward threshold {task.reward_threshold:g}: {verdict}"
+    )
 
 
 def _warn_if_poor(result) -> None:
