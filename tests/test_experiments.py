@@ -132,4 +132,5 @@ def test_resume_refuses_records_made_with_other_defaults(tmp_path):
     del record["config"]
     path.write_text(json.dumps(record) + "\n")
     (again,) = experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
-    assert again["seed"] == 0
+    assert again == record  # the recorded run, not a new one
+    assert len(path.read_text().splitlines()) == 1

@@ -117,7 +117,8 @@ def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
     Raises
     ------
     ValueError
-        A line (other than a torn last one) is not JSON, is not a record object, has
+        A line (other than a torn last one: a last line without its newline) is not
+        UTF-8 JSON, is not a record object, has
         another format version, or lacks or mistypes a field; the message names the file
         and the line. Also for a path that is a directory or not a regular file (a FIFO
         would block the read forever).
@@ -126,17 +127,21 @@ def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
     if not os.path.exists(path):
         return []
     records = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        lines = f.read().splitlines()
-    for i, line in enumerate(lines):
-        if not line.strip():
+    with open(path, "rb") as f:
+        data = f.read()
+    lines = data.splitlines()
+    # only a last line without its newline can be one a process died writing (that run
+    # reruns, and drop_torn_tail cuts it); any other bad line is an error
+    torn = bool(data) and not data.endswith(b"\n")
+    for i, raw in enumerate(lines):
+        if not raw.strip():
             continue
         where = f"{os.fspath(path)!r} line {i + 1}"
         try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            if i == len(lines) - 1:
-                continue  # the process died while writing it: that run reruns
+            record = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            if torn and i == len(lines) - 1:
+                continue
             raise ValueError(f"{where} is not a JSON record") from None
         _check_record(record, where)
         records.append(record)

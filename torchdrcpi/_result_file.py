@@ -28,7 +28,13 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from torchdrcpi._io import atomic_write, check_format_version, check_output_path, json_object
+from torchdrcpi._io import (
+    atomic_write,
+    check_format_version,
+    check_input_file,
+    check_output_path,
+    json_object,
+)
 from torchdrcpi._validate import FLOAT_DTYPES
 
 if TYPE_CHECKING:
@@ -132,7 +138,7 @@ def save_result(result: FitResult, path: str | os.PathLike) -> None:
             "other_runs": dataclasses.asdict(result.other_runs),
         },
         "history": history,
-        "platform": dict(result.platform),
+        "platform": _platform_to_save(result.platform),
     }
     meta_json = json.dumps(meta, sort_keys=True)
     payload = {
@@ -146,6 +152,19 @@ def save_result(result: FitResult, path: str | os.PathLike) -> None:
     buffer = io.BytesIO()
     torch.save(payload, buffer)
     atomic_write(path, buffer.getvalue(), "result file")
+
+
+def _platform_to_save(platform: Any) -> dict[str, str]:
+    """``FitResult.platform`` as the loader will take it back: strings to strings."""
+    if not isinstance(platform, dict):
+        raise TypeError(f"platform must be a dict of str to str, got {type(platform).__name__}")
+    for key, value in platform.items():
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise TypeError(
+                f"platform must map str to str; {key!r}: {value!r} is not (the result file "
+                "could not be loaded back)"
+            )
+    return dict(platform)
 
 
 class _Check:
@@ -175,7 +194,7 @@ class _Check:
 
     def number(self, data: Any, key: str, field: str) -> float:
         value = self.get(data, key, field, (int, float))
-        if math.isinf(value):
+        if not math.isfinite(value):
             raise self.fail(field, f"must be a finite number, got {value!r}")
         return float(value)
 
@@ -225,6 +244,7 @@ def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
     shown = os.fsdecode(os.fspath(path))
     if os.path.isdir(shown):
         raise ValueError(f"{shown!r} is a directory, not a result file")
+    check_input_file(shown, "result file")  # a FIFO would block torch.load forever
     try:
         payload = torch.load(shown, map_location="cpu", weights_only=True)
     except FileNotFoundError:
@@ -262,6 +282,11 @@ def _load_policy(data: Tensor, folder: str, domain: Domain | None, shown: str, w
     except ValueError as exc:
         text = str(exc).replace(repr(path), f"{what} of {shown!r}")
         raise ValueError(text) from None
+
+
+def _on(t: Tensor, domain: Domain) -> Tensor:
+    """A loaded tensor on the domain's device, floating ones in its dtype."""
+    return t.to(domain.device, domain.dtype) if t.is_floating_point() else t.to(domain.device)
 
 
 def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> FitResult:
@@ -341,7 +366,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                 key = f"history.{i}.boundary"
                 boundary = BoundaryProjections(
                     **{
-                        k: c.tensor(tensors, f"{key}.{k}", k != "actions").to(dom.device)
+                        k: _on(c.tensor(tensors, f"{key}.{k}", k != "actions"), dom)
                         for k in _BOUNDARY_TENSORS
                     },
                     **{k: c.count(b, k, f"{base}.boundary.{k}") for k in _BOUNDARY_COUNTS},
@@ -369,7 +394,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
                     iteration=c.count(h, "iteration", f"{base}.iteration"),
                     attempt=c.count(h, "attempt", f"{base}.attempt"),
                     probe_kind=kind,
-                    probe_states=probes.to(dom.device),
+                    probe_states=_on(probes, dom),
                     training_sizes=[(p[0], p[1]) for p in sizes],
                     support_vectors=list(svs),
                     evaluation=c.evaluation(h, "evaluation", f"{base}.evaluation", True),

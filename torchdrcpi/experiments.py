@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 
 from torchdrcpi import domains
@@ -269,7 +270,7 @@ def sweep(
             "progress must be True, False or a callable taking (done, total, record), "
             f"got {progress!r}"
         )
-    params = dict(params or {})
+    params = recordable_params(params)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     check_executor(executor, address, workers)
@@ -344,7 +345,7 @@ def plan(
     seconds : float
         Estimated wall time of the whole sweep with ``workers`` workers.
     """
-    params = dict(params or {})
+    params = recordable_params(params)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     check_executor(executor, None, workers)
@@ -381,6 +382,50 @@ def plan(
         row["seconds_per_run"] = estimator.run_seconds(kind)
         row["seconds"] = row["seconds_per_run"] * row["to_run"]
     return list(rows.values()), estimator.remaining(todo)
+
+
+def recordable_params(params: dict[str, Any] | None) -> dict[str, Any]:
+    """``params`` as every record will hold them (JSON), checked before anything runs.
+
+    A ``torch.device`` becomes its name and a numpy scalar its Python value (``fit`` takes
+    both); anything else JSON cannot hold as given is refused, naming the parameter.
+
+    Parameters
+    ----------
+    params : dict or None
+        :func:`torchdrcpi.fit` keyword parameters shared by every run.
+
+    Returns
+    -------
+    dict
+        A new dict; ``{}`` for None.
+
+    Raises
+    ------
+    TypeError
+        ``params`` is not a dict, or a value JSON cannot hold (the message names it).
+    """
+    if params is None:
+        return {}
+    if not isinstance(params, dict):
+        raise TypeError(f"params must be a dict, got {type(params).__name__}")
+    out = {}
+    for name, value in params.items():
+        if isinstance(value, torch.device):
+            value = str(value)
+        elif isinstance(value, np.generic):
+            value = value.item()
+        try:
+            same = json.loads(json.dumps(value)) == value
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            raise TypeError(
+                f"params[{name!r}] = {value!r} cannot be recorded as JSON (every run's record "
+                "holds its params); give a number, string, bool, None, or a list or dict of them"
+            )
+        out[name] = value
+    return out
 
 
 def check_params(jobs: Sequence[Job], params: dict[str, Any], local: bool = True) -> None:

@@ -302,7 +302,8 @@ def load_policy(
         The file.
     domain : Domain, optional
         The domain to attach; required for a user-defined domain, otherwise rebuilt from the
-        name and parameters stored in the file.
+        name and parameters stored in the file. The policy computes on its device and in
+        its dtype (a float32 file given a float64 domain is converted, and back).
     device : optional
         Where to rebuild a registered domain (default: the CPU). Only without ``domain``.
 
@@ -369,7 +370,9 @@ def load_policy(
         )
     _check_classifier(payload, fields, domain)
     try:
-        classifier = OneVsRestSVC.from_dict(payload["classifier"], device=domain.device)
+        classifier = OneVsRestSVC.from_dict(
+            payload["classifier"], device=domain.device, dtype=domain.dtype
+        )
     except (KeyError, TypeError, AttributeError, ValueError, RuntimeError, IndexError) as exc:
         raise ValueError(f"{shown!r} is a corrupt policy file: {exc!r}") from exc
     from torchdrcpi.policies.svm import SVMPolicy

@@ -412,14 +412,23 @@ class OneVsRestSVC(_Params):
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], device: str | torch.device | None = None):
-        """Restore a classifier saved by :meth:`to_dict` (on ``device``, default CPU)."""
+    def from_dict(
+        cls,
+        data: dict[str, Any],
+        device: str | torch.device | None = None,
+        dtype: torch.dtype | None = None,
+    ):
+        """Restore a classifier saved by :meth:`to_dict` (on ``device``, default CPU; in
+        ``dtype``, default the saved one)."""
         config = dict(data["config"])
         param_dtype = config.pop("dtype")
-        dtype = getattr(torch, config.pop("tensor_dtype"))
+        saved = getattr(torch, config.pop("tensor_dtype"))
         d = int(config.pop("n_features_in"))
         self = cls(**config, device=device)
         self.dtype = None if param_dtype is None else getattr(torch, param_dtype)
+        if dtype is not None and dtype != saved:  # converted: it computes in the new dtype
+            self.dtype = dtype
+        dtype = saved if dtype is None else dtype
         dev = torch.device(device) if device is not None else torch.device("cpu")
         est = []
         for e in data["estimators"]:

@@ -1,0 +1,120 @@
+"""Reliability, fourth pass: sweep parameters that JSON cannot hold as given, records with a
+bad line that is not torn, result files that are FIFOs or hold NaN, a platform that could
+not be loaded back, and files loaded onto a domain of another dtype."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import torch
+
+import torchdrcpi
+from torchdrcpi import domains, experiments
+from torchdrcpi._records_file import append_line, drop_torn_tail, read_records
+from torchdrcpi._result_file import _checksum
+
+TINY = dict(K=2, U=20, L=1, max_iterations=1, evaluation_episodes=5, evaluation_steps=50)
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+def test_a_sweep_records_a_device_object_and_numpy_numbers_and_resumes_them(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    jobs = [experiments.Job("pendulum", "rbf", "rcpi", 0)]
+    params = {**TINY, "K": np.int64(2), "device": torch.device("cpu")}
+    (first,) = experiments.sweep(jobs, params=params, records_path=path, progress=False)
+    record = json.loads(path.read_text().splitlines()[0])
+    assert record["params"]["device"] == "cpu" and record["params"]["K"] == 2
+    seen = []
+    (again,) = experiments.sweep(
+        jobs, params=params, records_path=path, progress=lambda d, t, r: seen.append(r)
+    )
+    assert again == first and len(path.read_text().splitlines()) == 1  # resumed, not rerun
+    with pytest.raises(TypeError, match=r"params\['K'\] = .* cannot be recorded as JSON"):
+        experiments.sweep(jobs, params={**TINY, "K": object()}, progress=False)
+    with pytest.raises(TypeError, match=r"params\['U'\] = nan cannot be recorded"):
+        experiments.sweep(jobs, params={**TINY, "U": math.nan}, progress=False)
+
+
+def test_only_a_last_line_without_its_newline_counts_as_torn(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    jobs = [experiments.Job("pendulum", "rbf", "rcpi", 0)]
+    experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
+    good = path.read_text()
+    path.write_text(good + '{"version": 1, "dom')  # torn: skipped, then cut
+    assert len(read_records(path)) == 1
+    drop_torn_tail(path)
+    assert path.read_text() == good
+    path.write_text(good + '{"version": 1, "dom\n')  # whole but bad: an error, named
+    with pytest.raises(ValueError, match="line 2 is not a JSON record"):
+        read_records(path)
+    path.write_bytes(good.encode() + b'{"a": "\xff"}\n' + good.encode())
+    with pytest.raises(ValueError, match="line 2 is not a JSON record"):
+        read_records(path)
+    path.write_text(good)
+    append_line(path, good)
+    assert len(read_records(path)) == 2
+
+
+@pytest.fixture(scope="module")
+def saved32(tmp_path_factory):
+    result = torchdrcpi.fit("pendulum", dtype="float32", progress=False, **TINY)
+    path = tmp_path_factory.mktemp("r") / "fit.pt"
+    result.save(path)
+    return result, path
+
+
+def _tampered(path, out, change):
+    payload = torch.load(path, weights_only=True)
+    meta = json.loads(payload["meta"])
+    change(meta)
+    payload["meta"] = json.dumps(meta)
+    payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
+    torch.save(payload, out)
+    return out
+
+
+def test_a_result_loaded_onto_a_domain_of_another_dtype_computes_in_it(saved32, tmp_path):
+    result, path = saved32
+    f64 = domains.make("pendulum")
+    back = torchdrcpi.load_result(path, domain=f64)
+    states = f64.sample_uniform(200, torch.Generator().manual_seed(0))
+    assert back.domain.dtype == torch.float64
+    assert back.policy.decision_function(states).dtype == torch.float64
+    assert all(h.probe_states.dtype == torch.float64 for h in back.history)
+    # the same decisions as the float32 policy, whose numbers convert exactly
+    assert torch.equal(back.policy(states), result.policy(states.float()))
+    again = tmp_path / "again.pt"
+    back.save(again)  # a float64 file now, consistently
+    assert torchdrcpi.load_result(again).policy.decision_function(states).dtype == torch.float64
+    policy_file = tmp_path / "p.pt"
+    result.policy.save(policy_file)
+    p = torchdrcpi.load_policy(policy_file, domain=f64)
+    assert p.decision_function(states).dtype == torch.float64
+
+
+def test_result_files_that_are_fifos_or_hold_nan_are_refused(saved32, tmp_path):
+    _, path = saved32
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match="is a FIFO; give a regular file"):
+        torchdrcpi.load_result(fifo)
+
+    def nan_wall(meta):
+        meta["wall_time_s"] = math.nan
+
+    with pytest.raises(ValueError, match="wall_time_s must be a finite number, got nan"):
+        torchdrcpi.load_result(_tampered(path, tmp_path / "nan.pt", nan_wall))
+
+
+def test_a_platform_the_loader_would_refuse_is_not_saved(saved32, tmp_path):
+    result, _ = saved32
+    import copy
+
+    bad = copy.copy(result)
+    bad.platform = {**result.platform, "threads": 1}
+    out = tmp_path / "bad.pt"
+    with pytest.raises(TypeError, match="platform must map str to str; 'threads': 1 is not"):
+        bad.save(out)
+    assert not out.exists()
