@@ -157,3 +157,13 @@ def test_gym_evaluate_is_refused_before_the_fit(capsys, monkeypatch):
     assert 'needs gymnasium: install the gym extra: python -m pip install "torchdrcpi[gym]"' in (
         capsys.readouterr().err
     )
+
+
+def test_domain_param_errors_name_the_option_and_the_domain_s_names(capsys):
+    assert main(["fit", "acrobot", "--domain-param", "dt"]) == 2
+    assert "--domain-param expects NAME=VALUE, got 'dt'" in capsys.readouterr().err
+    # seed is fit's option, not a simulator parameter: the domain lists its own names
+    assert main(["fit", "acrobot", "--domain-param", "seed=3"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown parameter(s) ['seed'] for domain 'acrobot'" in err and "'dt'" in err
+    assert "--set" not in err

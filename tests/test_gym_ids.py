@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 import torchdrcpi
@@ -74,6 +75,28 @@ def test_callers_settings_replace_the_tasks_also_by_the_papers_letters():
     assert r.config.success_steps is None
     r = torchdrcpi.fit("MountainCar-v0", evaluation_steps=400, **TINY)
     assert r.config.success_steps == 200
+    # a numpy integer is a number of steps too (not a refusal of a setting never given)
+    r = torchdrcpi.fit("MountainCar-v0", evaluation_steps=np.int64(150), **TINY)
+    assert r.config.evaluation_steps == 150 and r.config.success_steps is None
+
+
+def test_environments_changed_after_construction_are_refused():
+    # CartPoleEnv derives total_mass and polemass_length in __init__: the same pole mass set
+    # on the domain and, later, on the environment still leaves other dynamics
+    heavy = RandomGridPolicy(domains.make("cartpole", masspole=0.5), seed=0)
+    env = gym.make("CartPole-v1")
+    env.unwrapped.masspole = 0.5
+    with pytest.raises(ValueError, match=r"total_mass: environment 1.1, domain 1.5"):
+        tgym.agent(heavy, env)
+    env.unwrapped.total_mass, env.unwrapped.polemass_length = 1.5, 0.25
+    tgym.agent(heavy, env)  # consistent now: accepted
+    # a noisy acrobot is not the deterministic task
+    acrobot = RandomGridPolicy(domains.make("acrobot", dt=0.2, variant="book"), seed=0)
+    env = gym.make("Acrobot-v1")
+    tgym.agent(acrobot, env)
+    env.unwrapped.torque_noise_max = 0.5
+    with pytest.raises(ValueError, match=r"torque_noise_max: environment 0.5, domain 0"):
+        tgym.agent(acrobot, env)
 
 
 def test_policies_of_other_domains_are_still_refused():
@@ -93,9 +116,20 @@ def test_policies_of_other_domains_are_still_refused():
 def test_cartpole_v0_has_the_same_dynamics_and_its_own_time_limit():
     """CartPole-v0 differs from v1 only in its TimeLimit (200 steps): a policy is accepted
     and gym.evaluate ends its episodes at 200 steps."""
-    pole = RandomGridPolicy(domains.make("cartpole"), seed=0)
-    ev = tgym.evaluate(pole, gym.make("CartPole-v0"), episodes=3)
-    assert max(ev.episode_rewards) <= 200
+    domain = domains.make("cartpole")
+
+    class Balance(RandomGridPolicy):
+        """Push towards the pole's lean and its velocity: balances 500 steps from D."""
+
+        def __init__(self):
+            self.domain = domain
+
+        def __call__(self, states):
+            return (states[:, 2] + 0.3 * states[:, 3] + 0.01 * states[:, 1] > 0).long()
+
+    ev = tgym.evaluate(Balance(), gym.make("CartPole-v0"), episodes=3)
+    assert ev.episode_rewards == (200.0, 200.0, 200.0) and ev.success_rate == 1.0
+    assert tgym.evaluate(Balance(), gym.make("CartPole-v1"), episodes=3).mean_reward == 500.0
 
 
 def test_cli_fits_by_id(capsys, tmp_path):
@@ -108,3 +142,16 @@ def test_cli_fits_by_id(capsys, tmp_path):
     assert "on acrobot" in capsys.readouterr().out
     policy = torchdrcpi.load_policy(path)
     tgym.agent(policy, gym.make("Acrobot-v1"))  # the saved policy keeps its dt and variant
+
+
+def test_the_paper_s_recipe_is_refused_for_an_id_with_the_call_that_gives_it():
+    with pytest.raises(ValueError, match=r"fit\('acrobot', recipe='paper', domain_params=\{'dt'"):
+        torchdrcpi.fit("Acrobot-v1", recipe="paper")
+    with pytest.raises(ValueError, match=r"fit\('mountain_car', recipe='paper'\)"):
+        torchdrcpi.fit("MountainCar-v0", recipe="paper", progress=False)
+    # the suggested call runs the paper's recipe on gymnasium's acrobot dynamics
+    result = torchdrcpi.fit(
+        "acrobot", recipe="paper", domain_params={"dt": 0.2, "variant": "book"}, **TINY
+    )
+    assert result.domain.params.dt == 0.2 and result.config.acceptance == "return"
+    tgym.agent(result.policy, gym.make("Acrobot-v1"))

@@ -391,8 +391,21 @@ def with_task_settings(task: gym_ids.GymTask, params: dict[str, Any]) -> dict[st
     -------
     dict
         ``params`` plus the task's settings the caller did not give.
+
+    Raises
+    ------
+    ValueError
+        ``recipe="paper"`` in ``params``: the task's settings are departures from it.
     """
     given = {PAPER_ALIASES.get(k, k): v for k, v in params.items()}
+    if given.get("recipe") == "paper":  # the id's settings are departures themselves
+        dynamics = ", ".join(f"{k!r}: {v!r}" for k, v in task.domain_params if k != "noise_std")
+        raise ValueError(
+            f"recipe='paper' does not apply to the gymnasium id {task.gym_id!r}: its settings "
+            "depart from the paper's recipe (see the gymnasium page); for the paper's recipe "
+            f"on its dynamics fit the domain by name: fit({task.domain!r}, recipe='paper'"
+            + (f", domain_params={{{dynamics}}})" if dynamics else ")")
+        )
     return {**task.defaults_besides(given), **params}
 
 

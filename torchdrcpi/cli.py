@@ -384,15 +384,15 @@ def _in_typed_words(params: dict) -> Iterator[None]:
         raise _as_typed(exc, list(params)) from None
 
 
-def _parse_set(items: list[str], own: dict[str, str] | None = None) -> dict:
+def _parse_set(items: list[str], own: dict[str, str] | None = None, option: str = "--set") -> dict:
     own = _OWN_OPTIONS if own is None else own
     params = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+            raise ValueError(f"{option} expects NAME=VALUE, got {item!r}")
         if name in own:
-            raise ValueError(f"--set {name}=...: use {own[name]} instead")
+            raise ValueError(f"{option} {name}=...: use {own[name]} instead")
         params[name] = _parse_value(value)
     return params
 
@@ -405,7 +405,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from torchdrcpi.api import PoorPolicyWarning, fit, resolve_config, with_task_settings
 
     params = _parse_set(args.set)
-    domain_params = _parse_set(args.domain_param) or None
+    # the simulator's own names: fit's options (seed, ...) are not among them, so an
+    # unknown name is reported by the domain, with the names it has
+    domain_params = _parse_set(args.domain_param, own={}, option="--domain-param") or None
     task = gym_ids.get(args.domain)  # a gymnasium id: its domain and its settings
     name, given = (task.domain, with_task_settings(task, params)) if task else (args.domain, params)
     try:  # the parameters, in the user's words, before anything else

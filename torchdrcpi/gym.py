@@ -134,6 +134,9 @@ def _acrobot_differences(env: Any, domain: Domain) -> list[str]:
         diffs.append(f"AVAIL_TORQUE: environment {torques}, domain [-{p.torque}, 0, {p.torque}]")
     if p.substeps != 1:
         diffs.append(f"substeps: environment 1 (one RK4 step), domain {p.substeps}")
+    noise = float(getattr(env, "torque_noise_max", 0.0))
+    if noise != 0.0:  # a noisy environment: no longer the deterministic task
+        diffs.append(f"torque_noise_max: environment {noise!r}, domain 0 (noise-free)")
     return diffs
 
 
@@ -151,6 +154,9 @@ def _cartpole_differences(env: Any, domain: Domain) -> list[str]:
             ("kinematics_integrator", kinematics, p.kinematics),
             ("x_threshold", env.x_threshold, p.x_max),
             ("theta_threshold_radians", env.theta_threshold_radians, p.theta_max),
+            # CartPoleEnv derives these once in __init__: a mass changed later leaves them
+            ("total_mass", env.total_mass, p.masscart + p.masspole),
+            ("polemass_length", env.polemass_length, p.masspole * p.length),
         ]
     )
     if getattr(env, "_sutton_barto_reward", False):

@@ -14,6 +14,7 @@ follow the library's per-domain defaults, and any keyword given to ``fit`` repla
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,7 +80,8 @@ class GymTask:
         """
         out = {k: v for k, v in self.defaults().items() if k not in given}
         steps = given.get("evaluation_steps")
-        if isinstance(steps, int) and steps < out.get("success_steps", steps):
+        integral = isinstance(steps, numbers.Integral) and not isinstance(steps, bool)
+        if integral and steps < out.get("success_steps", steps):
             del out["success_steps"]
         return out
 
