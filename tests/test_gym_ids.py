@@ -155,3 +155,20 @@ def test_the_paper_s_recipe_is_refused_for_an_id_with_the_call_that_gives_it():
     )
     assert result.domain.params.dt == 0.2 and result.config.acceptance == "return"
     tgym.agent(result.policy, gym.make("Acrobot-v1"))
+
+
+@pytest.mark.parametrize("gym_id", gym_ids.ids())
+def test_params_lists_the_settings_a_fit_by_id_uses(gym_id, capsys):
+    import dataclasses
+
+    from torchdrcpi.api import resolve_config, with_task_settings
+
+    task = gym_ids.get(gym_id)
+    rows = {r["name"]: r["default"] for r in cli.config_parameters(gym_id)}
+    assert rows.pop("recipe") == "library"  # a choice of defaults, not a Config field
+    used = resolve_config(task.domain, "drcpi", "rbf", with_task_settings(task, {}))
+    assert rows == dataclasses.asdict(used)
+    assert cli.main(["params", gym_id]) == 0
+    out = capsys.readouterr().out
+    assert f"defaults for {gym_id} ({task.domain} domain" in out
+    assert f"evaluation_steps: int, default {used.evaluation_steps}" in out

@@ -91,9 +91,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p_params.add_argument(
         "domain",
         nargs="?",
-        choices=names,
+        choices=names + gym_ids.ids(),
         default=None,
-        help="show this domain's defaults (default: the defaults shared by every domain)",
+        help="show this domain's defaults, or a gymnasium id's (the id's settings on top of "
+        "its domain's) (default: the defaults shared by every domain)",
     )
     p_params.add_argument(
         "--algorithm", choices=ALGORITHMS, default="drcpi", help="defaults for this algorithm"
@@ -256,7 +257,8 @@ def config_parameters(domain: str | None = None, algorithm: str = "drcpi", recip
     Parameters
     ----------
     domain : str, optional
-        Give this domain's defaults (the library's per-domain values); default: the
+        Give this domain's defaults (the library's per-domain values), or a gymnasium id's
+        (its domain's, then the id's settings, as ``fit(id)`` uses them); default: the
         defaults shared by every domain.
     algorithm : {"drcpi", "rcpi"}
         The algorithm whose defaults to give.
@@ -276,7 +278,14 @@ def config_parameters(domain: str | None = None, algorithm: str = "drcpi", recip
 
     meanings = _config_meanings()
     defaults = {f.name: f.default for f in dataclasses.fields(Config)}
-    if domain is not None:
+    task = gym_ids.get(domain)
+    if task is not None:  # a gymnasium id: its domain's defaults, then the id's settings
+        from torchdrcpi.api import with_task_settings
+
+        defaults.update(domain_defaults(task.domain, algorithm, recipe))
+        defaults.update(with_task_settings(task, {"recipe": recipe}))
+        defaults.pop("recipe")
+    elif domain is not None:
         defaults.update(domain_defaults(domain, algorithm, recipe))
     elif recipe not in RECIPES:
         raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
@@ -345,8 +354,12 @@ def _plain(text: str) -> str:
 
 def _cmd_params(args: argparse.Namespace) -> int:
     rows = config_parameters(args.domain, args.algorithm, args.recipe)
+    task = gym_ids.get(args.domain)
     where = (
-        f"for {args.domain} ({args.algorithm}, {args.recipe} recipe)"
+        f"for {args.domain} ({task.domain} domain, {args.algorithm}, the id's settings on "
+        f"top of the {args.recipe} recipe)"
+        if task
+        else f"for {args.domain} ({args.algorithm}, {args.recipe} recipe)"
         if args.domain
         else ("shared by every domain (torchdrcpi params DOMAIN for a domain's)")
     )
