@@ -118,3 +118,17 @@ def test_a_platform_the_loader_would_refuse_is_not_saved(saved32, tmp_path):
     with pytest.raises(TypeError, match="platform must map str to str; 'threads': 1 is not"):
         bad.save(out)
     assert not out.exists()
+
+
+def test_load_result_rebuilds_on_the_device_asked_for_and_refuses_two_answers(saved32):
+    _, path = saved32
+    back = torchdrcpi.load_result(path, device="cpu")
+    assert back.domain.device == torch.device("cpu")
+    assert all(h.probe_states.device == torch.device("cpu") for h in back.history)
+    with pytest.raises(ValueError, match="device is for a domain rebuilt from the file"):
+        torchdrcpi.load_result(path, domain=domains.make("pendulum"), device="cpu")
+    with pytest.raises(ValueError, match="unknown device 'bogus'"):
+        torchdrcpi.load_result(path, device="bogus")
+    if torch.cuda.is_available():
+        on_gpu = torchdrcpi.load_result(path, device="cuda")
+        assert on_gpu.policy.decision_function(on_gpu.history[0].probe_states).is_cuda

@@ -271,14 +271,16 @@ def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
     return shown, {**payload, "meta": json_object(meta_json, "meta", c.fail)}
 
 
-def _load_policy(data: Tensor, folder: str, domain: Domain | None, shown: str, what: str):
+def _load_policy(
+    data: Tensor, folder: str, domain: Domain | None, shown: str, what: str, device: Any = None
+):
     from torchdrcpi.policies import load_policy
 
     path = os.path.join(folder, "policy.pt")
     with open(path, "wb") as f:
         f.write(data.numpy().tobytes())
     try:
-        return load_policy(path, domain=domain)
+        return load_policy(path, domain=domain, device=device)
     except ValueError as exc:
         text = str(exc).replace(repr(path), f"{what} of {shown!r}")
         raise ValueError(text) from None
@@ -289,7 +291,9 @@ def _on(t: Tensor, domain: Domain) -> Tensor:
     return t.to(domain.device, domain.dtype) if t.is_floating_point() else t.to(domain.device)
 
 
-def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> FitResult:
+def read_result(
+    path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
+) -> FitResult:
     """The body of :func:`torchdrcpi.load_result` (see there)."""
     from torchdrcpi.algorithms import AttemptRecord, Config, SpeculativeWork
     from torchdrcpi.api import FitResult
@@ -301,7 +305,7 @@ def read_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
     if "policy" not in policies:
         raise c.fail("policies.policy", "is missing")
     with tempfile.TemporaryDirectory(prefix="torchdrcpi-result-") as folder:
-        policy = _load_policy(policies["policy"], folder, domain, shown, "the policy")
+        policy = _load_policy(policies["policy"], folder, domain, shown, "the policy", device)
         dom = policy.domain
         name = c.get(meta, "domain", "domain", str)
         if name != dom.name:

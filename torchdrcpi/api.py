@@ -600,7 +600,9 @@ def _warn_if_poor(result: FitResult) -> None:
         )
 
 
-def load_result(path: str | os.PathLike, *, domain: Domain | None = None) -> FitResult:
+def load_result(
+    path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
+) -> FitResult:
     """Read a :class:`FitResult` written by :meth:`FitResult.save`.
 
     The file is read with ``torch.load(weights_only=True)`` (no code runs), its checksum
@@ -612,7 +614,11 @@ def load_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
         The file.
     domain : Domain, optional
         The domain to attach; required for a user-defined domain, otherwise rebuilt from
-        the name and parameters stored in the file.
+        the name and parameters stored in the file. The result computes on its device and
+        in its dtype.
+    device : optional
+        Where to rebuild a registered domain (default: the CPU, whatever device the fit
+        ran on; ``platform["device"]`` says which). Only without ``domain``.
 
     Returns
     -------
@@ -625,11 +631,12 @@ def load_result(path: str | os.PathLike, *, domain: Domain | None = None) -> Fit
     FileNotFoundError
         No such file.
     TypeError
-        ``path`` is not a path.
+        ``path`` is not a path, or ``domain`` is not a Domain.
     ValueError
-        The file is not a torchdrcpi result, is truncated, damaged or edited (checksum),
-        has another format version, or a field is invalid; the message names the field.
+        Both ``domain`` and ``device`` are given; the file is not a torchdrcpi result, is
+        truncated, damaged or edited (checksum), has another format version, or a field is
+        invalid; the message names the field.
     """
     from torchdrcpi._result_file import read_result
 
-    return read_result(path, domain=domain)
+    return read_result(path, domain=domain, device=device)
