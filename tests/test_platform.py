@@ -28,9 +28,13 @@ def test_the_platform_names_the_versions_the_processor_and_the_kernels(monkeypat
     assert not set(NUMERIC_VARIABLES) & set(info)
     if sys.platform.startswith("linux"):
         with open("/proc/cpuinfo") as f:
-            found = re.search(r"^model name\s*:\s*(.+)$", f.read(), re.M)
+            text = f.read()
+        found = re.search(r"^model name\s*:\s*(.+)$", text, re.M)
+        family = re.search(r"^cpu family\s*:\s*(\d+)$", text, re.M)
         if found:
-            assert info["cpu"] == found.group(1).strip()
+            assert info["cpu"].startswith(found.group(1).strip())
+        if found and family:  # the generation too, not only the vendor's line
+            assert f"(cpu family {family.group(1)}, model " in info["cpu"]
     # a variable that changes the kernels or their rounding is recorded when set
     monkeypatch.setenv("MKL_CBWR", "COMPATIBLE")
     assert describe("cpu")["MKL_CBWR"] == "COMPATIBLE"

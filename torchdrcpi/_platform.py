@@ -24,14 +24,26 @@ NUMERIC_VARIABLES = (
 
 
 def _cpu_model() -> str:
+    """The processor's name, with its family and model where Linux gives them: virtual
+    machines often name only the vendor's line ("AMD EPYC"), which spans generations
+    whose kernels round differently."""
     if sys.platform.startswith("linux"):
+        fields: dict[str, str] = {}
         try:
             with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
                 for line in f:
-                    if line.startswith("model name"):
-                        return line.split(":", 1)[1].strip()
+                    key, sep, value = line.partition(":")
+                    if not sep:
+                        if fields:
+                            break  # the first processor's block is enough
+                        continue
+                    fields.setdefault(key.strip(), value.strip())
         except OSError:
-            pass
+            fields = {}
+        name = fields.get("model name")
+        if name:
+            ids = [f"{k} {fields[k]}" for k in ("cpu family", "model", "stepping") if k in fields]
+            return f"{name} ({', '.join(ids)})" if ids else name
     return platform.processor() or platform.machine() or "unknown"
 
 
