@@ -83,8 +83,11 @@ def test_evaluate_survival_domain_counts_falling_as_failure():
     ev = evaluate(pend, always(2), episodes=20, max_steps=200, generator=gen)
     assert ev.success_rate == 0.0
     assert ev.mean_steps < 200
-    # Every step before the fall earns 1: the return is the discounted count of steps.
-    assert 0 < ev.mean_return < (1 - pend.gamma**200) / (1 - pend.gamma)
+    # Every step before the fall earns 1 (the falling step 0): an episode of T steps returns
+    # (1 - γ^(T-1)) / (1 - γ), concave in T, so the mean return is at most that of the mean
+    # length (Jensen), and above that of the shortest possible episode (one step: 0)
+    g = pend.gamma
+    assert 0 < ev.mean_return <= (1 - g ** (ev.mean_steps - 1)) / (1 - g) + 1e-12
 
 
 def test_goal_reached_exactly_at_the_step_limit_is_not_a_success():

@@ -85,6 +85,7 @@ def test_matches_libsvm(kern, degree, d, n, backend, device):
     # The bias is only determined to within the stopping gap (tol = 1e-3) on each side.
     assert float(ours.intercept_) == pytest.approx(ref.intercept_[0], abs=1e-2)
     np.testing.assert_array_equal(ours.predict(X_new).cpu().numpy(), np.where(f_ours > 0, 1, -1))
+    assert np.mean(ours.predict(X_new).cpu().numpy() == ref.predict(X_new)) >= 0.99  # libsvm's
 
 
 @pytest.mark.parametrize(("backend", "device"), BACKENDS)
@@ -99,9 +100,13 @@ def test_one_vs_rest_matches_libsvm_per_action(kern, backend, device):
     F = ovr.decision_function(X_new)
     assert F.shape == (3000, 3) and F.device.type == device
     Fc = F.cpu().numpy()
+    F_ref = np.empty_like(Fc)
     for a, (X, y) in enumerate(data):
         ref = reference(kern, 4, X, y)
-        agree = np.mean(np.sign(ref.decision_function(X_new.numpy())) == np.sign(Fc[:, a]))
+        F_ref[:, a] = ref.decision_function(X_new.numpy())
+        agree = np.mean(np.sign(F_ref[:, a]) == np.sign(Fc[:, a]))
         assert agree >= 0.99
         torch.testing.assert_close(F[:, a], ovr.estimators_[a].decision_function(X_new))
     torch.testing.assert_close(ovr.predict(X_new), F.argmax(1))
+    # the chosen action is libsvm's one-vs-rest choice (near-ties aside)
+    assert np.mean(ovr.predict(X_new).cpu().numpy() == F_ref.argmax(1)) >= 0.98

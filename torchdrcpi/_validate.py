@@ -214,11 +214,13 @@ def check_device(device: object, name: str = "device") -> torch.device:
         dev = torch.device(device)
     except (RuntimeError, ValueError):
         raise ValueError(f"unknown {name} {device!r}; available: {usable}") from None
-    if dev.type == "cpu" and dev.index in (None, 0):
-        return dev
+    ok = dev.type == "cpu" and dev.index in (None, 0)
     if dev.type == "cuda" and torch.cuda.is_available():
-        if dev.index is None or dev.index < torch.cuda.device_count():
-            return dev
-    elif dev.type == "mps" and "mps" in usable:
-        return dev
+        ok = dev.index is None or dev.index < torch.cuda.device_count()
+    elif dev.type == "mps":
+        ok = "mps" in usable
+    if ok:
+        # the device tensors made there report ("cpu:0" is "cpu", "cuda" is "cuda:0"), so
+        # that comparisons with a tensor's device hold
+        return torch.empty(0, device=dev).device
     raise ValueError(f"{name} {str(device)!r} is not available here; available: {usable}")

@@ -246,7 +246,7 @@ def split_budget(weights: Tensor, budget: int) -> Tensor:
     Parameters
     ----------
     weights : Tensor
-        ``[m]`` non-negative weights.
+        ``[m]`` finite weights (negative ones count as 0).
     budget : int
         The total to split.
 
@@ -256,9 +256,12 @@ def split_budget(weights: Tensor, budget: int) -> Tensor:
         ``[m]`` long tensor summing to ``budget``; zero weights everywhere split evenly.
     """
     budget = v.non_negative_int(budget, "budget")
-    w = weights.detach().double().cpu().clamp_min(0)
+    w = weights.detach().double().cpu()
     if w.numel() == 0:
         raise ValueError("cannot split a budget over zero items")
+    if not bool(torch.isfinite(w).all()):
+        raise ValueError(f"weights must be finite, got {w.tolist()}")
+    w = w.clamp_min(0)
     if not float(w.sum()) > 0:
         w = torch.ones_like(w)
     quota = budget * w / w.sum()

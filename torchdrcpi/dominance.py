@@ -26,6 +26,7 @@ decides, per state, whether more rollouts can still change the state's training 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -106,8 +107,8 @@ def dominance_masks(
     q_best = q.max(dim=1, keepdim=True).values
     dominating = q == q_best
     if rule == "relative":
-        if epsilon < 0:
-            raise ValueError(f"epsilon must be >= 0, got {epsilon}")
+        if not epsilon >= 0 or math.isinf(epsilon):  # NaN fails the comparison too
+            raise ValueError(f"epsilon must be a finite number >= 0, got {epsilon}")
         scale = q_best.abs()
         # Q* = 0 gives no data (e.g. mountain car far from the goal: every rollout 0).
         delta = torch.where(scale > 0, (q_best - q) / scale.clamp_min(1e-300), 0.0)
@@ -117,10 +118,14 @@ def dominance_masks(
             raise ValueError("the statistical rule needs q_std and n_rollouts")
         if q_std.shape != q.shape:
             raise ValueError(f"q_std shape {tuple(q_std.shape)} != q shape {tuple(q.shape)}")
+        if isinstance(n_rollouts, bool) or not isinstance(n_rollouts, numbers.Integral):
+            raise ValueError(f"n_rollouts must be an integer, got {n_rollouts!r}")
         if n_rollouts < 2:
             raise ValueError("the statistical rule needs n_rollouts >= 2")
-        if z < 0:
-            raise ValueError(f"z must be >= 0, got {z}")
+        if not z >= 0 or math.isinf(z):
+            raise ValueError(f"z must be a finite number >= 0, got {z}")
+        if not bool(torch.isfinite(q_std).all()) or bool((q_std < 0).any()):
+            raise ValueError("q_std must hold finite standard deviations >= 0")
         best_idx = q.argmax(dim=1, keepdim=True)
         var = q_std.square() / n_rollouts
         se = (var + var.gather(1, best_idx)).sqrt()
@@ -199,9 +204,11 @@ def sequential_decision(
     the statistical one), an action is *dominated* when g_a − c·se_a > τ and *close* when
     g_a + c·se_a ≤ max(τ, resolution·``|Q*|``). A state is decided once every other action is
     one or the other: ``DOMINANT`` (b positive, the dominated actions negative) if any is
-    dominated, else ``TIED``. Otherwise it stays ``UNDECIDED``, or becomes ``BUDGET`` when
+    dominated, else ``TIED``; with the relative rule a state whose Q* is 0 is ``TIED`` (no
+    data, as with a fixed K). Otherwise it stays ``UNDECIDED``, or becomes ``BUDGET`` when
     ``budget_spent``: then (``budget_labels``) the point estimates decide its labels by
-    :func:`dominance_masks`, as they would with a fixed K.
+    :func:`dominance_masks`, as they would with a fixed K (the statistical rule gives no
+    labels from a single rollout, which has no spread).
 
     Parameters
     ----------
@@ -267,6 +274,8 @@ def sequential_decision(
     status = torch.full((n,), UNDECIDED, dtype=torch.long, device=returns.device)
     status[resolved & any_dominated] = DOMINANT
     status[resolved & ~any_dominated] = TIED
+    if rule == "relative":  # Q* = 0 gives no data, as with a fixed K (dominance_masks)
+        status[scale[:, 0] == 0] = TIED
     decided = (status == DOMINANT)[:, None]
     positive = decided & ~others
     negative = decided & dominated
@@ -274,7 +283,8 @@ def sequential_decision(
         # Out of budget: the point estimates decide, exactly as with a fixed K
         spent = status == UNDECIDED
         status[spent] = BUDGET
-        if budget_labels and bool(spent.any()):
+        # one rollout has no spread: the statistical rule cannot label it (as with K = 1)
+        if budget_labels and bool(spent.any()) and (k > 1 or rule == "relative"):
             std = returns.std(dim=2) if k > 1 else torch.zeros_like(q)
             pos, neg = dominance_masks(
                 q[spent], rule=rule, epsilon=epsilon, q_std=std[spent], n_rollouts=max(k, 2), z=z
