@@ -43,9 +43,14 @@ def test_panel_titles_give_return_and_success(pendulum):
     fig = pendulum.plot()
     titles = [ax.get_title() for ax in fig.axes if ax.images]
     accepted = [r for r in pendulum.history if r.accepted]
-    for title, r in zip(titles, accepted, strict=False):
+    # one panel per accepted iteration, in order, then the final policy's
+    assert len(accepted) > 0 and len(titles) == len(accepted) + 1
+    for i, (title, r) in enumerate(zip(titles[:-1], accepted, strict=True)):
+        assert title.startswith(f"iteration {i + 1}:")
         assert f"success {100 * r.evaluation.success_rate:.0f}%" in title
         assert "return" in title and "slice" not in title
+    final = pendulum.evaluation.success_rate
+    assert titles[-1].startswith("final policy") and f"success {100 * final:.0f}%" in titles[-1]
 
 
 def test_acrobot_panels_say_which_slice():

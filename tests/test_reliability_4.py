@@ -187,3 +187,74 @@ def test_dominance_and_budget_inputs_that_are_not_numbers_are_refused():
         with pytest.raises(ValueError, match="weights must be finite"):
             split_budget(torch.tensor([bad, 1.0]), 10)
     assert split_budget(torch.tensor([3.0, 1.0]), 8).tolist() == [6, 2]
+
+
+SWEEP_SCRIPT = """
+import json, sys
+sys.path.insert(0, {tests!r})
+from walk import Walk
+from torchdrcpi import domains, experiments
+
+if __name__ == "__main__":  # registered here only: spawned workers never run this block
+    domains.register("walk", Walk)
+    jobs = experiments.make_jobs(["walk"], ["rbf"], runs=1, seed=0)
+    tiny = dict(K=2, U=10, L=1, max_iterations=1, evaluation_episodes=3, evaluation_steps=20)
+    records = experiments.sweep(jobs, params=tiny, workers=2, progress=False)
+    print(json.dumps([[r["algorithm"], r["status"], r.get("error")] for r in records]))
+"""
+
+
+@pytest.mark.slow
+def test_a_domain_registered_in_the_main_block_runs_in_worker_processes(tmp_path):
+    import subprocess
+    import sys
+
+    script = tmp_path / "sweep_walk.py"
+    script.write_text(SWEEP_SCRIPT.format(tests=os.path.dirname(__file__)))
+    out = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=600, check=True
+    ).stdout
+    rows = json.loads(out.strip().splitlines()[-1])
+    assert sorted(r[0] for r in rows) == ["drcpi", "rcpi"]
+    assert all(status == "ok" for _, status, _ in rows), rows
+
+
+def test_the_plan_refuses_records_the_sweep_would_refuse(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    jobs = [experiments.Job("pendulum", "rbf", "rcpi", 0)]
+    experiments.sweep(jobs, params=TINY, records_path=path, progress=False)
+    rows, _ = experiments.plan(jobs, params=TINY, records_path=path)
+    assert rows[0]["recorded"] == 1 and rows[0]["to_run"] == 0
+    other = {**TINY, "K": 3}
+    with pytest.raises(ValueError, match="holds runs made with other parameters"):
+        experiments.sweep(jobs, params=other, records_path=path, progress=False)
+    with pytest.raises(ValueError, match="holds runs made with other parameters"):
+        experiments.plan(jobs, params=other, records_path=path)
+
+
+@pytest.mark.parametrize(
+    "name, params, message",
+    [
+        ("acrobot", {"torque": 0.0}, r"torque must be > 0, got 0.0"),
+        ("acrobot", {"torque": -1.0}, r"torque must be > 0, got -1.0"),
+        ("acrobot", {"initial_range": 10.0}, r"initial_range must be in \[0, min\(π"),
+        ("pendulum", {"theta_max": 4.0}, r"theta_max must be in \(0, π\)"),
+        ("pendulum", {"theta_dot_max": 0.1}, r"min\(theta_max, theta_dot_max\) = 0.1\)"),
+        ("mountain_car", {"goal": 0.7}, r"goal=0.7, x_max=0.6"),
+    ],
+)
+def test_domain_parameters_outside_their_meaning_are_refused(name, params, message):
+    with pytest.raises(ValueError, match=message):
+        domains.make(name, **params)
+
+
+def test_threads_are_bounded_by_the_cpus_this_process_may_run_on(monkeypatch):
+    from torchdrcpi import threads
+
+    if not hasattr(os, "sched_getaffinity"):
+        pytest.skip("no affinity masks here")
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
+    assert threads.max_threads() == 1
+    with pytest.raises(ValueError, match="threads=2 is more than the 1 logical CPUs this process"):
+        threads.check_threads(2)
+    threads.check_threads(1)

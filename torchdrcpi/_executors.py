@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -72,12 +73,23 @@ def local_runs(run: Run, todo: list[Job], params: dict[str, Any], workers: int) 
         for job in todo:
             yield run(job, params)
         return
-    # spawn: workers start clean (no inherited torch thread pools or CUDA state).
+    # spawn: workers start clean (no inherited torch thread pools or CUDA state), so the
+    # domains registered here are registered there again
+    from torchdrcpi import domains
+
+    user = domains.registered_by_user()
+    try:
+        pickle.dumps(user)
+    except Exception as exc:
+        raise ValueError(
+            f"the registered domains {sorted(user)} cannot reach worker processes "
+            f"(workers={workers}): define their classes at a module's top level ({exc})"
+        ) from None
     pool = ProcessPoolExecutor(
         max_workers=workers,
         mp_context=get_context("spawn"),
-        initializer=_exit_with_parent,
-        initargs=(os.getpid(),),
+        initializer=_start_worker,
+        initargs=(os.getpid(), user),
     )
     with pool:
         futures = {pool.submit(run, job, params): job for job in todo}
@@ -96,6 +108,15 @@ def local_runs(run: Run, todo: list[Job], params: dict[str, Any], workers: int) 
 
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 _PARENT_POLL_S = 1.0
+
+
+def _start_worker(parent: int, user_domains: dict[str, Any]) -> None:
+    """Worker initializer: the driver's registered domains, and an end with the driver."""
+    from torchdrcpi import domains
+
+    for name, cls in user_domains.items():
+        domains.register(name, cls, overwrite=True)
+    _exit_with_parent(parent)
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -174,8 +195,15 @@ def ray_resources(params: dict[str, Any]) -> dict[str, Any]:
     return resources
 
 
-def _ray_task(run: Run, job: Job, params: dict[str, Any]) -> dict[str, Any]:
-    """The body of one Ray task (a worker's title names it): exactly the local run."""
+def _ray_task(
+    run: Run, job: Job, params: dict[str, Any], user_domains: dict[str, Any]
+) -> dict[str, Any]:
+    """The body of one Ray task (a worker's title names it): exactly the local run, with the
+    driver's registered domains (a Ray worker is a fresh interpreter too)."""
+    from torchdrcpi import domains
+
+    for name, cls in user_domains.items():
+        domains.register(name, cls, overwrite=True)
     return run(job, params)
 
 
@@ -203,7 +231,10 @@ def ray_runs(
     pending: dict[Any, Job] = {}
     try:
         task = ray.remote(**ray_resources(params))(_ray_task)
-        pending = {task.remote(run, job, params): job for job in todo}
+        from torchdrcpi import domains
+
+        user = domains.registered_by_user()
+        pending = {task.remote(run, job, params, user): job for job in todo}
         while pending:
             (ref,), _ = ray.wait(list(pending), num_returns=1)
             job = pending.pop(ref)

@@ -284,14 +284,7 @@ def sweep(
         check_input_file(records_path, "records file")
     with records_lock(records_path):
         previous = read_records(records_path) if records_path is not None else []
-        done = {record_key(r): r for r in previous if r.get("status") == "ok"}
-        mismatched = [r for r in done.values() if r.get("params", {}) != params]
-        if mismatched:
-            raise ValueError(
-                f"{os.fspath(records_path)!r} holds runs made with other parameters "
-                f"({mismatched[0].get('params')}); use another records file"
-            )
-        _check_recorded_configs(done.values(), params, records_path)
+        done = _resumable(previous, params, records_path)
         if records_path is not None:
             drop_torn_tail(records_path)
         todo = [j for j in jobs if j.key not in done]
@@ -327,7 +320,8 @@ def plan(
 ) -> tuple[list[dict[str, Any]], float]:
     """What :func:`sweep` would run and how long it would take, without running anything.
 
-    The parameters are checked as :func:`sweep` checks them. Runs already in
+    The parameters are checked as :func:`sweep` checks them, and records made with other
+    parameters are refused as :func:`sweep` refuses them. Runs already in
     ``records_path`` are counted as recorded, and their times teach the estimate
     (:class:`~torchdrcpi._progress.RunTimeEstimator`).
 
@@ -351,9 +345,7 @@ def plan(
     check_executor(executor, None, workers)
     check_params(jobs, params, local=executor == "local")
     previous = read_records(records_path) if records_path else []
-    done = {
-        record_key(r): r for r in previous if r.get("status") == "ok" and r.get("params") == params
-    }
+    done = _resumable(previous, params, records_path)  # refused as the sweep would refuse it
     estimator = RunTimeEstimator(workers=workers if executor == "local" else 1)
     for r in done.values():
         estimator.add(record_kind(r), float(r["time_s"]))
@@ -459,6 +451,20 @@ def check_params(jobs: Sequence[Job], params: dict[str, Any], local: bool = True
             config = resolve_config(domain, algorithm, kernel, rest)
             if local:
                 check_memory(estimate_memory(dom, config), dom.device)
+
+
+def _resumable(previous: list[dict[str, Any]], params: dict[str, Any], records_path) -> dict:
+    """The finished runs of ``previous`` by key; refused if any was made with other
+    parameters or settings than ``params`` would use now."""
+    done = {record_key(r): r for r in previous if r.get("status") == "ok"}
+    mismatched = [r for r in done.values() if r.get("params", {}) != params]
+    if mismatched:
+        raise ValueError(
+            f"{os.fspath(records_path)!r} holds runs made with other parameters "
+            f"({mismatched[0].get('params')}); use another records file"
+        )
+    _check_recorded_configs(done.values(), params, records_path)
+    return done
 
 
 def _check_recorded_configs(records, params: dict[str, Any], records_path) -> None:

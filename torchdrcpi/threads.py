@@ -11,7 +11,7 @@ of 2 threads a mountain-car fit took 1.9 s quiet and 11.8 s next to one CPU-boun
 and 13.1 s. So :func:`torchdrcpi.fit` runs single-threaded on a CPU device unless told
 otherwise, and restores the caller's setting afterwards.
 
-More threads than the machine has logical CPUs (:func:`max_threads`) are refused before
+More threads than the logical CPUs the process may run on (:func:`max_threads`) are refused before
 any work: they can only slow a fit down, and a huge count (``threads=10**6``) makes the
 OpenMP runtime allocate a stack per thread until the process aborts or segfaults.
 """
@@ -29,13 +29,16 @@ __all__ = ["check_threads", "max_threads", "thread_policy"]
 
 
 def max_threads() -> int:
-    """The most threads a fit may ask for: the machine's logical CPUs.
+    """The most threads a fit may ask for: the logical CPUs this process may run on.
 
     Returns
     -------
     int
-        ``os.cpu_count()`` (1 where it is unknown).
+        The CPUs of the process's affinity mask where the OS has one (Linux: ``taskset``,
+        cgroups' cpusets), else ``os.cpu_count()`` (1 where it is unknown).
     """
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0)) or 1
     return os.cpu_count() or 1
 
 
@@ -50,7 +53,7 @@ def check_threads(threads: object) -> None:
     Raises
     ------
     ValueError
-        Not an integer, below 1, or more than the machine's logical CPUs.
+        Not an integer, below 1, or more than the logical CPUs this process may use.
     """
     if threads is None:
         return
@@ -58,8 +61,8 @@ def check_threads(threads: object) -> None:
         raise ValueError(f"threads must be an integer >= 1 or None, got {threads!r}")
     if threads > max_threads():
         raise ValueError(
-            f"threads={threads!r} is more than the {max_threads()} logical CPUs of this "
-            f"machine; use 1..{max_threads()} (or leave it out for 1)"
+            f"threads={threads!r} is more than the {max_threads()} logical CPUs this "
+            f"process may use; use 1..{max_threads()} (or leave it out for 1)"
         )
 
 

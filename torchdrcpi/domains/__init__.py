@@ -101,6 +101,17 @@ def register(name: str, cls: type[Domain], *, overwrite: bool = False) -> None:
     _REGISTRY[name] = cls
 
 
+def registered_by_user() -> dict[str, type[Domain]]:
+    """The domains :func:`register` added, by name (what a sweep's worker processes need:
+    they start from a fresh interpreter, where only the built-in domains exist).
+
+    Returns
+    -------
+    dict of str to type
+    """
+    return {name: cls for name, cls in _REGISTRY.items() if name not in _BUILTIN}
+
+
 def make(
     name: str,
     *,

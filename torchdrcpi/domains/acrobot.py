@@ -86,12 +86,28 @@ class AcrobotParams:
     def __post_init__(self) -> None:
         check_common_params(self)
         check_positive(
-            self, "m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "max_vel1", "max_vel2"
+            self,
+            "m1",
+            "m2",
+            "l1",
+            "l2",
+            "lc1",
+            "lc2",
+            "I1",
+            "I2",
+            "max_vel1",
+            "max_vel2",
+            "torque",
         )
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
-        if not self.initial_range >= 0.0:
-            raise ValueError(f"initial_range must be >= 0, got {self.initial_range!r}")
+        limit = min(math.pi, self.max_vel1, self.max_vel2)
+        if not 0.0 <= self.initial_range < limit:
+            raise ValueError(
+                f"initial_range must be in [0, min(π, max_vel1, max_vel2) = {limit!r}) (D "
+                f"draws all four state variables from ±initial_range), got "
+                f"{self.initial_range!r}"
+            )
 
 
 def _urdf_text(p: AcrobotParams) -> str:

@@ -60,9 +60,16 @@ class MountainCarParams:
         check_common_params(self)
         check_positive(self, "force", "v_max")
         if not self.x_min < self.goal <= self.x_max:
-            raise ValueError("need x_min < goal <= x_max")
+            raise ValueError(
+                f"need x_min < goal <= x_max, got x_min={self.x_min!r}, goal={self.goal!r}, "
+                f"x_max={self.x_max!r}"
+            )
         if not self.x_min <= self.initial_low <= self.initial_high <= self.goal:
-            raise ValueError("need x_min <= initial_low <= initial_high <= goal")
+            raise ValueError(
+                "need x_min <= initial_low <= initial_high <= goal, got "
+                f"x_min={self.x_min!r}, initial_low={self.initial_low!r}, "
+                f"initial_high={self.initial_high!r}, goal={self.goal!r}"
+            )
 
 
 class MountainCar(Domain):

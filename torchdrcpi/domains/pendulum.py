@@ -63,10 +63,17 @@ class PendulumParams:
     def __post_init__(self) -> None:
         check_common_params(self)
         check_positive(self, "m", "M", "l", "force", "theta_max", "theta_dot_max")
-        if not 0.0 <= self.initial_range < self.theta_max:
+        if not self.theta_max < math.pi:
             raise ValueError(
-                f"initial_range must be in [0, theta_max = {self.theta_max!r}) so that "
-                f"episodes start upright, got {self.initial_range!r}"
+                f"theta_max must be in (0, π) (past π the pendulum hangs down), got "
+                f"{self.theta_max!r}"
+            )
+        limit = min(self.theta_max, self.theta_dot_max)
+        if not 0.0 <= self.initial_range < limit:
+            raise ValueError(
+                f"initial_range must be in [0, min(theta_max, theta_dot_max) = {limit!r}) so "
+                f"that episodes start upright and inside the probe box, got "
+                f"{self.initial_range!r}"
             )
 
 
