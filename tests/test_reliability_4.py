@@ -258,3 +258,39 @@ def test_threads_are_bounded_by_the_cpus_this_process_may_run_on(monkeypatch):
     with pytest.raises(ValueError, match="threads=2 is more than the 1 logical CPUs this process"):
         threads.check_threads(2)
     threads.check_threads(1)
+
+
+def test_the_memory_estimate_follows_how_attempts_are_batched():
+    from torchdrcpi.api import estimate_memory, resolve_config
+
+    d = domains.make("pendulum")
+
+    def est(algorithm, **kw):
+        return estimate_memory(d, resolve_config(d, algorithm, "rbf", {"U": 2000, "L": 4, **kw}))
+
+    # "auto" never batches RCPI's (uniform) attempts: the same rollouts as one at a time
+    auto, one, all_ = (est("rcpi", batch_attempts=b) for b in ("auto", False, True))
+    assert auto["rollouts"] == one["rollouts"] and all_["rollouts"] == 4 * one["rollouts"]
+    # robust acceptance evaluates every candidate with and without the noise
+    robust = est("rcpi", batch_attempts=False, acceptance="robust")
+    plain = est("rcpi", batch_attempts=False, acceptance="return")
+    assert robust["evaluation"] == 2 * plain["evaluation"]
+    # DRCPI's directed attempts evaluate together when their probe sets fit in one U
+    together = est("drcpi", batch_attempts="auto", M=100, recovery_attempts=0, acceptance="return")
+    apart = est("drcpi", batch_attempts=False, M=100, recovery_attempts=0, acceptance="return")
+    assert together["evaluation"] == (4 + 1) / 2 * apart["evaluation"]
+
+
+def test_numpy_numbers_and_booleans_are_kept_as_python_ones_and_saved(tmp_path):
+    from torchdrcpi.config import Config
+
+    c = Config(crn=np.True_, C=np.float32(10.0), n_rollouts=np.int64(4), kernel_gamma=3)
+    assert (type(c.crn), type(c.C), type(c.n_rollouts), type(c.kernel_gamma)) == (
+        bool,
+        float,
+        int,
+        float,
+    )
+    result = torchdrcpi.fit("pendulum", progress=False, **{**TINY, "C": np.float32(10.0)})
+    result.save(tmp_path / "r.pt")  # was: "Object of type float32 is not JSON serializable"
+    assert torchdrcpi.load_result(tmp_path / "r.pt").config == result.config

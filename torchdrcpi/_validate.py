@@ -15,6 +15,7 @@ import numbers
 from collections.abc import Collection
 from typing import Any
 
+import numpy as np
 import torch
 
 __all__ = [
@@ -44,7 +45,7 @@ class InvalidArgument(ValueError, TypeError):
 
 
 def _is_bool(value: Any) -> bool:
-    return isinstance(value, bool) or type(value).__name__ == "bool_"
+    return isinstance(value, bool | np.bool_)  # numpy 2 names its type "bool", not "bool_"
 
 
 def instance(value: Any, name: str, types: type | tuple[type, ...]) -> Any:

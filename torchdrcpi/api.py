@@ -129,7 +129,8 @@ class FitResult:
     iterations : int
         Accepted policy improvements.
     attempts, rollouts, simulation_steps : int
-        Totals over the run; ``simulation_steps`` counts rollout transitions only.
+        Totals over the run; ``simulation_steps`` counts rollout transitions, and those of
+        the episodes that draw visited probe states (``visited_fraction > 0``).
     evaluation_steps : int
         Transitions spent evaluating candidates (and π0) during the run.
     speculative : SpeculativeWork
@@ -157,7 +158,9 @@ class FitResult:
         between them, in run order; empty with one run.
     other_runs : SpeculativeWork
         The work of the runs not kept, and the selection's evaluation transitions; zero
-        with one run. Total work is the counts above plus ``speculative`` plus this.
+        with one run. Total work is the counts above plus ``speculative`` plus this; the
+        final evaluations (``evaluation``, ``evaluation_noise_free``, the other runs'
+        final ones) are not counted in any of them.
     platform : dict of str to str
         Where the fit ran: the library's and torch's versions, the processor and the
         kernels torch picked for it, the thread count, the device (see
@@ -364,13 +367,19 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
     # A trajectory row: its state, the RK4 stages and temporaries, return, length, flags,
     # noise and indices.
     row = item * (10 * d + 4) + 40
-    n_probes = config.n_uniform
-    if config.algorithm == "drcpi":
-        n_probes = max(config.n_uniform, config.n_directed)
-    batch = config.attempts if config.batch_attempts is not False else 1
+    drcpi = config.algorithm == "drcpi"
+    n_probes = max(config.n_uniform, config.n_directed) if drcpi else config.n_uniform
+    # batched attempts (see algorithms.schedule): True rolls out all L probe sets at once;
+    # "auto" only the directed ones, and only while together they are no larger than U
+    batch = config.attempts if config.batch_attempts is True else 1
+    n_directed = config.attempts - config.recovery_attempts
+    together = batch
+    if config.batch_attempts == "auto" and drcpi and n_directed >= 2:
+        together = n_directed if n_directed * config.n_directed <= config.n_uniform else 1
+    pairs = 2 if config.acceptance == "robust" else 1  # with and without the noise
     return {
         "rollouts": n_probes * A * config.n_rollouts * batch * row,
-        "evaluation": config.evaluation_episodes * (batch + 1) * row,
+        "evaluation": config.evaluation_episodes * (together + 1) * pairs * row,
         "SVM Gram matrices": A * n_probes * n_probes * max(item, 8),
         "initial policy grid": config.initial_resolution**d * 8,
         "discount table": 32 * max(config.horizon, config.evaluation_steps),  # list + tensor

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-import numpy as np
 import torch
 
 from torchdrcpi import _validate as v
@@ -179,7 +178,7 @@ class Config:
         See :mod:`torchdrcpi.dominance`; ``"relative"`` is the paper's.
     dominance_z : float
         Standard errors of the statistical rule.
-    acceptance : {"return", "success"}
+    acceptance : {"return", "success", "robust"}
         perf(π): ``"return"`` compares the mean discounted return from D (the paper);
         ``"success"`` compares the success rate first, then (goal domains) fewer steps to
         the goal, then the return. ``"robust"`` runs every acceptance episode twice, with
@@ -341,10 +340,9 @@ class Config:
     def __post_init__(self) -> None:
         try:
             for name, rule in RULES.items():
-                value = getattr(self, name)
-                if isinstance(value, np.integer):  # one type downstream
-                    object.__setattr__(self, name, value.item())
-                rule(value, name)
+                # kept as the rule gives it (a Python int, float or bool for numpy's): one
+                # type downstream, and JSON in records and result files
+                object.__setattr__(self, name, rule(getattr(self, name), name))
             v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
             v.integer(self.first_action_steps, "first_action_steps", low=1, high=self.horizon)
             if self.success_steps is not None:

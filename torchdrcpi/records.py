@@ -124,8 +124,9 @@ class RunOutcome:
         order (empty with one run).
     other_runs : SpeculativeWork
         The work of the runs not kept (their attempts, rollouts, rollout transitions and
-        evaluation transitions, speculative work included) and the selection's evaluation
-        transitions; zero with one run.
+        evaluation transitions, speculative work included; their final evaluations, like
+        the kept run's, are not counted) and the selection's evaluation transitions; zero
+        with one run.
     """
 
     policy: Policy
