@@ -33,16 +33,13 @@ import os
 import time
 
 import torch
+from gym_tasks import TARGETS, TASKS  # the RL Zoo's level per task (a sibling script)
 
 import torchdrcpi
 import torchdrcpi.gym
 from torchdrcpi._records_file import append_line, drop_torn_tail
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.policies import LookaheadPolicy
-
-TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
-# the RL Zoo's level, as in benchmarks/gym_tasks.py
-TARGETS = {"MountainCar-v0": -110.0, "Acrobot-v1": -80.0, "CartPole-v1": 500.0}
 
 
 def fitted(task: str, seed: int, folder: str | None):

@@ -170,19 +170,10 @@ def test_the_progress_line_and_the_result_file_say_where_a_candidate_was_rejecte
     back = torchdrcpi.load_result(path)
     assert [h.rejected_at for h in back.history] == [h.rejected_at for h in result.history]
 
-    import json
+    from .result_files import tampered as tampered_file
 
-    from torchdrcpi._result_file import _checksum
-
-    def tampered(change):
-        payload = torch.load(path, weights_only=True)
-        meta = json.loads(payload["meta"])
-        change(meta["history"])
-        payload["meta"] = json.dumps(meta)
-        payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
-        out = tmp_path / "changed.pt"
-        torch.save(payload, out)
-        return out
+    def tampered(change):  # ``change`` edits the history
+        return tampered_file(path, tmp_path / "changed.pt", lambda meta: change(meta["history"]))
 
     def older_file(history):  # written before rejected_at existed: loads, with None
         for h in history:

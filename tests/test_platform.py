@@ -1,7 +1,6 @@
 """A fit records where it ran (versions, processor, torch's kernels, threads, device), and its
 result file keeps that record."""
 
-import json
 import os
 import re
 import sys
@@ -11,7 +10,8 @@ import torch
 
 import torchdrcpi
 from torchdrcpi._platform import NUMERIC_VARIABLES, describe
-from torchdrcpi._result_file import _checksum
+
+from .result_files import tampered as tampered_file
 
 SMALL = dict(K=4, U=30, L=2, evaluation_episodes=10, evaluation_steps=100, max_iterations=1)
 
@@ -53,14 +53,7 @@ def test_a_fit_records_its_platform_and_its_result_file_keeps_it(tmp_path):
     assert torchdrcpi.load_result(path).platform == result.platform
 
     def tampered(change):
-        payload = torch.load(path, weights_only=True)
-        meta = json.loads(payload["meta"])
-        change(meta)
-        payload["meta"] = json.dumps(meta)
-        payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
-        out = os.path.join(tmp_path, "changed.pt")
-        torch.save(payload, out)
-        return out
+        return tampered_file(path, os.path.join(tmp_path, "changed.pt"), change)
 
     def older_file(meta):  # written before the platform was recorded: loads, empty
         del meta["platform"]

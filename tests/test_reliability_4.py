@@ -13,7 +13,8 @@ import torch
 import torchdrcpi
 from torchdrcpi import domains, experiments
 from torchdrcpi._records_file import append_line, drop_torn_tail, read_records
-from torchdrcpi._result_file import _checksum
+
+from .result_files import tampered as _tampered
 
 TINY = dict(K=2, U=20, L=1, max_iterations=1, evaluation_episodes=5, evaluation_steps=50)
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -63,16 +64,6 @@ def saved32(tmp_path_factory):
     path = tmp_path_factory.mktemp("r") / "fit.pt"
     result.save(path)
     return result, path
-
-
-def _tampered(path, out, change):
-    payload = torch.load(path, weights_only=True)
-    meta = json.loads(payload["meta"])
-    change(meta)
-    payload["meta"] = json.dumps(meta)
-    payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
-    torch.save(payload, out)
-    return out
 
 
 def test_a_result_loaded_onto_a_domain_of_another_dtype_computes_in_it(saved32, tmp_path):

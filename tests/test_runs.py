@@ -94,23 +94,14 @@ def test_bad_runs_are_refused_before_any_work():
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_a_result_file_whose_choice_does_not_fit_its_config_is_refused(tmp_path):
-    import json
-
-    from torchdrcpi._result_file import _checksum
+    from .result_files import tampered as tampered_file
 
     result, _ = _fit(1, 2)
     path = os.path.join(tmp_path, "r.pt")
     result.save(path)
 
     def tampered(change):
-        payload = torch.load(path, weights_only=True)
-        meta = json.loads(payload["meta"])
-        change(meta)
-        payload["meta"] = json.dumps(meta)
-        payload["checksum"] = _checksum(payload["meta"], payload["tensors"], payload["policies"])
-        out = os.path.join(tmp_path, "bad.pt")
-        torch.save(payload, out)
-        return out
+        return tampered_file(path, os.path.join(tmp_path, "bad.pt"), change)
 
     def kept_out_of_range(meta):
         meta["runs"]["kept"] = 2

@@ -110,12 +110,17 @@ _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 _PARENT_POLL_S = 1.0
 
 
-def _start_worker(parent: int, user_domains: dict[str, Any]) -> None:
-    """Worker initializer: the driver's registered domains, and an end with the driver."""
+def _register(user_domains: dict[str, Any]) -> None:
+    """Register the driver's domains in this (worker) process."""
     from torchdrcpi import domains
 
     for name, cls in user_domains.items():
         domains.register(name, cls, overwrite=True)
+
+
+def _start_worker(parent: int, user_domains: dict[str, Any]) -> None:
+    """Worker initializer: the driver's registered domains, and an end with the driver."""
+    _register(user_domains)
     _exit_with_parent(parent)
 
 
@@ -200,10 +205,7 @@ def _ray_task(
 ) -> dict[str, Any]:
     """The body of one Ray task (a worker's title names it): exactly the local run, with the
     driver's registered domains (a Ray worker is a fresh interpreter too)."""
-    from torchdrcpi import domains
-
-    for name, cls in user_domains.items():
-        domains.register(name, cls, overwrite=True)
+    _register(user_domains)
     return run(job, params)
 
 

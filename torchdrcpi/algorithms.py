@@ -339,6 +339,23 @@ class AttemptGroup:
     with_final: bool = False
 
 
+def auto_directed_batch(config: Config) -> int:
+    """How many of an iteration's directed attempts ``batch_attempts="auto"`` rolls out
+    together: all L − recovery_attempts when their probe sets are together no larger than
+    one uniform set (L·M ≤ U), else 1.
+
+    Parameters
+    ----------
+    config : Config
+
+    Returns
+    -------
+    int
+    """
+    n_directed = config.attempts - config.recovery_attempts
+    return n_directed if n_directed * config.n_directed <= config.n_uniform else 1
+
+
 def schedule(config: Config, boundary: BoundaryProjections | None) -> list[AttemptGroup]:
     """The L attempts of an iteration as groups, in attempt order.
 
@@ -363,10 +380,8 @@ def schedule(config: Config, boundary: BoundaryProjections | None) -> list[Attem
         return [AttemptGroup(numbers, batched=True, with_final=True)]
     singles = [AttemptGroup((n,)) for n in numbers]
     directed = boundary is not None and len(boundary) > 0
-    n_directed = config.attempts - config.recovery_attempts
+    n_directed = auto_directed_batch(config)
     if config.batch_attempts is False or not directed or n_directed < 2:
-        return singles
-    if n_directed * config.n_directed > config.n_uniform:
         return singles
     last = n_directed == len(numbers)
     return [AttemptGroup(numbers[:n_directed], batched=True, with_final=last)] + singles[

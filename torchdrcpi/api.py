@@ -21,6 +21,7 @@ from torchdrcpi.algorithms import (
     AttemptRecord,
     Config,
     SpeculativeWork,
+    auto_directed_batch,
     config_fields,
     policy_iteration,
 )
@@ -372,10 +373,9 @@ def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
     # batched attempts (see algorithms.schedule): True rolls out all L probe sets at once;
     # "auto" only the directed ones, and only while together they are no larger than U
     batch = config.attempts if config.batch_attempts is True else 1
-    n_directed = config.attempts - config.recovery_attempts
     together = batch
-    if config.batch_attempts == "auto" and drcpi and n_directed >= 2:
-        together = n_directed if n_directed * config.n_directed <= config.n_uniform else 1
+    if config.batch_attempts == "auto" and drcpi:
+        together = max(auto_directed_batch(config), 1)
     pairs = 2 if config.acceptance == "robust" else 1  # with and without the noise
     return {
         "rollouts": n_probes * A * config.n_rollouts * batch * row,

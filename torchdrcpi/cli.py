@@ -355,14 +355,15 @@ def _plain(text: str) -> str:
 def _cmd_params(args: argparse.Namespace) -> int:
     rows = config_parameters(args.domain, args.algorithm, args.recipe)
     task = gym_ids.get(args.domain)
-    where = (
-        f"for {args.domain} ({task.domain} domain, {args.algorithm}, the id's settings on "
-        f"top of the {args.recipe} recipe)"
-        if task
-        else f"for {args.domain} ({args.algorithm}, {args.recipe} recipe)"
-        if args.domain
-        else ("shared by every domain (torchdrcpi params DOMAIN for a domain's)")
-    )
+    if task:
+        where = (
+            f"for {args.domain} ({task.domain} domain, {args.algorithm}, the id's settings on "
+            f"top of the {args.recipe} recipe)"
+        )
+    elif args.domain:
+        where = f"for {args.domain} ({args.algorithm}, {args.recipe} recipe)"
+    else:
+        where = "shared by every domain (torchdrcpi params DOMAIN for a domain's)"
     print(f"--set NAME=VALUE parameters, defaults {where}:")
     print("(letters: the paper's names, accepted as aliases; recipe=paper: the paper's method)")
     for r in rows:

@@ -29,7 +29,7 @@ from __future__ import annotations
 import copy
 import math
 import numbers
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -186,11 +186,19 @@ def _acrobot_state(observation: np.ndarray) -> np.ndarray:
     return np.array([math.atan2(o[1], o[0]), o[4], math.atan2(o[3], o[2]), o[5]], dtype=np.float64)
 
 
-def _check_wrappers(env: Any, env_id: str) -> None:
-    """Refuse any wrapper that may change what the policy sees or does."""
+def _wrappers(env: Any) -> Iterator[Any]:
+    """The wrappers around ``env``'s base environment, outermost first."""
     gymnasium = _gymnasium()
     e = env
     while isinstance(e, gymnasium.Wrapper):
+        yield e
+        e = e.env
+
+
+def _check_wrappers(env: Any, env_id: str) -> None:
+    """Refuse any wrapper that may change what the policy sees or does."""
+    gymnasium = _gymnasium()
+    for e in _wrappers(env):
         name = type(e).__name__
         changes = isinstance(e, gymnasium.ObservationWrapper | gymnasium.ActionWrapper)
         # gymnasium's own bookkeeping wrappers by name (a subclass may override step)
@@ -202,7 +210,6 @@ def _check_wrappers(env: Any, env_id: str) -> None:
                 f"act on it; allowed wrappers: {', '.join(ALLOWED_WRAPPERS)} and reward "
                 "wrappers"
             )
-        e = e.env
 
 
 def _env_id(env: Any) -> str:
@@ -394,23 +401,12 @@ _RECORDING_WRAPPERS = (
 
 
 def _recording_wrappers(env: Any) -> list[str]:
-    gymnasium = _gymnasium()
-    found, e = [], env
-    while isinstance(e, gymnasium.Wrapper):
-        if type(e).__name__ in _RECORDING_WRAPPERS:
-            found.append(type(e).__name__)
-        e = e.env
-    return found
+    return [type(e).__name__ for e in _wrappers(env) if type(e).__name__ in _RECORDING_WRAPPERS]
 
 
 def _has_time_limit(env: Any) -> bool:
     gymnasium = _gymnasium()
-    e = env
-    while isinstance(e, gymnasium.Wrapper):
-        if isinstance(e, gymnasium.wrappers.TimeLimit):
-            return True
-        e = e.env
-    return False
+    return any(isinstance(e, gymnasium.wrappers.TimeLimit) for e in _wrappers(env))
 
 
 def evaluate(
