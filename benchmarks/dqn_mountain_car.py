@@ -21,22 +21,13 @@ import time
 
 import numpy as np
 import torch
+from gym_tasks import ZOO as _GYM_ZOO
 
 import torchdrcpi
 
-ZOO = {  # rl-baselines3-zoo, hyperparams/dqn.yml, MountainCar-v0
-    "learning_rate": 4e-3,
-    "batch_size": 128,
-    "buffer_size": 10000,
-    "learning_starts": 1000,
-    "gamma": 0.98,
-    "target_update_interval": 600,
-    "train_freq": 16,
-    "gradient_steps": 8,
-    "exploration_fraction": 0.2,
-    "exploration_final_eps": 0.07,
-    "policy_kwargs": {"net_arch": [256, 256]},
-}
+# the RL Zoo's MountainCar-v0 settings, defined once in gym_tasks.py (benchmarks/ is the
+# script's directory)
+ZOO = {k: v for k, v in _GYM_ZOO["MountainCar-v0"].items() if k != "n_timesteps"}
 
 
 def gym_success(act, episodes: int = 100, seed: int = 0) -> float:

@@ -6,7 +6,7 @@ one run:
 - torchdrcpi: ``torchdrcpi.fit(id, seed=s)`` with the id's settings
   (:mod:`torchdrcpi.domains.gym_ids`), one run per seed;
 - DQN (stable-baselines3) with the RL Zoo's hyper-parameters for that id
-  (rl-baselines3-zoo ``hyperparams/dqn.yml``, commit 019107eb), one run per DQN seed.
+  (rl-baselines3-zoo ``hyperparams/dqn.yml``, commit ce95481b), one run per DQN seed.
 
 Every final policy is judged the same way, as stable-baselines3's ``evaluate_policy``
 does: the mean (± std) undiscounted episode reward over 100 episodes of gymnasium's own
@@ -50,20 +50,24 @@ TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
 # for the acrobot (-100) and the cart-pole (475). "solved" below is gymnasium's threshold.
 TARGETS = {"MountainCar-v0": -110.0, "Acrobot-v1": -80.0, "CartPole-v1": 500.0}
 
-# rl-baselines3-zoo, hyperparams/dqn.yml (commit 019107eb14187e85dd4cc72076390376662609b4)
+# rl-baselines3-zoo, hyperparams/dqn.yml (commit ce95481b041fe5314c1b2f1a53940d169b9253fc):
+# the settings behind the Zoo's published DQN scores (CartPole-v1 500 at 50k steps,
+# MountainCar-v0 -100.8 at 120k, Acrobot-v1 -76.6 at 100k). gradient_steps=-1: as many
+# gradient steps as environment steps since the last update.
 ZOO: dict[str, dict] = {
     "CartPole-v1": {
-        "n_timesteps": 200_000,
-        "learning_rate": 2.5e-4,
-        "batch_size": 512,
+        "n_timesteps": 50_000,
+        "learning_rate": 2.3e-3,
+        "batch_size": 64,
         "buffer_size": 100_000,
-        "learning_starts": 0,
+        "learning_starts": 1000,
         "gamma": 0.99,
-        "target_update_interval": 5000,
-        "train_freq": 16,
-        "gradient_steps": 4,
-        "exploration_fraction": 0.06,
-        "exploration_final_eps": 0.11,
+        "target_update_interval": 10,
+        "train_freq": 256,
+        "gradient_steps": 128,
+        "exploration_fraction": 0.16,
+        "exploration_final_eps": 0.04,
+        "policy_kwargs": {"net_arch": [256, 256]},
     },
     "MountainCar-v0": {
         "n_timesteps": 120_000,
@@ -72,16 +76,28 @@ ZOO: dict[str, dict] = {
         "buffer_size": 10_000,
         "learning_starts": 1000,
         "gamma": 0.98,
-        "target_update_interval": 5000,
+        "target_update_interval": 600,
         "train_freq": 16,
         "gradient_steps": 8,
         "exploration_fraction": 0.2,
         "exploration_final_eps": 0.07,
         "policy_kwargs": {"net_arch": [256, 256]},
     },
+    "Acrobot-v1": {
+        "n_timesteps": 100_000,
+        "learning_rate": 6.3e-4,
+        "batch_size": 128,
+        "buffer_size": 50_000,
+        "learning_starts": 0,
+        "gamma": 0.99,
+        "target_update_interval": 250,
+        "train_freq": 4,
+        "gradient_steps": -1,
+        "exploration_fraction": 0.12,
+        "exploration_final_eps": 0.1,
+        "policy_kwargs": {"net_arch": [256, 256]},
+    },
 }
-# the Zoo's Acrobot-v1 entry is its CartPole-v1 one with 150k steps
-ZOO["Acrobot-v1"] = {**ZOO["CartPole-v1"], "n_timesteps": 150_000}
 
 # --quick: enough to run every code path once
 QUICK_FIT = dict(
@@ -269,6 +285,11 @@ def main(argv=None) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
     parser.add_argument("--dqn-seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--no-dqn", action="store_true", help="torchdrcpi only")
+    parser.add_argument(
+        "--no-torchdrcpi",
+        action="store_true",
+        help="DQN only (e.g. a second process beside a --no-dqn one, on the same --records)",
+    )
     parser.add_argument("--quick", action="store_true", help="tiny settings: a smoke test")
     parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     parser.add_argument(
@@ -293,9 +314,12 @@ def main(argv=None) -> None:
                 append_record(args.records, rows[-1])
         print(table(rows[-1:]).splitlines()[-1], flush=True)
 
+    if args.no_dqn and args.no_torchdrcpi:
+        parser.error("--no-dqn and --no-torchdrcpi leave nothing to run")
     for gym_id in args.tasks:
-        for seed in args.seeds:
-            run("torchdrcpi", gym_id, seed)
+        if not args.no_torchdrcpi:
+            for seed in args.seeds:
+                run("torchdrcpi", gym_id, seed)
         if not args.no_dqn:
             for seed in args.dqn_seeds:
                 run("DQN", gym_id, seed)
