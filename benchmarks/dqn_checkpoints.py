@@ -68,7 +68,7 @@ def main(argv=None) -> None:
     print()
     print("| model | mean reward (± std), 100 episodes |")
     print("|---|---:|")
-    print(f"| final ({total:,} steps) | {final[0]:.1f} ± {final[1]:.1f} |")
+    print(f"| final ({model.num_timesteps:,} steps) | {final[0]:.1f} ± {final[1]:.1f} |")
     print(f"| best checkpoint (20 episodes: {best_score:.1f}) | {kept[0]:.1f} ± {kept[1]:.1f} |")
 
 

@@ -22,10 +22,12 @@ as a ratio of sample efficiency.
 
 Run: ``python benchmarks/gym_tasks.py [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
 ``--quick`` for a smoke test with tiny settings (seconds, not a result). Needs gymnasium
-and, for DQN, stable-baselines3 (a benchmark-only dependency; ``--no-dqn`` skips it).
-The full run takes about 50 minutes for torchdrcpi's 30 fits (40 of them for the
-acrobot's 10) and 4–6 minutes per DQN run on a 2-core CPU; ``--records FILE`` makes it
-resumable.
+and, for DQN, stable-baselines3 (a benchmark-only dependency; ``--no-dqn`` skips it,
+``--no-torchdrcpi`` runs DQN alone). On a 2-core CPU the full run takes about 40 minutes
+for torchdrcpi's 30 fits (35 of them for the acrobot's 10) and 1–7 minutes per DQN run
+(``CartPole-v1`` about 1, ``MountainCar-v0`` 3, ``Acrobot-v1`` 5–7); ``--records FILE``
+makes it resumable, and two processes (``--no-dqn`` and ``--no-torchdrcpi``) can share one
+record, a process per core.
 """
 
 from __future__ import annotations
@@ -203,7 +205,9 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
         mean,
         std,
         success,
-        steps,
+        # the environment steps it took: learn() collects train_freq steps at a time, so
+        # it can pass total_timesteps (CartPole-v1: 50,176 of 50,000)
+        int(model.num_timesteps),
         wall,
         mean >= threshold,
         mean >= TARGETS[gym_id],
