@@ -39,6 +39,17 @@ def test_aggregate_by_hand():
     assert "| pendulum | rbf | RCPI | 3 (1 failed) | 30 ± 26 |" in md
 
 
+def test_a_single_run_has_no_spread():
+    """One run's std is unknown, not 0: NaN in the row, null in JSON, no "± 0" in markdown."""
+    r = {"domain": "pendulum", "kernel": "rbf", "algorithm": "drcpi", "status": "ok"}
+    r.update({m: 2.0 for m in experiments.METRICS}, simulation_steps=1234, success=1.0)
+    (row,) = experiments.aggregate([r])
+    assert row["simulation_steps"] == 1234.0 and math.isnan(row["simulation_steps_std"])
+    md = experiments.to_markdown([row])
+    assert "| pendulum | rbf | DRCPI | 1 | 1,234 | 2 | 2.0 |" in md and "±" not in md
+    assert json.loads(experiments.to_json([row], {}))["rows"][0]["simulation_steps_std"] is None
+
+
 def test_sweep_resumes_from_records_and_reports_crashes(tmp_path):
     path = tmp_path / "runs.jsonl"
     jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=2, seed=0)

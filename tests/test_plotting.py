@@ -108,3 +108,51 @@ def test_run_figures_take_the_run_parts_not_the_api_result(mc_result):
         r.history, r.domain, initial_evaluation=r.initial_evaluation, evaluation=r.evaluation
     )
     assert f"{r.iterations} iterations, {r.attempts} attempts" in fig._suptitle.get_text()
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"max_panels": 0}, "max_panels"),
+        ({"max_panels": -1}, "max_panels"),
+        ({"fixed": [0.0]}, "all 2 state variables"),
+        ({"fixed": [0.0, float("nan")]}, r"fixed\[1\]"),
+        ({"resolution": 1}, "resolution"),
+        ({"columns": 0}, "columns"),
+    ],
+)
+def test_iterations_figure_refuses_bad_arguments_before_drawing(mc_result, kw, match):
+    """max_panels=0 drew "no attempt improved" and -1 dropped the last iteration, silently."""
+    calls = []
+
+    def policy(s):
+        calls.append(len(s))
+        return mc_result.policy(s)
+
+    with pytest.raises(ValueError, match=match):
+        plotting.plot_iterations(mc_result.history, policy, mc_result.domain, **kw)
+    assert calls == []
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"slices": []}, "at least one"),
+        ({"slices": [(0.0, 0.0, 1.0)]}, r"slices\[0\] must be a \(value, value\) pair"),
+        ({"slices": [(0.0, float("inf"))]}, r"slices\[0\]\[1\]"),
+        ({"resolution": 0}, "resolution"),
+    ],
+)
+def test_policy_slices_refuse_bad_arguments(kw, match):
+    ac = domains.make("acrobot")
+    pi = torchdrcpi.RandomGridPolicy(ac, seed=0, resolution=4)
+    with pytest.raises(ValueError, match=match):
+        plotting.plot_policy_slices(pi, ac, **kw)
+
+
+def test_policy_map_refuses_bad_dims():
+    mc = domains.make("mountain_car")
+    with pytest.raises(ValueError, match="different"):
+        plotting.policy_map(lambda s: s[:, 0].long() * 0, mc, dims=(1, 1))
+    with pytest.raises(ValueError, match="dims"):
+        plotting.policy_map(lambda s: s[:, 0].long() * 0, mc, dims=(0, 2))

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
+import torchdrcpi._validate as v
 from torchdrcpi._io import atomic_write, check_output_path
 from torchdrcpi._progress import format_performance
 from torchdrcpi.domains import Domain
@@ -120,6 +121,49 @@ def action_handles(domain: Domain) -> list:
     return [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
 
 
+def check_map(
+    domain: Domain,
+    fixed: Sequence[float] | None,
+    resolution: int,
+    dims: tuple[int, int] = (0, 1),
+) -> tuple[list[float] | None, int, tuple[int, int]]:
+    """The arguments of a policy map, checked before anything is drawn or evaluated.
+
+    Parameters
+    ----------
+    domain : Domain
+    fixed : sequence of float or None
+        One finite value per state variable, or None.
+    resolution : int
+        At least 2 grid points per axis.
+    dims : (int, int)
+        Two different state dimensions.
+
+    Returns
+    -------
+    (list of float or None, int, (int, int))
+        ``fixed``, ``resolution`` and ``dims`` as plain Python numbers.
+    """
+    d = domain.state_dim
+    resolution = v.integer(resolution, "resolution", low=2, high=4096)
+    try:
+        i, j = dims
+    except (TypeError, ValueError):
+        raise ValueError(f"dims must be two state dimensions, got {dims!r}") from None
+    i, j = (v.integer(k, "dims", low=0, high=d - 1) for k in (i, j))
+    if i == j:
+        raise ValueError(f"dims must be two different state dimensions, got {dims!r}")
+    if fixed is not None:
+        values = list(fixed.tolist() if isinstance(fixed, Tensor) else fixed)
+        if len(values) != d:
+            raise ValueError(
+                f"fixed must give all {d} state variables of {domain.name} "
+                f"({', '.join(domain.state_names)}), got {len(values)}"
+            )
+        fixed = [v.real(x, f"fixed[{k}]") for k, x in enumerate(values)]
+    return fixed, resolution, (i, j)
+
+
 def policy_map(
     policy: Callable[[Tensor], Tensor],
     domain: Domain,
@@ -156,9 +200,9 @@ def policy_map(
     plt = pyplot()
     from matplotlib.colors import ListedColormap
 
+    fixed, resolution, (i, j) = check_map(domain, fixed, resolution, dims)
     if ax is None:
         _, ax = plt.subplots(figsize=(5, 4))
-    i, j = dims
     lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
     base = (lo + hi) / 2 if fixed is None else torch.as_tensor(fixed, dtype=torch.float64)
     xs = torch.linspace(float(lo[i]), float(hi[i]), resolution, dtype=torch.float64)

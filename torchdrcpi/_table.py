@@ -32,9 +32,10 @@ def _is_goal(domain_name: str) -> bool:
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
+    """The mean and the sample standard deviation; one value has no spread (NaN, not 0)."""
     n = len(values)
     mean = sum(values) / n
-    std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1)) if n > 1 else 0.0
+    std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1)) if n > 1 else math.nan
     return mean, std
 
 
@@ -52,7 +53,8 @@ def aggregate(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     Returns
     -------
     list of dict
-        One row per group, with ``<metric>_mean`` and ``<metric>_std`` entries.
+        One row per group, with ``<metric>_mean`` and ``<metric>_std`` entries (the sample
+        standard deviation over runs; NaN for a group of one run, whose spread is unknown).
     """
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     failed: dict[tuple[str, str, str], int] = {}
@@ -110,7 +112,8 @@ def to_json(rows: list[dict[str, Any]], config: dict[str, Any]) -> str:
 
 
 def to_markdown(rows: list[dict[str, Any]]) -> str:
-    """Table I's layout: per domain and kernel, RCPI and DRCPI with mean ± std over runs.
+    """Table I's layout: per domain and kernel, RCPI and DRCPI with mean ± std over runs
+    (the mean alone for a group of one run).
 
     Parameters
     ----------
@@ -139,7 +142,12 @@ def to_markdown(rows: list[dict[str, Any]]) -> str:
         cells = []
         for _, key, fmt in cols:
             m, s = r[key], r[f"{key}_std"]
-            cell = "–" if m is None or math.isnan(m) else f"{fmt.format(m)} ± {fmt.format(s)}"
+            if m is None or math.isnan(m):
+                cell = "–"
+            elif s is None or math.isnan(s):  # one run: no spread to report
+                cell = fmt.format(m)
+            else:
+                cell = f"{fmt.format(m)} ± {fmt.format(s)}"
             low = r.get(f"{key}_min")
             if cell != "–" and low is not None and not math.isnan(low):
                 cell += f" (min {fmt.format(low)})"

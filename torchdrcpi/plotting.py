@@ -21,9 +21,11 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
+import torchdrcpi._validate as v
 from torchdrcpi._plot_base import (
     action_handles,
     check_figure_path,
+    check_map,
     figure_formats,
     finish,
     overlay,
@@ -107,9 +109,10 @@ def plot_iterations(
     -------
     matplotlib.figure.Figure
     """
+    columns = v.positive_int(columns, "columns")
+    max_panels = v.positive_int(max_panels, "max_panels")
+    fixed, resolution, _ = check_map(domain, fixed, resolution)
     plt = start(path)
-    if isinstance(columns, bool) or not isinstance(columns, int) or columns < 1:
-        raise ValueError(f"columns must be an integer >= 1, got {columns!r}")
     accepted = [r for r in history if r.accepted]
     # The last iteration improved on nothing; its first directed attempt still shows where
     # DRCPI looks next: probes around the *final* policy's boundaries.
@@ -188,10 +191,13 @@ def plot_policy_slices(
     -------
     matplotlib.figure.Figure
     """
-    plt = start(path)
-    slices = [tuple(s) for s in slices]
     if domain.state_dim != 4:
         raise ValueError(f"policy slices need a 4-D domain, {domain.name} has {domain.state_dim}")
+    slices = [_slice_values(s, k) for k, s in enumerate(slices)]
+    if not slices:
+        raise ValueError("slices must give at least one (value, value) pair")
+    _, resolution, _ = check_map(domain, None, resolution)
+    plt = start(path)
     fig, axes = plt.subplots(1, len(slices), figsize=(4.2 * len(slices), 3.6), squeeze=False)
     for k, (ax, (a, b)) in enumerate(zip(axes[0], slices, strict=True)):
         fixed = [0.0, 0.0, a, b]
@@ -201,6 +207,15 @@ def plot_policy_slices(
         ax.set_title(f"{n2} = {a:.2f}, {n3} = {b:.2f}", fontsize=9)
     fig.tight_layout()
     return finish(fig, path)
+
+
+def _slice_values(pair: Any, k: int) -> tuple[float, float]:
+    """One slice's two finite values (of the third and fourth state variables)."""
+    try:
+        a, b = pair
+    except (TypeError, ValueError):
+        raise ValueError(f"slices[{k}] must be a (value, value) pair, got {pair!r}") from None
+    return v.real(a, f"slices[{k}][0]"), v.real(b, f"slices[{k}][1]")
 
 
 def plot_learning_curve(
