@@ -12,8 +12,9 @@ Every final policy is judged the same way, as stable-baselines3's ``evaluate_pol
 does: the mean (± std) undiscounted episode reward over 100 episodes of gymnasium's own
 environment (reset seeds 0–99), deterministic actions, beside the success rate.
 
-**Transitions.** DQN learns from one stream of environment steps: its count is
-``n_timesteps``. torchdrcpi learns with a *generative model*: it resets its simulator to
+**Transitions.** DQN learns from one stream of environment steps: its count is the steps
+``learn`` took (``model.num_timesteps``: whole ``train_freq`` batches, so 50,176 for
+``CartPole-v1``'s 50,000). torchdrcpi learns with a *generative model*: it resets its simulator to
 any state it likes and runs many rollouts at once, which a real environment does not
 allow; its count is every transition it simulated (rollouts, candidate evaluations, the
 speculative work of batched attempts and, with ``best_of > 1``, the runs not kept). The two
@@ -237,8 +238,12 @@ def append_record(path: str, row: Row) -> None:
 
 
 def _ratio(wall: float, dqn: float) -> str:
-    """torchdrcpi's wall time over DQN's: ``1/n`` when faster, ``n.n×`` when slower."""
-    return f"1/{dqn / wall:.0f}" if wall <= dqn else f"{wall / dqn:.1f}×"
+    """torchdrcpi's wall time over DQN's: ``1/n`` when faster (one decimal under 10),
+    ``n.n×`` when slower."""
+    if wall > dqn:
+        return f"{wall / dqn:.1f}×"
+    n = dqn / wall
+    return f"1/{n:.1f}" if n < 10 else f"1/{n:.0f}"  # 1/1.7 rather than a rounded 1/2
 
 
 def summary(rows: list[Row]) -> str:
@@ -303,6 +308,8 @@ def main(argv=None) -> None:
         "appended as they finish",
     )
     args = parser.parse_args(argv)
+    if args.no_dqn and args.no_torchdrcpi:
+        parser.error("--no-dqn and --no-torchdrcpi leave nothing to run")
     torch.set_num_threads(1)
     done = load_records(args.records) if args.records else {}
     rows = []
@@ -318,8 +325,6 @@ def main(argv=None) -> None:
                 append_record(args.records, rows[-1])
         print(table(rows[-1:]).splitlines()[-1], flush=True)
 
-    if args.no_dqn and args.no_torchdrcpi:
-        parser.error("--no-dqn and --no-torchdrcpi leave nothing to run")
     for gym_id in args.tasks:
         if not args.no_torchdrcpi:
             for seed in args.seeds:

@@ -156,3 +156,27 @@ def test_policy_map_refuses_bad_dims():
         plotting.policy_map(lambda s: s[:, 0].long() * 0, mc, dims=(1, 1))
     with pytest.raises(ValueError, match="dims"):
         plotting.policy_map(lambda s: s[:, 0].long() * 0, mc, dims=(0, 2))
+
+
+def test_plot_arguments_as_tensors_and_negative_dims_are_accepted():
+    """The checks take what indexing took before them: 0-d tensors, negative dims."""
+    ac = domains.make("acrobot")
+    pi = torchdrcpi.RandomGridPolicy(ac, seed=0, resolution=4)
+    fig = plotting.plot_policy_slices(pi, ac, torch.tensor([[0.0, 0.0], [1.0, 0.0]]))
+    assert [a.get_title() for a in fig.axes if a.images][1].startswith("psi = 1.00")
+    ax = plotting.policy_map(pi, ac, fixed=[torch.tensor(0.0)] * 4, dims=(-2, -1))
+    assert ax.get_xlabel() == ac.state_names[2] and ax.get_ylabel() == ac.state_names[3]
+    ax = plotting.policy_map(pi, ac, dims=torch.tensor([2, 3]), resolution=torch.tensor(5))
+    assert ax.images[0].get_array().shape == (5, 5)
+
+
+def test_trajectory_plot_refuses_bad_dims_before_simulating():
+    calls = []
+
+    def policy(s):
+        calls.append(len(s))
+        return torch.zeros(len(s), dtype=torch.long)
+
+    with pytest.raises(ValueError, match="different"):
+        plotting.plot_trajectory(policy, domains.make("mountain_car"), dims=(0, 0))
+    assert calls == []

@@ -121,6 +121,11 @@ def action_handles(domain: Domain) -> list:
     return [Patch(color=c, alpha=0.55, label=n) for c, n in zip(colors, names, strict=False)]
 
 
+def _number(x: Any) -> Any:
+    """A 0-d tensor as its Python number (a tensor's elements, as ``tolist`` gives them)."""
+    return x.item() if isinstance(x, Tensor) and x.ndim == 0 else x
+
+
 def check_map(
     domain: Domain,
     fixed: Sequence[float] | None,
@@ -137,7 +142,7 @@ def check_map(
     resolution : int
         At least 2 grid points per axis.
     dims : (int, int)
-        Two different state dimensions.
+        Two different state dimensions (negative ones count from the end).
 
     Returns
     -------
@@ -145,12 +150,13 @@ def check_map(
         ``fixed``, ``resolution`` and ``dims`` as plain Python numbers.
     """
     d = domain.state_dim
-    resolution = v.integer(resolution, "resolution", low=2, high=4096)
+    resolution = v.integer(_number(resolution), "resolution", low=2)
     try:
-        i, j = dims
+        i, j = (_number(k) for k in dims)
     except (TypeError, ValueError):
         raise ValueError(f"dims must be two state dimensions, got {dims!r}") from None
-    i, j = (v.integer(k, "dims", low=0, high=d - 1) for k in (i, j))
+    # negative dimensions count from the end, as in indexing
+    i, j = (v.integer(k, "dims", low=-d, high=d - 1) % d for k in (i, j))
     if i == j:
         raise ValueError(f"dims must be two different state dimensions, got {dims!r}")
     if fixed is not None:
@@ -160,7 +166,7 @@ def check_map(
                 f"fixed must give all {d} state variables of {domain.name} "
                 f"({', '.join(domain.state_names)}), got {len(values)}"
             )
-        fixed = [v.real(x, f"fixed[{k}]") for k, x in enumerate(values)]
+        fixed = [v.real(_number(x), f"fixed[{k}]") for k, x in enumerate(values)]
     return fixed, resolution, (i, j)
 
 

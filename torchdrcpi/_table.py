@@ -87,7 +87,8 @@ def aggregate(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def to_json(rows: list[dict[str, Any]], config: dict[str, Any]) -> str:
-    """``{"config": ..., "rows": [...]}``; NaN (a group with no successful run) as null.
+    """``{"config": ..., "rows": [...]}``; NaN (a group with no successful run, or the std
+    of a one-run group) as null.
 
     Parameters
     ----------

@@ -23,6 +23,7 @@ from torch import Tensor
 
 import torchdrcpi._validate as v
 from torchdrcpi._plot_base import (
+    _number,
     action_handles,
     check_figure_path,
     check_map,
@@ -215,7 +216,7 @@ def _slice_values(pair: Any, k: int) -> tuple[float, float]:
         a, b = pair
     except (TypeError, ValueError):
         raise ValueError(f"slices[{k}] must be a (value, value) pair, got {pair!r}") from None
-    return v.real(a, f"slices[{k}][0]"), v.real(b, f"slices[{k}][1]")
+    return v.real(_number(a), f"slices[{k}][0]"), v.real(_number(b), f"slices[{k}][1]")
 
 
 def plot_learning_curve(
@@ -397,6 +398,8 @@ def plot_trajectory(
     -------
     matplotlib.figure.Figure
     """
+    if domain.state_dim >= 2:  # the phase portrait's map: its dims, before any simulation
+        dims = check_map(domain, None, 2, dims)[2]
     plt = start(path)
     trajectories = simulate_trajectories(
         policy, domain, episodes=episodes, max_steps=max_steps, seed=seed, noise=noise
