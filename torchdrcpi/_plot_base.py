@@ -126,6 +126,31 @@ def _number(x: Any) -> Any:
     return x.item() if isinstance(x, Tensor) and x.ndim == 0 else x
 
 
+def check_dims(domain: Domain, dims: Any) -> tuple[int, int]:
+    """Two different state dimensions of ``domain`` (negative ones count from the end).
+
+    Parameters
+    ----------
+    domain : Domain
+    dims : (int, int)
+
+    Returns
+    -------
+    (int, int)
+        The dimensions as non-negative Python ints.
+    """
+    d = domain.state_dim
+    try:
+        i, j = (_number(k) for k in dims)
+    except (TypeError, ValueError):
+        raise ValueError(f"dims must be two state dimensions, got {dims!r}") from None
+    # negative dimensions count from the end, as in indexing
+    i, j = (v.integer(k, "dims", low=-d, high=d - 1) % d for k in (i, j))
+    if i == j:
+        raise ValueError(f"dims must be two different state dimensions, got {dims!r}")
+    return i, j
+
+
 def check_map(
     domain: Domain,
     fixed: Sequence[float] | None,
@@ -151,14 +176,7 @@ def check_map(
     """
     d = domain.state_dim
     resolution = v.integer(_number(resolution), "resolution", low=2)
-    try:
-        i, j = (_number(k) for k in dims)
-    except (TypeError, ValueError):
-        raise ValueError(f"dims must be two state dimensions, got {dims!r}") from None
-    # negative dimensions count from the end, as in indexing
-    i, j = (v.integer(k, "dims", low=-d, high=d - 1) % d for k in (i, j))
-    if i == j:
-        raise ValueError(f"dims must be two different state dimensions, got {dims!r}")
+    i, j = check_dims(domain, dims)
     if fixed is not None:
         values = list(fixed.tolist() if isinstance(fixed, Tensor) else fixed)
         if len(values) != d:

@@ -25,6 +25,7 @@ import torchdrcpi._validate as v
 from torchdrcpi._plot_base import (
     _number,
     action_handles,
+    check_dims,
     check_figure_path,
     check_map,
     figure_formats,
@@ -399,7 +400,7 @@ def plot_trajectory(
     matplotlib.figure.Figure
     """
     if domain.state_dim >= 2:  # the phase portrait's map: its dims, before any simulation
-        dims = check_map(domain, None, 2, dims)[2]
+        dims = check_dims(domain, dims)
     plt = start(path)
     trajectories = simulate_trajectories(
         policy, domain, episodes=episodes, max_steps=max_steps, seed=seed, noise=noise
