@@ -31,7 +31,9 @@ __all__ = [
     "one_of",
     "positive_int",
     "probability",
+    "progress",
     "real",
+    "seed",
 ]
 
 #: The floating dtypes the library computes in, by the names files and options use.
@@ -41,7 +43,18 @@ _INT64_MAX = 2**63 - 1
 
 
 class InvalidArgument(ValueError, TypeError):
-    """An argument of the wrong kind or out of range (the message names it and the rule)."""
+    """An argument of the wrong kind or out of range (the message names it and the rule).
+
+    Attributes
+    ----------
+    name : str or None
+        The name the argument was checked under (what the user wrote), for callers that
+        report it in their own words (the CLI names its option).
+    """
+
+    def __init__(self, message: str, name: str | None = None) -> None:
+        super().__init__(message)
+        self.name = name
 
 
 def _is_bool(value: Any) -> bool:
@@ -52,7 +65,9 @@ def instance(value: Any, name: str, types: type | tuple[type, ...]) -> Any:
     """``value`` unchanged if it is an instance of ``types``, else a ``TypeError``."""
     if not isinstance(value, types):
         want = " or ".join(t.__name__ for t in (types if isinstance(types, tuple) else (types,)))
-        raise InvalidArgument(f"{name} must be a {want}, got {type(value).__name__} {value!r}")
+        raise InvalidArgument(
+            f"{name} must be a {want}, got {type(value).__name__} {value!r}", name
+        )
     return value
 
 
@@ -62,11 +77,11 @@ def integer(value: Any, name: str, *, low: int | None = None, high: int | None =
     Integral values of any kind (Python, NumPy) pass; bools, floats and strings do not.
     """
     if _is_bool(value) or not isinstance(value, numbers.Integral):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}", name)
     v = int(value)
     above = high is not None and v > high
     if above or (low is not None and v < low):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high, above)}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high, above)}, got {value!r}", name)
     return v
 
 
@@ -109,7 +124,7 @@ def real(
     """
     rule = _real_rule(low, high, low_open, high_open)
     if _is_bool(value) or not isinstance(value, numbers.Real):
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
     v = float(value)
     ok = math.isfinite(v)
     if ok and low is not None:
@@ -117,7 +132,7 @@ def real(
     if ok and high is not None:
         ok = v < high if high_open else v <= high
     if not ok:
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}")
+        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
     return v
 
 
@@ -144,14 +159,42 @@ def one_of(value: Any, name: str, allowed: Collection[Any]) -> Any:
     except TypeError:  # unhashable
         ok = False
     if not ok or _is_bool(value) != any(_is_bool(a) for a in allowed if a == value):
-        raise InvalidArgument(f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}")
+        raise InvalidArgument(
+            f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}", name
+        )
+    return value
+
+
+def seed(value: Any, name: str = "seed", *, high: int | None = None) -> int:
+    """``value`` as an ``int >= 0`` (at most ``high``; default: any size, as
+    :class:`numpy.random.SeedSequence` takes), a random seed."""
+    out_of_range = high is not None and _is_integer(value) and value > high
+    if not _is_integer(value) or value < 0 or out_of_range:
+        rule = "a non-negative integer" + ("" if high is None else f" <= {high}")
+        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
+    return int(value)
+
+
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not _is_bool(value)
+
+
+def progress(value: Any, name: str = "progress") -> Any:
+    """``value`` unchanged if it is True, False, None or a callable (what receives progress
+    records), else a ``TypeError``."""
+    if not (value is None or isinstance(value, bool) or callable(value)):
+        raise InvalidArgument(
+            f"{name} must be True, False, None or a callable taking an AttemptRecord, "
+            f"got {value!r}",
+            name,
+        )
     return value
 
 
 def boolean(value: Any, name: str) -> bool:
     """``value`` as a ``bool``: ``True``/``False`` (Python or NumPy), nothing else."""
     if not _is_bool(value):
-        raise InvalidArgument(f"{name} must be True or False, got {value!r}")
+        raise InvalidArgument(f"{name} must be True or False, got {value!r}", name)
     return bool(value)
 
 
@@ -162,7 +205,7 @@ def dtype(value: Any, name: str = "dtype") -> torch.dtype:
     if isinstance(value, torch.dtype) and value in FLOAT_DTYPES.values():
         return value
     raise InvalidArgument(
-        f"{name} must be torch.float32 or torch.float64 (or their names), got {value!r}"
+        f"{name} must be torch.float32 or torch.float64 (or their names), got {value!r}", name
     )
 
 
