@@ -44,6 +44,7 @@ import torchdrcpi
 import torchdrcpi.gym
 from torchdrcpi.episodes import simulate
 from torchdrcpi.policies import LookaheadPolicy, SVMPolicy
+from torchdrcpi.svm import OneVsRestSVC
 
 SVM_GRID = [(10.0, 1.0), (100.0, 10.0), (1000.0, 50.0)]  # (C, γ); the id fits with (10, 1)
 CAP = 500  # gymnasium's episode limit: a rollout that does not reach the goal counts CAP + 1
@@ -101,7 +102,7 @@ def distil(domain, config, states, steps, own, C: float, gamma: float) -> SVMPol
     positive[torch.arange(len(chosen)), chosen] = True
     negative = ~tied
     svm = dataclasses.replace(config.svm, C=C, kernel_gamma=gamma)
-    clf = svm.classifier(domain.device, domain.dtype)
+    clf = OneVsRestSVC(**svm.params, device=domain.device, dtype=domain.dtype)
     sets = []
     for a in range(domain.n_actions):
         rows = positive[:, a] | negative[:, a]

@@ -70,8 +70,7 @@ def _feed(h, value) -> None:
         h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
         h.update(t.numpy().tobytes() if t.numel() else b"")
     elif dataclasses.is_dataclass(value) and not isinstance(value, type):
-        h.update(type(value).__name__.encode())
-        for f in dataclasses.fields(value):
+        for f in dataclasses.fields(value):  # by field, not class name (names may change)
             if f.name in ("seconds", "candidate"):  # wall time; the candidate is the policy
                 continue
             h.update(f.name.encode())

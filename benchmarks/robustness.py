@@ -28,7 +28,7 @@ import statistics
 import sys
 
 from torchdrcpi import domains, experiments
-from torchdrcpi.algorithms import ALGORITHMS, KERNELS
+from torchdrcpi.config import ALGORITHMS, KERNELS
 from torchdrcpi.cli import _parse_set
 
 BUILTIN = ("pendulum", "mountain_car", "acrobot")

@@ -3,10 +3,13 @@ import torch
 
 import torchdrcpi
 from tests.walk import Walk
-from torchdrcpi.algorithms import Config, policy_iteration, score
+from torchdrcpi.acceptance import score
+from torchdrcpi.algorithms import policy_iteration
 from torchdrcpi.api import resolve_config
+from torchdrcpi.config import Config
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import SVMPolicy
+from torchdrcpi.svm import OneVsRestSVC
 
 # Small but real settings: a few seconds per run on 2 cores.
 FAST = {"K": 8, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 20, "max_iterations": 3}
@@ -60,7 +63,7 @@ def test_config_groups_partition_its_fields_and_are_read_only_views():
         Config(noise_free_fraction=0.2, round_size=5, rollouts="adaptive").rollout.noise_free_trials
         == 1
     )
-    clf = c.svm.classifier(torch.device("cpu"), torch.float64)
+    clf = OneVsRestSVC(**c.svm.params, device=torch.device("cpu"), dtype=torch.float64)
     assert (clf.kernel, clf.C, clf.gamma, clf.degree, clf.tol) == ("poly", 3.0, 1.0, 4, 1e-3)
 
 

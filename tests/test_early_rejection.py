@@ -13,9 +13,12 @@ import pytest
 import torch
 
 import torchdrcpi
-import torchdrcpi.algorithms as alg
+import torchdrcpi.acceptance as acc
 from tests.walk import Walk
-from torchdrcpi.config import score
+from torchdrcpi._progress import format_record
+from torchdrcpi._streams import Streams
+from torchdrcpi.acceptance import Judge, StopRule, score
+from torchdrcpi.config import Config
 from torchdrcpi.evaluation import Evaluation, Stopped, _evaluate_blocks
 
 # keep_improving with restarts: iterations after the first success, where most candidates
@@ -37,7 +40,7 @@ def _fit(domain, seed, **kw):
 
 
 def _without_rejection(monkeypatch):
-    monkeypatch.setattr(alg._StopRule, "_loses", lambda self, b: False)
+    monkeypatch.setattr(StopRule, "_loses", lambda self, b: False)
 
 
 def _currents(result):
@@ -62,7 +65,7 @@ def test_every_rejected_candidate_is_no_better_in_full(seed):
         assert r.evaluation is None and not r.accepted and r.candidate is not None
         assert 1 <= r.rejected_at < c.evaluation_steps
         assert 0 < r.evaluation_steps < 2 * c.evaluation_episodes * c.evaluation_steps
-        gen = alg._Streams(seed, dom.device).generator("evaluation")  # the same episodes
+        gen = Streams(seed, dom.device).generator("evaluation")  # the same episodes
         (full,), _ = _evaluate_blocks(
             dom,
             [r.candidate],
@@ -138,15 +141,15 @@ def test_a_single_candidate_stops_once_its_return_cannot_win():
     left = torchdrcpi.policies.RandomGridPolicy(walk, 0, 1)
     right.table = torch.ones_like(right.table)
     left.table = torch.zeros_like(left.table)
-    cfg = alg.Config(acceptance="return", evaluation_episodes=5, evaluation_steps=400)
-    run = alg._Run(walk, cfg, seed=0)
-    best = run.evaluate([right], [run.acceptance_generator()])[0]
-    rule = alg._StopRule(run, best, 1, with_final=False)
-    out, transitions = run.evaluate_blocks([left], [run.acceptance_generator()], rule)
-    assert isinstance(out[0], Stopped) and rule.rejected == {0}
+    cfg = Config(acceptance="return", evaluation_episodes=5, evaluation_steps=400)
+    judge = Judge(walk, cfg, Streams(0, walk.device))
+    best = judge.current(right)
+    rule = StopRule(judge, best, 1, with_final=False)
+    out, transitions = judge.evaluate([left], [judge.acceptance_episodes()], rule)
+    assert isinstance(out[0], Stopped) and rule.losers == {0}
     # left earns 0; it is sure to lose once the most it can still earn, γ^t summed over the
     # remaining steps, is below right's mean return (the rule looks every _STOP_EVERY steps)
-    g, T, every = walk.gamma, cfg.evaluation_steps, alg._STOP_EVERY
+    g, T, every = walk.gamma, cfg.evaluation_steps, acc._STOP_EVERY
     t = next(
         t
         for t in range(T)
@@ -154,15 +157,15 @@ def test_a_single_candidate_stops_once_its_return_cannot_win():
     )
     assert out[0].step == t + 1 and out[0].steps == transitions == 5 * (t + 1)
     # a better candidate is never stopped as a loser
-    rule = alg._StopRule(run, best, 1, with_final=False)
-    out, _ = run.evaluate_blocks([right], [run.acceptance_generator()], rule)
-    assert out[0] == best and rule.rejected == set()
+    rule = StopRule(judge, best, 1, with_final=False)
+    out, _ = judge.evaluate([right], [judge.acceptance_episodes()], rule)
+    assert out[0] == best and rule.losers == set()
 
 
 def test_the_progress_line_and_the_result_file_say_where_a_candidate_was_rejected(tmp_path):
     result = _fit("mountain_car", 2, **MC)
     r = next(r for r in result.history if r.rejected_at is not None)
-    line = torchdrcpi.algorithms.format_record(r)
+    line = format_record(r)
     assert f"rejected at evaluation step {r.rejected_at}" in line and "ACCEPTED" not in line
     assert f"rejected at step {r.rejected_at}" in repr(r)
     path = tmp_path / "fit.pt"
@@ -270,32 +273,36 @@ def _random_candidates(acceptance: str, case: int) -> int:
     walk = _CostlyWalk(step=0.25, noise_std=rng.choice([0.0, 0.3]))
     E, T = rng.choice([3, 8]), rng.choice([30, 60])
     success_steps = rng.choice([None, T // 2 - 1])  # success known early, between checks
-    cfg = alg.Config(
+    cfg = Config(
         acceptance=acceptance,
         evaluation_episodes=E,
         evaluation_steps=T,
         success_steps=success_steps,
     )
-    run = alg._Run(walk, cfg, seed=rng.randint(0, 999))
+    judge = Judge(walk, cfg, Streams(rng.randint(0, 999), walk.device))
     goal = walk.termination_is_success
     incumbent = _Sometimes(rng.random(), rng.randint(0, 99))
-    best = run.evaluate([incumbent], [run.acceptance_generator()])[0]
+    best = judge.current(incumbent)
     cands = [_Sometimes(rng.random(), rng.randint(0, 99)) for _ in range(rng.randint(1, 5))]
-    rule = alg._StopRule(run, best, len(cands), with_final=False)
-    together, _ = run.evaluate_blocks(cands, [run.acceptance_generator()] * len(cands), rule)
+    rule = StopRule(judge, best, len(cands), with_final=False)
+    together, _ = judge.evaluate(cands, [judge.acceptance_episodes()] * len(cands), rule)
     winner = next(
-        (i for i, e in enumerate(together) if isinstance(e, Evaluation) and run.improves(e, best)),
+        (
+            i
+            for i, e in enumerate(together)
+            if isinstance(e, Evaluation) and judge.improves(e, best)
+        ),
         None,
     )
     for i, (cand, e) in enumerate(zip(cands, together, strict=True)):
-        alone_rule = alg._StopRule(run, best, 1, with_final=False)
-        (alone,), _ = run.evaluate_blocks([cand], [run.acceptance_generator()], alone_rule)
-        (full,), _ = run.evaluate_blocks([cand], [run.acceptance_generator()], None)
-        if i in rule.rejected or winner is None or i <= winner:
+        alone_rule = StopRule(judge, best, 1, with_final=False)
+        (alone,), _ = judge.evaluate([cand], [judge.acceptance_episodes()], alone_rule)
+        (full,), _ = judge.evaluate([cand], [judge.acceptance_episodes()], None)
+        if i in rule.losers or winner is None or i <= winner:
             assert e == alone  # the same Evaluation, or stopped at the same step
         if isinstance(alone, Stopped):
-            assert alone_rule.rejected == {0}
+            assert alone_rule.losers == {0}
             assert score(full, acceptance, goal) <= score(best, acceptance, goal)
         else:
             assert alone == full
-    return len(rule.rejected)
+    return len(rule.losers)

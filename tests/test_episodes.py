@@ -314,7 +314,8 @@ def test_success_acceptance_stops_early_and_matches_sequential():
 
 
 def test_auto_batches_the_directed_attempts_before_a_recovery_attempt():
-    from torchdrcpi.algorithms import AttemptGroup, Config, schedule
+    from torchdrcpi._batching import AttemptGroup, schedule
+    from torchdrcpi.config import Config
 
     def _groups(cfg, boundary):  # (numbers, batched) pairs
         return [(list(g.numbers), g.batched) for g in schedule(cfg, boundary)]

@@ -18,10 +18,11 @@ import torch
 
 import torchdrcpi
 from torchdrcpi import _plot_base, _progress, _table, experiments
-from torchdrcpi._progress import TYPICAL_RUN_SECONDS, RunTimeEstimator, SweepProgress
-from torchdrcpi.algorithms import AttemptRecord, Config, config_fields, format_record
+from torchdrcpi._progress import TYPICAL_RUN_SECONDS, RunTimeEstimator, SweepProgress, format_record
 from torchdrcpi.cli import _build_parser, config_parameters, main
+from torchdrcpi.config import Config, config_fields
 from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.records import AttemptRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(K=4, U=30, M=10, L=2, H=20, evaluation_episodes=5, evaluation_steps=100)

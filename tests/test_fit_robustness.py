@@ -178,7 +178,7 @@ SMALL = {"K": 4, "U": 30, "M": 10, "H": 30, "evaluation_episodes": 12, "evaluati
 
 
 def test_noise_free_success_is_the_same_policy_from_the_same_states_without_noise():
-    from torchdrcpi.algorithms import _Streams
+    from torchdrcpi._streams import Streams as _Streams
     from torchdrcpi.episodes import simulate
 
     with pytest.warns(torchdrcpi.PoorPolicyWarning):
@@ -282,7 +282,7 @@ def test_batched_iteration_equals_sequential_with_a_success_horizon(case):
     _same_runs(runs[1], runs[0])
     # the final policy's success is the goal within success_steps, by hand
     quiet = walk.without_noise() if walk.noise_std else walk
-    from torchdrcpi.algorithms import _Streams
+    from torchdrcpi._streams import Streams as _Streams
     from torchdrcpi.episodes import simulate
 
     gen = _Streams(seed, walk.device).generator("final")
@@ -294,7 +294,7 @@ def test_batched_iteration_equals_sequential_with_a_success_horizon(case):
 
 
 def test_robust_acceptance_compares_the_worse_success_of_the_pair():
-    from torchdrcpi.algorithms import score
+    from torchdrcpi.acceptance import score
     from torchdrcpi.evaluation import Evaluation
 
     def ev(success, ret, quiet=None):
@@ -397,7 +397,10 @@ def test_preserve_policy_only_changes_runs_after_pi0():
 
 
 def test_noise_free_fraction_counts_trials_per_round_or_per_k():
-    from torchdrcpi.config import Config, noise_free_trials
+    from torchdrcpi.config import Config
+
+    def noise_free_trials(config):
+        return config.rollout.noise_free_trials
 
     assert noise_free_trials(Config(noise_free_fraction=0.2, rollouts="adaptive")) == 2
     assert noise_free_trials(Config(noise_free_fraction=0.1, rollouts="adaptive")) == 1
@@ -410,7 +413,7 @@ def test_noise_free_fraction_counts_trials_per_round_or_per_k():
 
 
 def test_fit_and_the_loop_share_one_progress_contract():
-    from torchdrcpi.algorithms import _reporter
+    from torchdrcpi._progress import reporter as _reporter
     from torchdrcpi.api import check_progress
 
     for ok in (True, False, None, print):

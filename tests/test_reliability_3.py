@@ -24,8 +24,8 @@ import torch
 
 import torchdrcpi
 from torchdrcpi import _plot_base, _records_file, domains, experiments, plotting
-from torchdrcpi.algorithms import Config
 from torchdrcpi.cli import main
+from torchdrcpi.config import Config
 from torchdrcpi.episodes import simulate
 from torchdrcpi.evaluation import evaluate
 from torchdrcpi.policies import RandomGridPolicy, load_policy

@@ -252,7 +252,8 @@ def test_threads_are_bounded_by_the_cpus_this_process_may_run_on(monkeypatch):
 
 
 def test_the_memory_estimate_follows_how_attempts_are_batched():
-    from torchdrcpi.api import estimate_memory, resolve_config
+    from torchdrcpi._batching import estimate_memory
+    from torchdrcpi.api import resolve_config
 
     d = domains.make("pendulum")
 

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 import torchdrcpi
-from torchdrcpi.config import Config, score
+from torchdrcpi.acceptance import score
+from torchdrcpi.config import Config
 
 SMALL = dict(
     K=4,

@@ -9,7 +9,7 @@ import torch
 import torchdrcpi
 from tests.test_fit_robustness import _random_config, _same_runs
 from tests.walk import Walk
-from torchdrcpi.algorithms import _Streams
+from torchdrcpi._streams import Streams as _Streams
 from torchdrcpi.config import Config
 from torchdrcpi.episodes import visited_states
 from torchdrcpi.policies import SVMPolicy

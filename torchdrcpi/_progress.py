@@ -376,3 +376,32 @@ def format_record(r: Any, goal: bool = True) -> str:
         f"{head}: {perf}{' ACCEPTED' if r.accepted else ''} "
         f"({where}, SVs {r.support_vectors}, {r.seconds:.1f} s)"
     )
+
+
+def reporter(progress: Any, goal: bool = True, prefix: str = "") -> Any:
+    """Where a run's attempt records go: ``True`` prints them (the loop itself never
+    prints; ``prefix`` names the run of several), a callable receives them,
+    ``False``/``None`` drops them.
+
+    Parameters
+    ----------
+    progress : bool, None or callable
+    goal : bool
+        The domain's ``termination_is_success`` (how the lines read).
+    prefix : str
+
+    Returns
+    -------
+    callable
+        Takes an :class:`~torchdrcpi.records.AttemptRecord`.
+    """
+    if progress is True:
+        return record_printer(lambda r: prefix + format_record(r, goal))
+    if progress is False or progress is None:
+        return lambda r: None
+    if callable(progress):
+        return progress
+    raise TypeError(
+        "progress must be True, False, None or a callable taking an AttemptRecord, "
+        f"got {progress!r}"
+    )

@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 from torchdrcpi._io import check_format_version, check_input_file
-from torchdrcpi.algorithms import ALGORITHMS, KERNELS
+from torchdrcpi.config import ALGORITHMS, KERNELS
 
 if TYPE_CHECKING:
     from torchdrcpi.experiments import Job

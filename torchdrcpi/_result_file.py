@@ -295,7 +295,8 @@ def read_result(
     path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
 ) -> FitResult:
     """The body of :func:`torchdrcpi.load_result` (see there)."""
-    from torchdrcpi.algorithms import AttemptRecord, Config, SpeculativeWork
+    from torchdrcpi.config import Config
+    from torchdrcpi.records import AttemptRecord, SpeculativeWork
     from torchdrcpi.api import FitResult
     from torchdrcpi.boundary import BoundaryProjections
 

@@ -17,14 +17,10 @@ from torchdrcpi import domains
 from torchdrcpi._limits import check_memory
 from torchdrcpi._platform import describe as describe_platform
 from torchdrcpi._progress import format_performance
-from torchdrcpi.algorithms import (
-    AttemptRecord,
-    Config,
-    SpeculativeWork,
-    auto_directed_batch,
-    config_fields,
-    policy_iteration,
-)
+from torchdrcpi._batching import estimate_memory
+from torchdrcpi.algorithms import policy_iteration
+from torchdrcpi.config import Config, config_fields
+from torchdrcpi.records import AttemptRecord, SpeculativeWork
 from torchdrcpi.domains import Domain, gym_ids
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import Policy
@@ -345,45 +341,6 @@ def resolve_config(
         given[name] = value
     merged = {**domain_defaults(domain, algorithm, recipe), **given}
     return Config(algorithm=algorithm, kernel=kernel, **merged)
-
-
-def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:
-    """Bytes of the largest allocations a run of ``config`` on ``domain`` makes.
-
-    An estimate from the sizes alone (the batched rollouts, the evaluation batch, the SVM
-    Gram matrices, the grid of π0), used to refuse work that cannot fit before it starts.
-
-    Parameters
-    ----------
-    domain : Domain
-    config : Config
-
-    Returns
-    -------
-    dict of str to int
-        Bytes by what they are for; the items are not all alive at once.
-    """
-    item = torch.empty((), dtype=domain.dtype).element_size()
-    d, A = domain.state_dim, domain.n_actions
-    # A trajectory row: its state, the RK4 stages and temporaries, return, length, flags,
-    # noise and indices.
-    row = item * (10 * d + 4) + 40
-    drcpi = config.algorithm == "drcpi"
-    n_probes = max(config.n_uniform, config.n_directed) if drcpi else config.n_uniform
-    # batched attempts (see algorithms.schedule): True rolls out all L probe sets at once;
-    # "auto" only the directed ones, and only while together they are no larger than U
-    batch = config.attempts if config.batch_attempts is True else 1
-    together = batch
-    if config.batch_attempts == "auto" and drcpi:
-        together = max(auto_directed_batch(config), 1)
-    pairs = 2 if config.acceptance == "robust" else 1  # with and without the noise
-    return {
-        "rollouts": n_probes * A * config.n_rollouts * batch * row,
-        "evaluation": config.evaluation_episodes * (together + 1) * pairs * row,
-        "SVM Gram matrices": A * n_probes * n_probes * max(item, 8),
-        "initial policy grid": config.initial_resolution**d * 8,
-        "discount table": 32 * max(config.horizon, config.evaluation_steps),  # list + tensor
-    }
 
 
 def with_task_settings(task: gym_ids.GymTask, params: dict[str, Any]) -> dict[str, Any]:

@@ -27,12 +27,12 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
+from torchdrcpi._choices import OUT_OF_BOX_RULES
 from torchdrcpi.svm.kernels import KernelSpec
 
 if TYPE_CHECKING:
     from torchdrcpi.svm import OneVsRestSVC
 
-OUT_OF_BOX_RULES = ("clip", "redraw")
 DERIVATIVES = ("closed_form", "autograd")
 
 

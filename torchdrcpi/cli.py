@@ -13,7 +13,7 @@ from collections.abc import Iterator, Sequence
 
 from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
-from torchdrcpi.algorithms import ALGORITHMS
+from torchdrcpi.config import ALGORITHMS
 from torchdrcpi.api import RECIPES
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
@@ -273,7 +273,7 @@ def config_parameters(domain: str | None = None, algorithm: str = "drcpi", recip
     """
     import dataclasses
 
-    from torchdrcpi.algorithms import Config
+    from torchdrcpi.config import Config
     from torchdrcpi.api import PAPER_ALIASES, domain_defaults
 
     meanings = _config_meanings()
@@ -325,7 +325,7 @@ def _config_meanings() -> dict[str, str]:
     """
     import inspect
 
-    from torchdrcpi.algorithms import Config
+    from torchdrcpi.config import Config
 
     doc = inspect.getdoc(Config) or ""
     lines = doc.split("Attributes\n----------\n", 1)[-1].splitlines()

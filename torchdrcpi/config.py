@@ -1,7 +1,7 @@
-"""What one RCPI/DRCPI run is told: :class:`Config`, its checks and groups, and perf(π).
+"""What one RCPI/DRCPI run is told: :class:`Config`, its checks and its groups.
 
 ``Config``'s defaults are the paper's; the library's own defaults per domain come from
-:func:`torchdrcpi.api.domain_defaults`.
+:func:`torchdrcpi.api.domain_defaults`. A leaf: it imports no part of the algorithm.
 """
 
 from __future__ import annotations
@@ -13,18 +13,33 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-import torch
-
 from torchdrcpi import _validate as v
-from torchdrcpi.boundary import OUT_OF_BOX_RULES
-from torchdrcpi.dominance import DEFAULT_EPSILON, DEFAULT_Z, DOMINANCE_RULES
-from torchdrcpi.evaluation import Evaluation
-from torchdrcpi.svm import OneVsRestSVC
-from torchdrcpi.svm.kernels import KERNELS
+from torchdrcpi._choices import (
+    ACCEPTANCE_RULES,
+    ALGORITHMS,
+    DEFAULT_EPSILON,
+    DEFAULT_Z,
+    DOMINANCE_RULES,
+    KERNELS,
+    OUT_OF_BOX_RULES,
+    ROLLOUT_RULES,
+)
 
-ALGORITHMS = ("rcpi", "drcpi")
-ACCEPTANCE_RULES = ("return", "success", "robust")
-ROLLOUT_RULES = ("fixed", "adaptive")
+__all__ = [
+    "ACCEPTANCE_RULES",
+    "ALGORITHMS",
+    "KERNELS",
+    "RULES",
+    "ROLLOUT_RULES",
+    "Config",
+    "EvaluationSettings",
+    "LabelSettings",
+    "LoopSettings",
+    "ProbeSettings",
+    "RolloutSettings",
+    "SVMSettings",
+    "config_fields",
+]
 
 
 @dataclass(frozen=True)
@@ -54,28 +69,18 @@ class SVMSettings:
     coef0: float
     svm_tol: float
 
-    def classifier(self, device: torch.device, dtype: torch.dtype) -> OneVsRestSVC:
-        """An unfitted classifier with these settings.
-
-        Parameters
-        ----------
-        device : torch.device
-        dtype : torch.dtype
-
-        Returns
-        -------
-        OneVsRestSVC
-        """
-        return OneVsRestSVC(
-            kernel=self.kernel,
-            C=self.C,
-            gamma=self.kernel_gamma,
-            degree=self.degree,
-            coef0=self.coef0,
-            tol=self.svm_tol,
-            device=device,
-            dtype=dtype,
-        )
+    @property
+    def params(self) -> dict[str, Any]:
+        """dict: the keywords of :class:`~torchdrcpi.svm.OneVsRestSVC` for these settings
+        (``OneVsRestSVC(**config.svm.params, device=..., dtype=...)``)."""
+        return {
+            "kernel": self.kernel,
+            "C": self.C,
+            "gamma": self.kernel_gamma,
+            "degree": self.degree,
+            "coef0": self.coef0,
+            "tol": self.svm_tol,
+        }
 
 
 @dataclass(frozen=True)
@@ -338,19 +343,17 @@ class Config:
     evaluation = _view(EvaluationSettings)
 
     def __post_init__(self) -> None:
-        try:
-            for name, rule in RULES.items():
-                # kept as the rule gives it (a Python int, float or bool for numpy's): one
-                # type downstream, and JSON in records and result files
-                object.__setattr__(self, name, rule(getattr(self, name), name))
-            v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
-            v.integer(self.first_action_steps, "first_action_steps", low=1, high=self.horizon)
-            if self.success_steps is not None:
-                v.integer(self.success_steps, "success_steps", low=1, high=self.evaluation_steps)
-        except v.InvalidArgument as exc:  # a plain ValueError, as callers (the CLI) expect
-            raise ValueError(str(exc)) from None
+        # an invalid value raises v.InvalidArgument (a ValueError) naming its field
+        for name, rule in RULES.items():
+            # kept as the rule gives it (a Python int, float or bool for numpy's): one
+            # type downstream, and JSON in records and result files
+            object.__setattr__(self, name, rule(getattr(self, name), name))
+        v.integer(self.recovery_attempts, "recovery_attempts", low=0, high=self.attempts)
+        v.integer(self.first_action_steps, "first_action_steps", low=1, high=self.horizon)
+        if self.success_steps is not None:
+            v.integer(self.success_steps, "success_steps", low=1, high=self.evaluation_steps)
         if self.dominance == "statistical" and self.n_rollouts < 2:
-            raise ValueError("dominance='statistical' needs n_rollouts >= 2")
+            raise v.InvalidArgument("dominance='statistical' needs n_rollouts >= 2", "n_rollouts")
 
 
 def _choice(allowed: tuple) -> Callable[[Any, str], Any]:
@@ -417,48 +420,6 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "first_action_steps": v.positive_int,
     "best_of": v.positive_int,
 }
-
-
-def noise_free_trials(config: Config) -> int:
-    """The rollouts of every (state, action) — or adaptive round — that run noise-free.
-
-    Parameters
-    ----------
-    config : Config
-        The run's parameters; the answer is ``config.rollout.noise_free_trials``.
-
-    Returns
-    -------
-    int
-        ⌊``noise_free_fraction`` · K⌋ (K: ``round_size`` with adaptive allocation, else
-        ``n_rollouts``).
-    """
-    return config.rollout.noise_free_trials
-
-
-def score(evaluation: Evaluation, acceptance: str, termination_is_success: bool) -> tuple:
-    """perf(π) as a tuple compared lexicographically (larger is better).
-
-    Parameters
-    ----------
-    evaluation : Evaluation
-    acceptance : {"return", "success", "robust"}
-        See :class:`Config`; ``"robust"`` reads the evaluation's ``noise_free`` part.
-    termination_is_success : bool
-        The domain's flag: goal domains rank fewer steps higher among equal success.
-
-    Returns
-    -------
-    tuple of float
-    """
-    if acceptance == "return":
-        return (evaluation.mean_return,)
-    if acceptance == "robust":  # the worse success of the two dynamics, then both returns
-        quiet = evaluation.noise_free or evaluation
-        return (evaluation.worse_success_rate, 0.5 * (evaluation.mean_return + quiet.mean_return))
-    if termination_is_success:
-        return (evaluation.success_rate, -evaluation.mean_steps, evaluation.mean_return)
-    return (evaluation.success_rate, evaluation.mean_return)
 
 
 def config_fields() -> tuple[str, ...]:

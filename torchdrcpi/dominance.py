@@ -35,9 +35,7 @@ import torch
 from scipy import stats
 from torch import Tensor
 
-DOMINANCE_RULES = ("relative", "statistical")
-#: The paper's ε of the relative rule, and the statistical rule's standard errors.
-DEFAULT_EPSILON, DEFAULT_Z = 0.2, 2.0
+from torchdrcpi._choices import DEFAULT_EPSILON, DEFAULT_Z, DOMINANCE_RULES
 
 # Status of a state under the sequential rule.
 UNDECIDED, DOMINANT, TIED, BUDGET = 0, 1, 2, 3

@@ -52,7 +52,7 @@ from torchdrcpi._records_file import (
     records_lock,
 )
 from torchdrcpi._table import aggregate, format_plan, progress_line, to_json, to_markdown
-from torchdrcpi.algorithms import ALGORITHMS, KERNELS
+from torchdrcpi.config import ALGORITHMS, KERNELS
 from torchdrcpi.api import DTYPES, estimate_memory, fit, resolve_config
 
 __all__ = [

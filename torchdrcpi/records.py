@@ -1,4 +1,4 @@
-"""What a run produced: one record per attempt, the speculative work, the outcome."""
+"""What a run produced: one record per attempt, its work counts, the outcome."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from torch import Tensor
 from torchdrcpi.boundary import BoundaryProjections
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import Policy, SVMPolicy
+
+__all__ = ["AttemptRecord", "RunOutcome", "SpeculativeWork", "WorkCount"]
 
 
 @dataclass
@@ -64,19 +66,20 @@ class AttemptRecord:
 
 
 @dataclass
-class SpeculativeWork:
-    """Work a batched iteration did beyond the sequential definition's cost (and, in
-    :attr:`RunOutcome.other_runs`, the work of runs that were not kept).
+class WorkCount:
+    """A count of work: attempts, rollouts and transitions.
+
+    What it counts depends on where it is: :attr:`RunOutcome.speculative` counts the work a
+    batched iteration did beyond the sequential definition's, :attr:`RunOutcome.other_runs`
+    the work of the runs that were not kept, :meth:`RunOutcome.work` the run's own.
 
     Attributes
     ----------
     attempts : int
-        Attempts run after an iteration's accepted one.
     rollouts, simulation_steps : int
-        Their rollouts and rollout transitions.
+        Rollouts, and rollout transitions (with those spent drawing visited probe states).
     evaluation_steps : int
-        Their candidates' evaluation transitions, plus the final-policy evaluations run
-        alongside iterations that then did improve.
+        Evaluation transitions.
     """
 
     attempts: int = 0
@@ -84,15 +87,19 @@ class SpeculativeWork:
     simulation_steps: int = 0
     evaluation_steps: int = 0
 
-    def add(self, other: SpeculativeWork) -> None:
+    def add(self, other: WorkCount) -> None:
         """Add ``other``'s counts to these.
 
         Parameters
         ----------
-        other : SpeculativeWork
+        other : WorkCount
         """
         for f in dataclasses.fields(self):
             setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+
+
+#: The former name of :class:`WorkCount` (it counts more than speculative work).
+SpeculativeWork = WorkCount
 
 
 @dataclass
@@ -115,14 +122,17 @@ class RunOutcome:
         Accepted improvements.
     stopped_by : str
         ``"no improvement"`` or ``"max_iterations"``.
-    speculative : SpeculativeWork
-        Extra work of batched iterations (zero when no iteration was batched).
+    speculative : WorkCount
+        The work batched iterations did beyond the sequential definition's: the attempts
+        after an iteration's accepted one (their rollouts, rollout transitions and
+        evaluation transitions), and the final-policy evaluations run alongside iterations
+        that then did improve; zero when no iteration was batched.
     kept_run : int
         Which of ``config.best_of`` independent runs this is (0 with one run).
     selection : tuple of Evaluation
         With several runs: each run's final policy on the shared selection episodes, in run
         order (empty with one run).
-    other_runs : SpeculativeWork
+    other_runs : WorkCount
         The work of the runs not kept (their attempts, rollouts, rollout transitions and
         evaluation transitions, speculative work included; their final evaluations, like
         the kept run's, are not counted) and the selection's evaluation transitions; zero
@@ -136,22 +146,22 @@ class RunOutcome:
     history: list[AttemptRecord]
     iterations: int
     stopped_by: str
-    speculative: SpeculativeWork
+    speculative: WorkCount
     kept_run: int = 0
     selection: tuple[Evaluation, ...] = ()
-    other_runs: SpeculativeWork = field(default_factory=SpeculativeWork)
+    other_runs: WorkCount = field(default_factory=WorkCount)
 
-    def work(self) -> SpeculativeWork:
+    def work(self) -> WorkCount:
         """This run's counts as the sequential definition runs it: its attempts, their
         rollouts and rollout transitions, and the evaluation transitions (π0's included);
         neither ``speculative`` nor ``other_runs``.
 
         Returns
         -------
-        SpeculativeWork
+        WorkCount
         """
         h = self.history
-        return SpeculativeWork(
+        return WorkCount(
             attempts=len(h),
             rollouts=sum(r.rollouts for r in h),
             simulation_steps=sum(r.simulation_steps for r in h),

@@ -27,6 +27,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi._choices import KERNELS
+
 __all__ = [
     "KERNELS",
     "KernelSpec",
@@ -38,7 +40,6 @@ __all__ = [
     "squared_distances",
 ]
 
-KERNELS = ("rbf", "poly")
 
 # Data whose first point lies beyond this (in max norm) is centred on that point before
 # ‖x‖² + ‖y‖² − 2x·y: far from the origin the three terms cancel catastrophically (data at
