@@ -44,13 +44,25 @@ CASES: dict[str, dict] = {
         domain="mountain_car", batch_attempts=False, max_iterations=3, **SMALL
     ),
     "mountain_car adaptive": dict(
-        domain="mountain_car", rollouts="adaptive", round_size=3, crn=True, max_iterations=2,
+        domain="mountain_car",
+        rollouts="adaptive",
+        round_size=3,
+        crn=True,
+        max_iterations=2,
         **SMALL,
     ),
     "mountain_car extras": dict(
-        domain="mountain_car", recovery_attempts=1, visited_fraction=0.5, keep_improving=True,
-        restarts=2, preserve_policy=True, noise_free_fraction=0.3, first_action_steps=3,
-        success_steps=200, max_iterations=3, **SMALL,
+        domain="mountain_car",
+        recovery_attempts=1,
+        visited_fraction=0.5,
+        keep_improving=True,
+        restarts=2,
+        preserve_policy=True,
+        noise_free_fraction=0.3,
+        first_action_steps=3,
+        success_steps=200,
+        max_iterations=3,
+        **SMALL,
     ),
     "mountain_car best_of": dict(domain="mountain_car", best_of=2, max_iterations=2, **SMALL),
     "acrobot paper rbf": dict(domain="acrobot", recipe="paper", max_iterations=2, **ACRO),
@@ -91,9 +103,20 @@ def fingerprint(result) -> tuple[str, str]:
     """SHA-256 of the result's history and counts, and of its policy file."""
     h = hashlib.sha256()
     for name in (
-        "history", "iterations", "attempts", "rollouts", "simulation_steps",
-        "evaluation_steps", "speculative", "evaluation", "evaluation_noise_free",
-        "initial_evaluation", "stopped_by", "kept_run", "run_selection", "other_runs",
+        "history",
+        "iterations",
+        "attempts",
+        "rollouts",
+        "simulation_steps",
+        "evaluation_steps",
+        "speculative",
+        "evaluation",
+        "evaluation_noise_free",
+        "initial_evaluation",
+        "stopped_by",
+        "kept_run",
+        "run_selection",
+        "other_runs",
     ):
         h.update(name.encode())
         _feed(h, getattr(result, name))
@@ -121,8 +144,10 @@ def main() -> None:
         result = torchdrcpi.fit(progress=False, seed=3, **params)
         history, policy = fingerprint(result)
         seconds = time.perf_counter() - t0
-        print(f"{name:24s} history {history} policy {policy} attempts {result.attempts:3d} "
-              f"iterations {result.iterations}")
+        print(
+            f"{name:24s} history {history} policy {policy} attempts {result.attempts:3d} "
+            f"iterations {result.iterations}"
+        )
         print(f"  ({seconds:.1f} s)", file=sys.stderr)
 
 

@@ -28,8 +28,8 @@ import statistics
 import sys
 
 from torchdrcpi import domains, experiments
-from torchdrcpi.config import ALGORITHMS, KERNELS
 from torchdrcpi.cli import _parse_set
+from torchdrcpi.config import ALGORITHMS, KERNELS
 
 BUILTIN = ("pendulum", "mountain_car", "acrobot")
 

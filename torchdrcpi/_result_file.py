@@ -295,10 +295,10 @@ def read_result(
     path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
 ) -> FitResult:
     """The body of :func:`torchdrcpi.load_result` (see there)."""
-    from torchdrcpi.config import Config
-    from torchdrcpi.records import AttemptRecord, SpeculativeWork
     from torchdrcpi.api import FitResult
     from torchdrcpi.boundary import BoundaryProjections
+    from torchdrcpi.config import Config
+    from torchdrcpi.records import AttemptRecord, SpeculativeWork
 
     shown, payload = _read(path)
     meta, tensors, policies = payload["meta"], payload["tensors"], payload["policies"]

@@ -14,16 +14,16 @@ import torch
 
 from torchdrcpi import _validate as v
 from torchdrcpi import domains
+from torchdrcpi._batching import estimate_memory
 from torchdrcpi._limits import check_memory
 from torchdrcpi._platform import describe as describe_platform
 from torchdrcpi._progress import format_performance
-from torchdrcpi._batching import estimate_memory
 from torchdrcpi.algorithms import policy_iteration
 from torchdrcpi.config import Config, config_fields
-from torchdrcpi.records import AttemptRecord, SpeculativeWork
 from torchdrcpi.domains import Domain, gym_ids
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import Policy
+from torchdrcpi.records import AttemptRecord, SpeculativeWork
 from torchdrcpi.threads import check_threads, thread_policy
 
 # Where the library's defaults depart from the paper on every domain (each measured:

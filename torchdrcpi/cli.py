@@ -13,8 +13,8 @@ from collections.abc import Iterator, Sequence
 
 from torchdrcpi import domains
 from torchdrcpi._io import atomic_write, check_output_path
-from torchdrcpi.config import ALGORITHMS
 from torchdrcpi.api import RECIPES
+from torchdrcpi.config import ALGORITHMS
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
 
@@ -273,8 +273,8 @@ def config_parameters(domain: str | None = None, algorithm: str = "drcpi", recip
     """
     import dataclasses
 
-    from torchdrcpi.config import Config
     from torchdrcpi.api import PAPER_ALIASES, domain_defaults
+    from torchdrcpi.config import Config
 
     meanings = _config_meanings()
     defaults = {f.name: f.default for f in dataclasses.fields(Config)}

@@ -52,8 +52,8 @@ from torchdrcpi._records_file import (
     records_lock,
 )
 from torchdrcpi._table import aggregate, format_plan, progress_line, to_json, to_markdown
-from torchdrcpi.config import ALGORITHMS, KERNELS
 from torchdrcpi.api import DTYPES, estimate_memory, fit, resolve_config
+from torchdrcpi.config import ALGORITHMS, KERNELS
 
 __all__ = [
     "EXECUTORS",
