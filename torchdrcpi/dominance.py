@@ -26,7 +26,6 @@ decides, per state, whether more rollouts can still change the state's training 
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +33,8 @@ from typing import Any
 import torch
 from scipy import stats
 from torch import Tensor
+
+from torchdrcpi import _validate as v
 
 DOMINANCE_RULES = ("relative", "statistical")
 #: The paper's ε of the relative rule, and the statistical rule's standard errors.
@@ -118,8 +119,7 @@ def dominance_masks(
             raise ValueError("the statistical rule needs q_std and n_rollouts")
         if q_std.shape != q.shape:
             raise ValueError(f"q_std shape {tuple(q_std.shape)} != q shape {tuple(q.shape)}")
-        if isinstance(n_rollouts, bool) or not isinstance(n_rollouts, numbers.Integral):
-            raise ValueError(f"n_rollouts must be an integer, got {n_rollouts!r}")
+        n_rollouts = v.integer(n_rollouts, "n_rollouts", high=None)
         if n_rollouts < 2:
             raise ValueError("the statistical rule needs n_rollouts >= 2")
         if not z >= 0 or math.isinf(z):

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import (
     DEFAULT_EPSILON,
@@ -71,10 +72,11 @@ class QEstimate:
     decision: Decision | None = None
 
 
-def _check_counts(n_rollouts: int, horizon: int, rollouts_name: str = "n_rollouts") -> None:
-    for name, v in ((rollouts_name, n_rollouts), ("horizon", horizon)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+def _check_counts(
+    n_rollouts: int, horizon: int, rollouts_name: str = "n_rollouts"
+) -> tuple[int, int]:
+    """``(n_rollouts, horizon)`` as Python ints, each ``>= 1``."""
+    return v.positive_int(n_rollouts, rollouts_name), v.positive_int(horizon, "horizon")
 
 
 def estimate_q(
@@ -158,9 +160,9 @@ def estimate_q_many(
     list of QEstimate
         One per probe set, in order.
     """
-    _check_counts(n_rollouts, horizon)
-    _check_hold(first_action_steps, horizon)
-    _check_quiet(noise_free_trials, n_rollouts, "n_rollouts")
+    n_rollouts, horizon = _check_counts(n_rollouts, horizon)
+    first_action_steps = _check_hold(first_action_steps, horizon)
+    noise_free_trials = _check_quiet(noise_free_trials, n_rollouts)
     _check_sets(domain, states, generators)
     A, K = domain.n_actions, int(n_rollouts)
     device = domain.device
@@ -208,16 +210,14 @@ def _sizes_of(states: Sequence[Tensor]) -> list[int]:
     return [int(s.shape[0]) for s in states]
 
 
-def _check_hold(m: int, horizon: int) -> None:
-    if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= horizon:
-        raise ValueError(
-            f"first_action_steps must be an integer in [1, horizon] = [1, {horizon}], got {m!r}"
-        )
+def _check_hold(m: int, horizon: int) -> int:
+    """``first_action_steps`` as a Python int in ``[1, horizon]``."""
+    return v.integer(m, "first_action_steps", low=1, high=horizon)
 
 
-def _check_quiet(n: int, k: int, of: str) -> None:
-    if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n < k:
-        raise ValueError(f"noise_free_trials must be an integer in [0, {of}) = [0, {k}), got {n!r}")
+def _check_quiet(n: int, k: int) -> int:
+    """``noise_free_trials`` as a Python int in ``[0, k)`` (k: the trials of a batch)."""
+    return v.integer(n, "noise_free_trials", low=0, high=k - 1)
 
 
 def _quiet(noise: NoiseStreams, mask: Tensor) -> NoiseStreams:
@@ -288,10 +288,10 @@ def estimate_q_adaptive_many(
         One per probe set; ``q``/``std`` from each state's own rollouts, ``counts`` and
         ``decision`` filled in.
     """
-    _check_counts(max_rollouts, horizon)
-    _check_counts(round_size, horizon, "round_size")
-    _check_hold(first_action_steps, horizon)
-    _check_quiet(noise_free_trials, round_size, "round_size")
+    max_rollouts, horizon = _check_counts(max_rollouts, horizon)
+    round_size, _ = _check_counts(round_size, horizon, "round_size")
+    first_action_steps = _check_hold(first_action_steps, horizon)
+    noise_free_trials = _check_quiet(noise_free_trials, round_size)
     _check_sets(domain, states, list(range(len(states))))
     A, R = domain.n_actions, int(round_size)
     n_rounds = -(-int(max_rollouts) // R)

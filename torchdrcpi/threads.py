@@ -19,11 +19,12 @@ OpenMP runtime allocate a stack per thread until the process aborts or segfaults
 from __future__ import annotations
 
 import contextlib
-import numbers
 import os
 from collections.abc import Iterator
 
 import torch
+
+from torchdrcpi import _validate as v
 
 __all__ = ["check_threads", "max_threads", "thread_policy"]
 
@@ -57,8 +58,7 @@ def check_threads(threads: object) -> None:
     """
     if threads is None:
         return
-    if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
-        raise ValueError(f"threads must be an integer >= 1 or None, got {threads!r}")
+    v.positive_int(threads, "threads", high=None)
     if threads > max_threads():
         raise ValueError(
             f"threads={threads!r} is more than the {max_threads()} logical CPUs this "

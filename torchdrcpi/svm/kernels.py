@@ -27,6 +27,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
+
 __all__ = [
     "KERNELS",
     "KernelSpec",
@@ -246,23 +248,14 @@ class KernelSpec:
     def __post_init__(self):
         if self.name not in KERNELS:
             raise ValueError(f"unknown kernel {self.name!r}; expected one of {KERNELS}")
-        for field in ("gamma", "coef0"):
-            v = getattr(self, field)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"{field} must be a finite number, got {v!r}")
-        deg = self.degree
-        if self.name == "poly" and (
-            isinstance(deg, bool)
-            or not isinstance(deg, int | float | np.integer)
-            or int(deg) != deg
-            or deg < 1
-        ):
-            raise ValueError(f"degree must be an integer >= 1, got {deg!r}")
         # Canonical Python scalars, so equal specs compare and hash equal.
-        object.__setattr__(self, "gamma", float(self.gamma))
-        object.__setattr__(self, "coef0", float(self.coef0))
+        for field in ("gamma", "coef0"):
+            object.__setattr__(self, field, v.real(getattr(self, field), field))
         if self.name == "poly":
-            object.__setattr__(self, "degree", int(deg))
+            deg = self.degree
+            if isinstance(deg, float) and deg.is_integer():
+                deg = int(deg)  # a whole float (2.0, as a JSON file may hold it) is its integer
+            object.__setattr__(self, "degree", v.positive_int(deg, "degree", high=None))
 
     def matrix(self, X: Tensor, Y: Tensor) -> Tensor:
         """Kernel matrix ``k(X, Y)``, ``[..., n, m]`` (differentiable, on ``X``'s device).
@@ -518,8 +511,8 @@ class StackedExpansion:
         self.n_sv = S = max(int(sv.shape[0]) for sv in support_vectors)
         sv = torch.zeros(P, S, d, dtype=dtype, device=device)
         W = torch.zeros(P, S, A, dtype=dtype, device=device)
-        for j, (v, m) in enumerate(zip(support_vectors, coefs, strict=True)):
-            sv[j, : m.shape[0]] = v
+        for j, (vectors, m) in enumerate(zip(support_vectors, coefs, strict=True)):
+            sv[j, : m.shape[0]] = vectors
             W[j, : m.shape[0]] = m
         self.intercept = torch.stack(list(intercepts))[:, None, :]
         self.sv_t = sv.transpose(1, 2).contiguous()  # [P, d, S]
