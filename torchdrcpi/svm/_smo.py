@@ -218,18 +218,11 @@ def smo(
     dispatch cost per call grows with the active size, so shrinking early pays.
     ``fail(what)`` builds the error raised when a gap is not finite (kernel overflow).
     """
-    B, n = y.shape
+    B = y.shape[0]
     max_iter = np.broadcast_to(np.asarray(max_iter, dtype=np.int64), (B,))  # per problem
     valid = y != 0
     nvalid = valid.sum(1)
-    if alpha is None:
-        alpha = np.zeros((B, n))
-        vy = y.copy()  # ∇ = −1 at α = 0
-    else:
-        alpha = np.where(valid, alpha, 0.0)
-        vy = np.zeros((B, n))
-        for b in range(B):
-            vy[b] = np.where(valid[b], y[b] - rows.matvec(b, y[b] * alpha[b]), 0.0)
+    alpha, vy = _start(rows, y, valid, alpha)
     active = valid.copy()
     n_iter = np.zeros(B, dtype=np.int64)
     done = nvalid == 0
@@ -249,14 +242,7 @@ def smo(
         steps, Gmax, g = _run_block(blk, rows, C, thr, limit)
         # Write the working state back, then handle each problem's event.
         n_iter[prob] += steps
-        for k, b in enumerate(prob):
-            if blk.cols is not None:
-                c = blk.act[k, : blk.counts[k]]
-                alpha[b, c] = blk.aa[k, : blk.counts[k]]
-                vy[b, c] = blk.avy[k, : blk.counts[k]]
-            else:
-                alpha[b] = np.where(blk.pad[k], 0, blk.aa[k])
-                vy[b] = blk.avy[k]
+        _write_back(blk, prob, alpha, vy)
         for k, b in enumerate(prob):
             if not (g[k] < math.inf) and fail is not None:  # NaN or +inf: overflow
                 raise fail(f"the SMO gap of problem {b} is {g[k]}")
@@ -280,12 +266,41 @@ def smo(
                 shrink = _be_shrunk(yb, ab, vb, C, Gmax[k], Gmax[k] - g[k])
                 if shrink.any():
                     active[b, np.flatnonzero(sel)[shrink]] = False
-    for b in range(B):  # final gap on the full set (after reconstruction)
-        if nvalid[b]:
+    _final_gaps(y, alpha, vy, valid, C, gap)
+    return alpha, vy, n_iter, converged, gap
+
+
+def _start(rows, y: np.ndarray, valid: np.ndarray, alpha: np.ndarray | None):
+    """The starting ``alpha, vy``: zero (``∇ = −1``) or the given α with its gradient."""
+    B, n = y.shape
+    if alpha is None:
+        return np.zeros((B, n)), y.copy()  # ∇ = −1 at α = 0
+    alpha = np.where(valid, alpha, 0.0)
+    vy = np.zeros((B, n))
+    for b in range(B):
+        vy[b] = np.where(valid[b], y[b] - rows.matvec(b, y[b] * alpha[b]), 0.0)
+    return alpha, vy
+
+
+def _write_back(blk, prob: np.ndarray, alpha: np.ndarray, vy: np.ndarray) -> None:
+    """Copy a block's working α and ``vy`` back into the full ``[B, n]`` arrays."""
+    for k, b in enumerate(prob):
+        if blk.cols is not None:
+            c = blk.act[k, : blk.counts[k]]
+            alpha[b, c] = blk.aa[k, : blk.counts[k]]
+            vy[b, c] = blk.avy[k, : blk.counts[k]]
+        else:
+            alpha[b] = np.where(blk.pad[k], 0, blk.aa[k])
+            vy[b] = blk.avy[k]
+
+
+def _final_gaps(y, alpha, vy, valid, C: float, gap: np.ndarray) -> None:
+    """Set ``gap`` to each problem's gap on the full set (after reconstruction)."""
+    for b in range(y.shape[0]):
+        if valid[b].any():
             hi = vy[b][in_up(y[b], alpha[b], C) & valid[b]].max(initial=-np.inf)
             lo = vy[b][in_low(y[b], alpha[b], C) & valid[b]].min(initial=np.inf)
             gap[b] = hi - lo
-    return alpha, vy, n_iter, converged, gap
 
 
 def rho(y: np.ndarray, alpha: np.ndarray, vy: np.ndarray, C: float) -> np.ndarray:
