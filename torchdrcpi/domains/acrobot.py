@@ -21,15 +21,17 @@ from __future__ import annotations
 import functools
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
 
 from torchdrcpi.domains.base import ContinuousDomain, check_common_params, check_positive
 
-__all__ = ["Acrobot", "AcrobotParams", "VARIANTS"]
+__all__ = ["VARIANTS", "Acrobot", "AcrobotParams"]
 
 #: ``"paper"``: the ψ̈ the paper (and Sutton 1996) prints; ``"book"``: Sutton & Barto's,
 #: with the extra term ``−m2 l1 lc2 θ̇² sin ψ`` in its numerator.
@@ -137,10 +139,10 @@ class Acrobot(ContinuousDomain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (-1.0, 0.0)  # -1 per step, 0 on reaching the goal
     params_class = AcrobotParams
-    paper_settings = {"degree": 4, "n_uniform": 800, "n_directed": 100}
+    paper_settings: ClassVar[Mapping[str, Any]] = {"degree": 4, "n_uniform": 800, "n_directed": 100}
     # the relative rule gets a few dozen examples from 800 probes (every Q̂ ≈ −43): the
     # statistical rule; DRCPI as on mountain car, with 1 of every 10 rollouts noise-free
-    recommended_settings = {
+    recommended_settings: ClassVar[Mapping[str, Mapping[str, Any]]] = {
         "all": {"dominance": "statistical"},
         "drcpi": {
             "rollouts": "adaptive",

@@ -12,7 +12,9 @@ Reaching ``x' >= goal`` ends the episode with reward 1; every other step gives 0
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
@@ -82,11 +84,11 @@ class MountainCar(Domain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (0.0, 1.0)  # 1 on reaching the goal
     params_class = MountainCarParams
-    paper_settings = {"degree": 4}
+    paper_settings: ClassVar[Mapping[str, Any]] = {"degree": 4}
     # DRCPI: adaptive allocation with common random numbers and one recovery attempt per
     # directed iteration (no stuck seeds, 0.4–0.6× the rollout transitions); 2 of every
     # 10 rollouts noise-free, so Q̂ sees where the car would orbit without the noise
-    recommended_settings = {
+    recommended_settings: ClassVar[Mapping[str, Mapping[str, Any]]] = {
         "drcpi": {
             "rollouts": "adaptive",
             "crn": True,

@@ -8,7 +8,9 @@ the state. Controls -50, 0, +50 N plus Gaussian noise. Reward 1 while
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
@@ -86,7 +88,7 @@ class Pendulum(ContinuousDomain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (0.0, 1.0)  # 1 while upright, 0 on the falling step
     params_class = PendulumParams
-    paper_settings = {"degree": 2}
+    paper_settings: ClassVar[Mapping[str, Any]] = {"degree": 2}
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
         super().__init__(params, device=device, dtype=dtype, **overrides)

@@ -80,7 +80,7 @@ class _SMOState:
     """The SMO state of a batch: ``t = yα``, ``vy = −y ⊙ ∇``, bounds and per-problem flags."""
 
     def __init__(self, rows: Rows, Kd, y, mask, C, tol, budget, alpha, shrinking):
-        B, n = y.shape
+        B = y.shape[0]
         self.rows, self.Kd, self.C, self.tol, self.budget = rows, Kd, C, tol, budget
         box = torch.full_like(y, C)  # not torch.where(.., C, 0.0): that is float32
         self.hi = torch.where(y > 0, box, 0.0) * mask

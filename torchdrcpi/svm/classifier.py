@@ -83,7 +83,7 @@ class _Params:
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
         """Constructor parameters (scikit-learn convention)."""
-        names = self._PARAM_NAMES + ("device", "dtype")
+        names = (*self._PARAM_NAMES, "device", "dtype")
         return {k: getattr(self, k) for k in names}
 
     def set_params(self, **params: Any):

@@ -389,7 +389,7 @@ class KernelSpec:
             parts = [self.features(X[i : i + step]) @ primal for i in range(0, len(X), step)]
             return torch.cat(parts) + intercept
         if sv.shape[0] == 0:
-            out_shape = (X.shape[0],) + tuple(coef.shape[1:])
+            out_shape = (X.shape[0], *coef.shape[1:])
             # 0 · X keeps the result attached to X's graph (a zero gradient, not an error).
             zero = (X.sum(-1) * 0.0).reshape((X.shape[0],) + (1,) * (coef.ndim - 1))
             return intercept.expand(out_shape) + zero

@@ -325,7 +325,7 @@ def solve_dual(
         raise ValueError("y must hold -1 or +1 (0 for padding)")
     mask = y != 0
     X = X.masked_fill(~mask[..., None], 0.0)  # padding is never read, whatever it holds
-    B, n, d = X.shape
+    _, n, d = X.shape
     if max_iter is None:
         max_iter = default_max_iter(n)
     if method == "auto":
