@@ -29,6 +29,9 @@ __all__ = [
     "format_success",
 ]
 
+#: ``(domain, kernel, algorithm)``; callers may pass any sequence of str (made a tuple).
+Key = tuple[str, ...]
+
 # Seconds of one single-threaded run with the library's defaults on a 2-core CPU: the median
 # ``time_s`` per key in docs/results/robustness/library.jsonl (seeds 0–29, two runs at a
 # time on a shared machine, so on the slow side). The acrobot's RCPI keys were not run
@@ -42,7 +45,7 @@ _SECONDS = {  # by domain, in the order of _COLUMNS
     "mountain_car": (20.5, 4.6, 28.5, 5.4),
     "acrobot": (126.0, 45.0, 103.0, 45.0),
 }
-TYPICAL_RUN_SECONDS: dict[tuple[str, str, str], float] = {
+TYPICAL_RUN_SECONDS: dict[Key, float] = {
     (domain, kernel, algorithm): seconds
     for domain, row in _SECONDS.items()
     for (kernel, algorithm), seconds in zip(_COLUMNS, row, strict=True)
@@ -142,9 +145,6 @@ def format_duration(seconds: float) -> str:
     if s < 3600:
         return f"{s // 60}m{s % 60:02d}s"
     return f"{s // 3600}h{s % 3600 // 60:02d}m"
-
-
-Key = tuple[str, str, str]
 
 
 class RunTimeEstimator:
@@ -272,9 +272,11 @@ class SweepProgress:
         cls = _tqdm_class(self.stream) if bar is not False else None
         if bar and cls is None:
             try:
-                from tqdm.auto import tqdm as cls
+                from tqdm.auto import tqdm
             except ImportError:
                 cls = None
+            else:
+                cls = tqdm
         self._bar = None
         if cls is not None:
             self._bar = cls(

@@ -146,6 +146,7 @@ def _project_one(expansion: _Expansion, x: Tensor, xtol: float) -> tuple[np.ndar
         # [[I + λH, g], [gᵀ, 0]]
         wt = torch.from_numpy(w)
         _, g, h = expansion.value_grad_hess(wt[:d], hessian=True)
+        assert h is not None  # asked for
         j = torch.zeros(d + 1, d + 1, dtype=torch.float64)
         j[:d, :d] = expansion.eye + wt[d] * h
         j[:d, d] = g

@@ -364,14 +364,15 @@ def estimate_q_adaptive_many(
             live[j][idx] = d.live
     out = []
     for j in range(len(sizes)):
-        k = counts[j]
-        mask = torch.arange(n_rounds * R, device=device)[None, :] < k[:, None]  # [n, K]
+        count = counts[j]
+        mask = torch.arange(n_rounds * R, device=device)[None, :] < count[:, None]  # [n, K]
         tab = tables[j]
-        kk = k.clamp_min(1).to(dtype)[:, None]
+        kk = count.clamp_min(1).to(dtype)[:, None]
         q = (tab * mask[:, None, :]).sum(2) / kk
         var = ((tab - q[..., None]).square() * mask[:, None, :]).sum(2) / (kk - 1).clamp_min(1)
+        rollouts = int(count.sum()) * A
         out.append(
-            QEstimate(q, var.sqrt(), int(k.sum()) * A, steps[j], counts=k, decision=decisions[j])
+            QEstimate(q, var.sqrt(), rollouts, steps[j], counts=count, decision=decisions[j])
         )
     return out
 

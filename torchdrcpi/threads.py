@@ -58,7 +58,7 @@ def check_threads(threads: object) -> None:
     """
     if threads is None:
         return
-    v.positive_int(threads, "threads", high=None)
+    threads = v.positive_int(threads, "threads", high=None)
     if threads > max_threads():
         raise ValueError(
             f"threads={threads!r} is more than the {max_threads()} logical CPUs this "

@@ -125,8 +125,11 @@ def _urdf_text(p: AcrobotParams) -> str:
         "tip_joint": p.l2,
     }
     for joint in root.iter("joint"):
-        if joint.get("name") in offsets:
-            joint.find("origin").set("xyz", f"0 {-offsets[joint.get('name')]!r} 0")
+        name = joint.get("name")
+        if name in offsets:
+            origin = joint.find("origin")
+            assert origin is not None  # every joint of the shipped URDF has one
+            origin.set("xyz", f"0 {-offsets[name]!r} 0")
     return ET.tostring(root, encoding="unicode")
 
 

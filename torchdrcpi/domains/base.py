@@ -148,7 +148,7 @@ class Domain:
             if type(self).__init__ is checked_init:  # the outermost __init__ has finished
                 self._check_box()
 
-        cls.__init__ = checked_init
+        cls.__init__ = checked_init  # type: ignore[method-assign]  # wrapped, on purpose
 
     def _check_box(self) -> None:
         """Once the subclass has set its spaces: the state box must have a positive width."""

@@ -55,6 +55,13 @@ def _check_xy(X: Any, y: Any, dtype, device, name: str = "") -> tuple[Tensor, Te
 class _Params:
     """Hyper-parameters shared by both classifiers, validated at fit."""
 
+    # Set by each subclass's fit (declared here for the shared _input).
+    intercept_: Tensor
+    n_features_in_: int
+
+    def _check_fitted(self) -> None:
+        raise NotImplementedError
+
     def __init__(
         self,
         kernel: str = "rbf",
@@ -302,7 +309,8 @@ class OneVsRestSVC(_Params):
             raise ValueError("datasets must be a sequence of (X, y) pairs, one per action")
         if len(datasets) == 0:
             raise ValueError("datasets must hold at least one (X, y) pair")
-        Xs, ys = [], []
+        Xs: list[Tensor] = []
+        ys: list[Tensor] = []
         for a, pair in enumerate(datasets):
             if not isinstance(pair, (tuple, list)) or len(pair) != 2:
                 raise ValueError(f"datasets[{a}] must be an (X, y) pair")

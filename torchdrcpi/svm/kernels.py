@@ -210,13 +210,15 @@ def gram_numpy(X: np.ndarray, spec: KernelSpec) -> np.ndarray:
     K += spec.coef0
     p = spec.degree
     if p > 1:  # square-and-multiply: far cheaper than np.power
-        base, K = K, None
+        base, power = K, None
         while p:
             if p & 1:
-                K = base.copy() if K is None else np.multiply(K, base, out=K)
+                power = base.copy() if power is None else np.multiply(power, base, out=power)
             p >>= 1
             if p:
                 np.multiply(base, base, out=base)
+        assert power is not None  # p > 1 has a set bit
+        K = power
     return K
 
 
