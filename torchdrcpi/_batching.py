@@ -126,9 +126,8 @@ def schedule(config: Config, boundary: BoundaryProjections | None) -> list[Attem
     if config.batch_attempts is False or not directed or n_directed < 2:
         return singles
     last = n_directed == len(numbers)
-    return [AttemptGroup(numbers[:n_directed], batched=True, with_final=last)] + singles[
-        n_directed:
-    ]
+    batch = AttemptGroup(numbers[:n_directed], batched=True, with_final=last)
+    return [batch, *singles[n_directed:]]
 
 
 def estimate_memory(domain: Domain, config: Config) -> dict[str, int]:

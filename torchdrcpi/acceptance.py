@@ -145,7 +145,7 @@ class Judge:
         Evaluation
         """
         evaluation = self.evaluate([policy], [self.acceptance_episodes()])[0][0]
-        assert isinstance(evaluation, Evaluation)  # nothing stops an evaluation without a rule
+        assert isinstance(evaluation, Evaluation)  # nothing stops it without a rule
         return evaluation
 
     def final(self, policy: Policy, evaluation: Evaluation | None) -> tuple[Evaluation, Evaluation]:
@@ -163,8 +163,9 @@ class Judge:
         evaluation, noise_free : Evaluation
         """
         if evaluation is None:
-            evaluation = self.evaluate([policy], [self.final_episodes()])[0][0]
-            assert isinstance(evaluation, Evaluation)
+            fresh = self.evaluate([policy], [self.final_episodes()])[0][0]
+            assert isinstance(fresh, Evaluation)  # nothing stops it without a rule
+            evaluation = fresh
         quiet = evaluation if evaluation.noise_free is None else evaluation.noise_free
         if self.domain.noise_std > 0 and evaluation.noise_free is None:
             c = self.config
