@@ -17,11 +17,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from typing import TYPE_CHECKING, Any
 
-from torchdrcpi._records_file import failed_record
+from torchdrcpi._records_file import Job, failed_record
 
 if TYPE_CHECKING:
-    from torchdrcpi.experiments import Job
-
     # One run: a job and its fit() parameters to its record (experiments.run_job).
     Run = Callable[[Job, dict[str, Any]], dict[str, Any]]
 

@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any
 
+from torchdrcpi import _validate as v
 from torchdrcpi._io import check_format_version, check_input_file
 from torchdrcpi.algorithms import ALGORITHMS, KERNELS
-
-if TYPE_CHECKING:
-    from torchdrcpi.experiments import Job
 
 METRICS = (
     "simulation_steps",
@@ -34,6 +32,33 @@ METRICS = (
 # Metrics that records made before they existed lack (aggregated as missing there).
 NEWER_METRICS = ("success_noise_free", "steps", "steps_noise_free")
 RECORD_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of a sweep.
+
+    Parameters
+    ----------
+    domain : str
+        Registered domain name.
+    kernel : {"rbf", "poly"}
+        SVM kernel.
+    algorithm : {"rcpi", "drcpi"}
+        The algorithm.
+    seed : int
+        The run's seed.
+    """
+
+    domain: str
+    kernel: str
+    algorithm: str
+    seed: int
+
+    @property
+    def key(self) -> tuple[str, str, str, int]:
+        """``(domain, kernel, algorithm, seed)``: identifies the run in a records file."""
+        return (self.domain, self.kernel, self.algorithm, self.seed)
 
 
 def base_record(job: Job, params: dict[str, Any]) -> dict[str, Any]:
@@ -62,14 +87,26 @@ _STATUSES = ("ok", "error")
 
 
 def _check_record(record: Any, where: str) -> None:
+    """Raise ``ValueError`` naming ``where`` unless ``record`` is a record of this format."""
     if not isinstance(record, dict):
         raise ValueError(f"{where} is not a record (a JSON object), got {type(record).__name__}")
     check_format_version(
         record.get("version"), RECORD_FORMAT_VERSION, where, "record", " (use another records file)"
     )
+    _check_identity(record, where)
+    if record["status"] == "ok":
+        _check_finished(record, where)
+    elif not isinstance(record.get("error", ""), str):
+        raise ValueError(f"{where}: field 'error' must be a string")
+
+
+def _check_identity(record: dict[str, Any], where: str) -> None:
+    """The fields that name the run and its status: present, typed, known values."""
     for name, kind in _RECORD_FIELDS.items():
         value = record.get(name)
-        if isinstance(value, bool) or not isinstance(value, kind):
+        if kind is int:
+            v.integer(value, f"{where}: field {name!r}", high=None)
+        elif not isinstance(value, kind):
             raise ValueError(f"{where}: field {name!r} must be a {kind.__name__}, got {value!r}")
     if record["seed"] < 0:
         raise ValueError(f"{where}: field 'seed' must be >= 0, got {record['seed']!r}")
@@ -82,20 +119,19 @@ def _check_record(record: Any, where: str) -> None:
             raise ValueError(
                 f"{where}: field {name!r} must be one of {allowed}, got {record[name]!r}"
             )
-    if record["status"] == "ok":
-        missing = [k for k in _OK_FIELDS if k not in record]
-        if missing:
-            raise ValueError(f"{where}: a finished run lacks the field(s) {missing}")
-        if not isinstance(record["params"], dict):
-            raise ValueError(f"{where}: field 'params' must be an object")
-        if not isinstance(record.get("config", {}), dict):
-            raise ValueError(f"{where}: field 'config' must be an object")
-        for m in METRICS + tuple(k for k in NEWER_METRICS if k in record):
-            v = record[m]
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"{where}: field {m!r} must be a finite number, got {v!r}")
-    elif not isinstance(record.get("error", ""), str):
-        raise ValueError(f"{where}: field 'error' must be a string")
+
+
+def _check_finished(record: dict[str, Any], where: str) -> None:
+    """The fields of a finished run: its parameters, settings and finite metrics."""
+    missing = [k for k in _OK_FIELDS if k not in record]
+    if missing:
+        raise ValueError(f"{where}: a finished run lacks the field(s) {missing}")
+    if not isinstance(record["params"], dict):
+        raise ValueError(f"{where}: field 'params' must be an object")
+    if not isinstance(record.get("config", {}), dict):
+        raise ValueError(f"{where}: field 'config' must be an object")
+    for m in METRICS + tuple(k for k in NEWER_METRICS if k in record):
+        v.real(record[m], f"{where}: field {m!r}")
 
 
 def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:

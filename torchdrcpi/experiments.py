@@ -19,12 +19,12 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
+from torchdrcpi import _validate as v
 from torchdrcpi import domains
 from torchdrcpi._executors import (
     EXECUTORS,
@@ -43,6 +43,7 @@ from torchdrcpi._records_file import (
     METRICS,
     NEWER_METRICS,
     RECORD_FORMAT_VERSION,
+    Job,
     append_line,
     base_record,
     drop_torn_tail,
@@ -84,33 +85,6 @@ __all__ = [
 MAX_RUNS = 100_000
 
 
-@dataclass(frozen=True)
-class Job:
-    """One run of a sweep.
-
-    Parameters
-    ----------
-    domain : str
-        Registered domain name.
-    kernel : {"rbf", "poly"}
-        SVM kernel.
-    algorithm : {"rcpi", "drcpi"}
-        The algorithm.
-    seed : int
-        The run's seed.
-    """
-
-    domain: str
-    kernel: str
-    algorithm: str
-    seed: int
-
-    @property
-    def key(self) -> tuple[str, str, str, int]:
-        """``(domain, kernel, algorithm, seed)``: identifies the run in a records file."""
-        return (self.domain, self.kernel, self.algorithm, self.seed)
-
-
 def make_jobs(
     domain_names: Sequence[str], kernels: Sequence[str], runs: int, seed: int = 0
 ) -> list[Job]:
@@ -138,10 +112,8 @@ def make_jobs(
     for k in kernels:
         if k not in KERNELS:
             raise ValueError(f"unknown kernel {k!r}; allowed: {KERNELS}")
-    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
-        raise ValueError(f"runs must be an integer in [1, {MAX_RUNS}], got {runs!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    runs = v.integer(runs, "runs", low=1, high=MAX_RUNS)
+    seed = v.seed(seed)
     return [
         Job(d, k, a, s)
         for d in domain_names
@@ -186,7 +158,7 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
         curve, rollouts = [], 0
         for h in r.history:  # performance of the current policy vs cumulative rollouts
             rollouts += h.rollouts
-            if h.accepted:
+            if h.accepted and h.evaluation is not None:  # an accepted one was evaluated
                 curve.append([rollouts, h.evaluation.mean_return, h.evaluation.success_rate])
         record.update(
             status="ok",
@@ -271,8 +243,7 @@ def sweep(
             f"got {progress!r}"
         )
     params = recordable_params(params)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = v.positive_int(workers, "workers", high=None)
     check_executor(executor, address, workers)
     if executor == "ray":
         check_ray_device(params)
@@ -340,8 +311,7 @@ def plan(
         Estimated wall time of the whole sweep with ``workers`` workers.
     """
     params = recordable_params(params)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = v.positive_int(workers, "workers", high=None)
     check_executor(executor, None, workers)
     check_params(jobs, params, local=executor == "local")
     previous = read_records(records_path) if records_path else []
