@@ -23,19 +23,23 @@ import re
 import stat
 import tempfile
 from collections.abc import Callable
-from typing import IO
+from typing import IO, Any
+
+import torch
 
 __all__ = [
     "atomic_write",
     "check_format_version",
     "check_input_file",
     "check_output_path",
+    "check_path_argument",
     "json_object",
+    "load_payload",
 ]
 
 
 def _fspath(path, what: str) -> str:
-    if isinstance(path, bool) or not isinstance(path, str | bytes | os.PathLike):
+    if not isinstance(path, str | bytes | os.PathLike):  # (a bool is none of them)
         raise TypeError(f"{what} must be a path (str or os.PathLike), got {type(path).__name__}")
     path = os.fsdecode(os.fspath(path))
     if not path:
@@ -110,6 +114,59 @@ def check_input_file(path: str | os.PathLike, what: str = "input file") -> str:
         raise ValueError(f"{what} {path!r} is a directory, not a file")
     _check_regular(path, what)
     return path
+
+
+def check_path_argument(path: object) -> None:
+    """Raise ``TypeError`` unless ``path`` is a path (str, bytes or os.PathLike).
+
+    Parameters
+    ----------
+    path : object
+        The ``path`` argument of a loader.
+    """
+    if not isinstance(path, str | bytes | os.PathLike):  # (a bool is none of them)
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+
+
+def load_payload(path: str | bytes | os.PathLike, what: str, noun: str) -> tuple[str, Any]:
+    """The content of a policy or result file, read with ``torch.load(weights_only=True)``.
+
+    No code in the file runs; the caller checks every field of what comes back.
+
+    Parameters
+    ----------
+    path : str, bytes or os.PathLike
+        The file (checked by :func:`check_path_argument`).
+    what : str
+        The kind of file in the messages, e.g. ``"policy file"``.
+    noun : str
+        What it holds, e.g. ``"policy"`` (``"... is not a readable torchdrcpi policy"``).
+
+    Returns
+    -------
+    shown : str
+        The path as the messages name it.
+    payload : object
+        What ``torch.load`` returned (unchecked).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        ``path`` is a directory or not a regular file, or ``torch.load`` cannot read it.
+    """
+    shown = os.fsdecode(os.fspath(path))
+    if os.path.isdir(shown):
+        raise ValueError(f"{shown!r} is a directory, not a {what}")
+    check_input_file(shown, what)  # a FIFO would block torch.load forever
+    try:
+        payload = torch.load(shown, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # torch raises several types for truncated or foreign files
+        raise ValueError(f"{shown!r} is not a readable torchdrcpi {noun}: {exc}") from exc
+    return shown, payload
 
 
 def check_format_version(

@@ -33,14 +33,16 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
-from torchdrcpi.policies.base import Policy, as_actor
-from torchdrcpi.policies.batch import PolicySet
+
+if TYPE_CHECKING:
+    from torchdrcpi.policies import Policy, PolicySet
 
 __all__ = ["Episodes", "NoiseStreams", "Visited", "simulate", "visited_states"]
 
@@ -300,6 +302,10 @@ def simulate(
         raise ValueError(f"noise.rows must have shape [{n}], got {list(noise.rows.shape)}")
     for g in noise.generators:
         domain.check_generator(g)
+    # here, not at the top: importing the package loads every policy (the SVM's too), and
+    # the engine at module level depends on none of them (tests/test_policies.py checks it)
+    from torchdrcpi.policies import PolicySet, as_actor
+
     members = policy.policies if isinstance(policy, PolicySet) else None
     if on_blocks is not None and members is None:
         raise ValueError("on_blocks needs a PolicySet")

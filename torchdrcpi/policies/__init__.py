@@ -19,28 +19,26 @@ file never runs code.
 
 The package is split by job: ``base`` (the :class:`Policy` type, which the episode engine
 depends on alone), ``grid``, ``svm``, ``batch`` (the batched actor over the kernel
-expansion) and the private ``_format`` (file format, checksum, loader). The names below
-are loaded on first use, so importing the base does not load the SVM code.
+expansion), ``lookahead``, and the private ``_format`` (file format, checksum, field
+checks) and ``_load`` (the loader, which builds the policies a file describes).
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
-
+from torchdrcpi.policies._format import (
+    POLICY_FORMAT,
+    POLICY_FORMAT_VERSION,
+    READABLE_VERSIONS,
+)
+from torchdrcpi.policies._format import RANDOM_GRID_KIND as RANDOM_GRID_KIND
+from torchdrcpi.policies._format import _checksum as _checksum  # (tests forge files with it)
+from torchdrcpi.policies._load import load_policy
 from torchdrcpi.policies.base import Policy, as_actor
-
-if TYPE_CHECKING:
-    from torchdrcpi.policies._format import (
-        POLICY_FORMAT,
-        POLICY_FORMAT_VERSION,
-        READABLE_VERSIONS,
-        load_policy,
-    )
-    from torchdrcpi.policies.batch import PolicySet
-    from torchdrcpi.policies.grid import RandomGridPolicy
-    from torchdrcpi.policies.lookahead import LookaheadPolicy
-    from torchdrcpi.policies.svm import SVMPolicy
+from torchdrcpi.policies.batch import KernelActor as KernelActor
+from torchdrcpi.policies.batch import PolicySet
+from torchdrcpi.policies.grid import RandomGridPolicy
+from torchdrcpi.policies.lookahead import LookaheadPolicy
+from torchdrcpi.policies.svm import SVMPolicy
 
 __all__ = [
     "POLICY_FORMAT",
@@ -54,30 +52,3 @@ __all__ = [
     "as_actor",
     "load_policy",
 ]
-
-_LAZY = {
-    "POLICY_FORMAT": "_format",
-    "POLICY_FORMAT_VERSION": "_format",
-    "READABLE_VERSIONS": "_format",
-    "RANDOM_GRID_KIND": "_format",
-    "_checksum": "_format",
-    "load_policy": "_format",
-    "KernelActor": "batch",
-    "LookaheadPolicy": "lookahead",
-    "PolicySet": "batch",
-    "RandomGridPolicy": "grid",
-    "SVMPolicy": "svm",
-}
-
-
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))

@@ -27,7 +27,7 @@ _DECISION_BLOCK_BYTES = 1 << 21
 _MIN_BLOCK_ROWS = 1024
 
 
-def kernel_key(policy: Any) -> Hashable:
+def kernel_key(policy: Any) -> tuple[Any, ...]:
     """What SVM policies must share to act through one :class:`KernelActor`.
 
     The kernel and its parameters, the evaluation form (feature map or kernel), the dtype
@@ -182,7 +182,7 @@ class PolicySet:
         -------
         callable
         """
-        groups: dict[Hashable, list[int]] = {}
+        groups: dict[tuple[Any, Hashable], list[int]] = {}
         parts: list[tuple[Callable, list[int]]] = []
         for j, p in enumerate(self.policies):
             key = getattr(p, "_batch_key", lambda: None)()
@@ -199,7 +199,7 @@ class PolicySet:
             def single(states: Tensor) -> Tensor:
                 return only(states)
 
-            single.recordable_rows = getattr(only, "recordable_rows", 0)
+            single.recordable_rows = getattr(only, "recordable_rows", 0)  # type: ignore[attr-defined]
             return single
         offsets = torch.arange(block, device=device)
         plan = [
@@ -212,5 +212,6 @@ class PolicySet:
                 out.index_copy_(0, rows, actor(states.index_select(0, rows)).long())
             return out
 
-        act.recordable_rows = min(getattr(actor, "recordable_rows", 0) for actor, _ in parts)
+        rows_each = (getattr(actor, "recordable_rows", 0) for actor, _ in parts)
+        act.recordable_rows = min(rows_each)  # type: ignore[attr-defined]
         return act

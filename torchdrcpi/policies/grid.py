@@ -115,5 +115,6 @@ class RandomGridPolicy(Policy):
         def act(states: Tensor) -> Tensor:
             return self._act(states)
 
-        act.recordable_rows = 1 << 62  # no shape-dependent branch: any batch is recordable
+        # no shape-dependent branch: any batch is recordable
+        act.recordable_rows = 1 << 62  # type: ignore[attr-defined]
         return act
