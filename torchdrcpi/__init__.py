@@ -6,9 +6,10 @@
 """
 
 from torchdrcpi import domains
-from torchdrcpi.api import FitResult, PoorPolicyWarning, fit, load_result
+from torchdrcpi.api import fit
 from torchdrcpi.evaluation import Evaluation, evaluate
 from torchdrcpi.policies import LookaheadPolicy, RandomGridPolicy, SVMPolicy, load_policy
+from torchdrcpi.result import FitResult, PoorPolicyWarning, load_result
 
 __version__ = "0.1.0"
 

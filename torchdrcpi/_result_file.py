@@ -1,5 +1,10 @@
 """Result files: a whole :class:`~torchdrcpi.FitResult` saved and loaded without refitting.
 
+This module is the codec: :func:`save_result` reads the fields of the result it is given,
+and :func:`read_result` returns the fields of the result a file holds;
+:mod:`torchdrcpi.result` builds the :class:`~torchdrcpi.FitResult` (this module imports
+neither it nor :mod:`torchdrcpi.api`).
+
 A result file is a ``torch.save`` dict of plain data only: JSON text for the numbers and
 names, named tensors for the probe states and boundary projections, and policy files (as
 :meth:`~torchdrcpi.SVMPolicy.save` writes them, as bytes) for the final policy and every
@@ -23,23 +28,27 @@ import json
 import math
 import os
 import tempfile
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 from torch import Tensor
 
+from torchdrcpi import _validate as v
 from torchdrcpi._io import (
     atomic_write,
     check_format_version,
-    check_input_file,
     check_output_path,
+    check_path_argument,
     json_object,
+    load_payload,
 )
 from torchdrcpi._validate import FLOAT_DTYPES
-
-if TYPE_CHECKING:
-    from torchdrcpi.api import FitResult
-    from torchdrcpi.domains import Domain
+from torchdrcpi.boundary import BoundaryProjections
+from torchdrcpi.config import Config
+from torchdrcpi.domains import Domain
+from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.policies import load_policy
+from torchdrcpi.records import AttemptRecord, SpeculativeWork
 
 RESULT_FORMAT = "torchdrcpi-result"
 RESULT_FORMAT_VERSION = 1
@@ -73,13 +82,13 @@ def _checksum(meta: str, tensors: dict[str, Tensor], policies: dict[str, Tensor]
     return h.hexdigest()
 
 
-def save_result(result: FitResult, path: str | os.PathLike) -> None:
-    """Write ``result`` to ``path`` atomically; :func:`load_result` reads it back.
+def save_result(result: Any, path: str | os.PathLike) -> None:
+    """Write ``result`` to ``path`` atomically; :func:`read_result` reads it back.
 
     Parameters
     ----------
     result : FitResult
-        What :func:`torchdrcpi.fit` returned.
+        What :func:`torchdrcpi.fit` returned (its fields are read by name).
     path : str or os.PathLike
         The file; its folder must exist.
 
@@ -210,9 +219,7 @@ class _Check:
             raise self.fail(f"tensor {key}", f"must have {rows} rows, got shape {list(t.shape)}")
         return t
 
-    def evaluation(self, data: Any, key: str, field: str, optional: bool = False) -> Any:
-        from torchdrcpi.evaluation import Evaluation
-
+    def evaluation(self, data: Any, key: Any, field: str, optional: bool = False) -> Any:
         e = self.get(data, key, field, (dict, type(None)) if optional else dict)
         if e is None:
             return None
@@ -239,18 +246,8 @@ class _Check:
 
 
 def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
-    if isinstance(path, bool) or not isinstance(path, str | bytes | os.PathLike):
-        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
-    shown = os.fsdecode(os.fspath(path))
-    if os.path.isdir(shown):
-        raise ValueError(f"{shown!r} is a directory, not a result file")
-    check_input_file(shown, "result file")  # a FIFO would block torch.load forever
-    try:
-        payload = torch.load(shown, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # torch raises several types for truncated or foreign files
-        raise ValueError(f"{shown!r} is not a readable torchdrcpi result: {exc}") from exc
+    check_path_argument(path)
+    shown, payload = load_payload(path, "result file", "result")
     if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
         raise ValueError(f"{shown!r} is not a torchdrcpi result file")
     check_format_version(payload.get("version"), RESULT_FORMAT_VERSION, repr(shown), "result")
@@ -273,9 +270,7 @@ def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
 
 def _load_policy(
     data: Tensor, folder: str, domain: Domain | None, shown: str, what: str, device: Any = None
-):
-    from torchdrcpi.policies import load_policy
-
+) -> Any:
     path = os.path.join(folder, "policy.pt")
     with open(path, "wb") as f:
         f.write(data.numpy().tobytes())
@@ -293,14 +288,30 @@ def _on(t: Tensor, domain: Domain) -> Tensor:
 
 def read_result(
     path: str | os.PathLike, *, domain: Domain | None = None, device: Any = None
-) -> FitResult:
-    """The body of :func:`torchdrcpi.load_result` (see there)."""
-    from torchdrcpi.algorithms import AttemptRecord, Config, SpeculativeWork
-    from torchdrcpi.api import FitResult
-    from torchdrcpi.boundary import BoundaryProjections
+) -> dict[str, Any]:
+    """The fields of the result a file holds (the body of :func:`torchdrcpi.load_result`).
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    domain : Domain, optional
+        The domain to attach (see :func:`torchdrcpi.load_result`).
+    device : optional
+        Where to rebuild a registered domain; only without ``domain``.
+
+    Returns
+    -------
+    dict
+        :class:`~torchdrcpi.FitResult`'s fields by name, every one checked.
+
+    Raises
+    ------
+    FileNotFoundError, TypeError, ValueError
+        As :func:`torchdrcpi.load_result`.
+    """
     shown, payload = _read(path)
-    meta, tensors, policies = payload["meta"], payload["tensors"], payload["policies"]
+    meta, policies = payload["meta"], payload["policies"]
     c = _Check(shown)
     if "policy" not in policies:
         raise c.fail("policies.policy", "is missing")
@@ -315,122 +326,147 @@ def read_result(
             config = Config(**config_dict)
         except (TypeError, ValueError) as exc:
             raise c.fail("config", f"is invalid: {exc}") from None
-        spec = c.get(meta, "speculative", "speculative", dict)
-        speculative = SpeculativeWork(
-            **{
-                f.name: c.count(spec, f.name, f"speculative.{f.name}")
-                for f in dataclasses.fields(SpeculativeWork)
-            }
-        )
-        kept, selection, other_runs = 0, (), SpeculativeWork()
-        if "runs" in meta:  # (absent from files written before Config.best_of)
-            runs = c.get(meta, "runs", "runs", dict)
-            kept = c.count(runs, "kept", "runs.kept")
-            listed = c.get(runs, "selection", "runs.selection", list)
-            selection = tuple(
-                c.evaluation(dict(enumerate(listed)), i, f"runs.selection[{i}]")
-                for i in range(len(listed))
-            )
-            spent = c.get(runs, "other_runs", "runs.other_runs", dict)
-            other_runs = SpeculativeWork(
-                **{
-                    f.name: c.count(spent, f.name, f"runs.other_runs.{f.name}")
-                    for f in dataclasses.fields(SpeculativeWork)
-                }
-            )
-            if (selection or kept) and not kept < len(selection) == config.best_of:
-                shown_runs = f"keeps run {kept} of {len(selection)}"
-                raise c.fail("runs", f"{shown_runs}, but config.best_of is {config.best_of}")
-        history = []
-        for i, h in enumerate(c.get(meta, "history", "history", list)):
-            base = f"history[{i}]"
-            if not isinstance(h, dict):
-                raise c.fail(base, f"must be an object, got {type(h).__name__}")
-            probes = c.tensor(tensors, f"history.{i}.probe_states", True)
-            if probes.ndim != 2 or probes.shape[1] != dom.state_dim:
-                raise c.fail(
-                    f"tensor history.{i}.probe_states",
-                    f"must have shape [n, {dom.state_dim}], got {list(probes.shape)}",
-                )
-            sizes = c.get(h, "training_sizes", f"{base}.training_sizes", list)
-            ok = all(
-                isinstance(p, list)
-                and len(p) == 2
-                and all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in p)
-                for p in sizes
-            )
-            svs = c.get(h, "support_vectors", f"{base}.support_vectors", list)
-            if not ok:
-                raise c.fail(f"{base}.training_sizes", "must be [positives, negatives] pairs")
-            if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in svs):
-                raise c.fail(f"{base}.support_vectors", "must be counts >= 0")
-            boundary = None
-            b = c.get(h, "boundary", f"{base}.boundary", (dict, type(None)))
-            if b is not None:
-                key = f"history.{i}.boundary"
-                boundary = BoundaryProjections(
-                    **{
-                        k: _on(c.tensor(tensors, f"{key}.{k}", k != "actions"), dom)
-                        for k in _BOUNDARY_TENSORS
-                    },
-                    **{k: c.count(b, k, f"{base}.boundary.{k}") for k in _BOUNDARY_COUNTS},
-                )
-            accepted = c.get(h, "accepted", f"{base}.accepted", bool)
-            candidate = None
-            if c.get(h, "candidate", f"{base}.candidate", bool):
-                if f"candidate.{i}" not in policies:
-                    raise c.fail(f"policies.candidate.{i}", "is missing")
-                candidate = _load_policy(
-                    policies[f"candidate.{i}"], folder, dom, shown, f"the candidate of {base}"
-                )
-            kind = c.get(h, "probe_kind", f"{base}.probe_kind", str)
-            # absent from files written before candidates could be rejected early
-            rejected_at = None
-            if h.get("rejected_at") is not None:
-                rejected_at = c.count(h, "rejected_at", f"{base}.rejected_at")
-                if accepted or h.get("evaluation") is not None:
-                    raise c.fail(
-                        f"{base}.rejected_at",
-                        "is set on an attempt that was accepted or has an evaluation",
-                    )
-            history.append(
-                AttemptRecord(
-                    iteration=c.count(h, "iteration", f"{base}.iteration"),
-                    attempt=c.count(h, "attempt", f"{base}.attempt"),
-                    probe_kind=kind,
-                    probe_states=_on(probes, dom),
-                    training_sizes=[(p[0], p[1]) for p in sizes],
-                    support_vectors=list(svs),
-                    evaluation=c.evaluation(h, "evaluation", f"{base}.evaluation", True),
-                    accepted=accepted,
-                    rollouts=c.count(h, "rollouts", f"{base}.rollouts"),
-                    simulation_steps=c.count(h, "simulation_steps", f"{base}.simulation_steps"),
-                    evaluation_steps=c.count(h, "evaluation_steps", f"{base}.evaluation_steps"),
-                    seconds=c.number(h, "seconds", f"{base}.seconds"),
-                    boundary=boundary,
-                    candidate=candidate,
-                    rejected_at=rejected_at,
-                )
-            )
+        speculative = _work(c, c.get(meta, "speculative", "speculative", dict), "speculative")
+        runs = _runs(c, meta, config)
+        history = [
+            _attempt(c, payload, folder, dom, i, h)
+            for i, h in enumerate(c.get(meta, "history", "history", list))
+        ]
     stopped_by = c.get(meta, "stopped_by", "stopped_by", str)
-    where = {}
-    if "platform" in meta:  # (absent from files written before it was recorded)
+    where = _platform(c, meta)
+    return {
+        "policy": policy,
+        "domain": dom,
+        "config": config,
+        "history": history,
+        **{k: c.count(meta, k, k) for k in _COUNTS},
+        "speculative": speculative,
+        "wall_time_s": c.number(meta, "wall_time_s", "wall_time_s"),
+        "stopped_by": stopped_by,
+        **{k: c.evaluation(meta, k, k) for k in _EVALUATIONS},
+        **runs,
+        "platform": where,
+    }
+
+
+def _work(c: _Check, data: dict, field: str) -> SpeculativeWork:
+    """A :class:`SpeculativeWork` of counts, each checked."""
+    return SpeculativeWork(
+        **{
+            f.name: c.count(data, f.name, f"{field}.{f.name}")
+            for f in dataclasses.fields(SpeculativeWork)
+        }
+    )
+
+
+def _runs(c: _Check, meta: dict, config: Config) -> dict[str, Any]:
+    """``kept_run``, ``run_selection`` and ``other_runs``: the choice among several runs."""
+    kept, selection, other_runs = 0, (), SpeculativeWork()
+    if "runs" in meta:  # (absent from files written before Config.best_of)
+        runs = c.get(meta, "runs", "runs", dict)
+        kept = c.count(runs, "kept", "runs.kept")
+        listed = c.get(runs, "selection", "runs.selection", list)
+        selection = tuple(
+            c.evaluation(dict(enumerate(listed)), i, f"runs.selection[{i}]")
+            for i in range(len(listed))
+        )
+        other_runs = _work(c, c.get(runs, "other_runs", "runs.other_runs", dict), "runs.other_runs")
+        if (selection or kept) and not kept < len(selection) == config.best_of:
+            shown_runs = f"keeps run {kept} of {len(selection)}"
+            raise c.fail("runs", f"{shown_runs}, but config.best_of is {config.best_of}")
+    return {"kept_run": kept, "run_selection": selection, "other_runs": other_runs}
+
+
+def _is_count(value: Any) -> bool:
+    """Whether ``value`` is an integer >= 0 (a bool is not)."""
+    try:
+        v.non_negative_int(value, "count", high=None)
+    except v.InvalidArgument:
+        return False
+    return True
+
+
+def _attempt(
+    c: _Check, payload: dict[str, Any], folder: str, dom: Domain, i: int, h: Any
+) -> AttemptRecord:
+    """The ``i``-th record of the history, every field checked."""
+    tensors, policies = payload["tensors"], payload["policies"]
+    base = f"history[{i}]"
+    if not isinstance(h, dict):
+        raise c.fail(base, f"must be an object, got {type(h).__name__}")
+    probes = c.tensor(tensors, f"history.{i}.probe_states", True)
+    if probes.ndim != 2 or probes.shape[1] != dom.state_dim:
+        raise c.fail(
+            f"tensor history.{i}.probe_states",
+            f"must have shape [n, {dom.state_dim}], got {list(probes.shape)}",
+        )
+    sizes = c.get(h, "training_sizes", f"{base}.training_sizes", list)
+    ok = all(isinstance(p, list) and len(p) == 2 and all(_is_count(n) for n in p) for p in sizes)
+    svs = c.get(h, "support_vectors", f"{base}.support_vectors", list)
+    if not ok:
+        raise c.fail(f"{base}.training_sizes", "must be [positives, negatives] pairs")
+    if not all(_is_count(n) for n in svs):
+        raise c.fail(f"{base}.support_vectors", "must be counts >= 0")
+    boundary = _boundary(c, tensors, dom, i, h)
+    accepted = c.get(h, "accepted", f"{base}.accepted", bool)
+    candidate = None
+    if c.get(h, "candidate", f"{base}.candidate", bool):
+        if f"candidate.{i}" not in policies:
+            raise c.fail(f"policies.candidate.{i}", "is missing")
+        candidate = _load_policy(
+            policies[f"candidate.{i}"], folder, dom, c.shown, f"the candidate of {base}"
+        )
+    kind = c.get(h, "probe_kind", f"{base}.probe_kind", str)
+    # absent from files written before candidates could be rejected early
+    rejected_at = None
+    if h.get("rejected_at") is not None:
+        rejected_at = c.count(h, "rejected_at", f"{base}.rejected_at")
+        if accepted or h.get("evaluation") is not None:
+            raise c.fail(
+                f"{base}.rejected_at",
+                "is set on an attempt that was accepted or has an evaluation",
+            )
+    return AttemptRecord(
+        iteration=c.count(h, "iteration", f"{base}.iteration"),
+        attempt=c.count(h, "attempt", f"{base}.attempt"),
+        probe_kind=kind,
+        probe_states=_on(probes, dom),
+        training_sizes=[(p[0], p[1]) for p in sizes],
+        support_vectors=list(svs),
+        evaluation=c.evaluation(h, "evaluation", f"{base}.evaluation", True),
+        accepted=accepted,
+        rollouts=c.count(h, "rollouts", f"{base}.rollouts"),
+        simulation_steps=c.count(h, "simulation_steps", f"{base}.simulation_steps"),
+        evaluation_steps=c.count(h, "evaluation_steps", f"{base}.evaluation_steps"),
+        seconds=c.number(h, "seconds", f"{base}.seconds"),
+        boundary=boundary,
+        candidate=candidate,
+        rejected_at=rejected_at,
+    )
+
+
+def _boundary(
+    c: _Check, tensors: dict[str, Tensor], dom: Domain, i: int, h: dict
+) -> BoundaryProjections | None:
+    """The boundary projections of the ``i``-th attempt, or None where it made none."""
+    base = f"history[{i}]"
+    b = c.get(h, "boundary", f"{base}.boundary", (dict, type(None)))
+    if b is None:
+        return None
+    key = f"history.{i}.boundary"
+    arrays: dict[str, Any] = {
+        k: _on(c.tensor(tensors, f"{key}.{k}", k != "actions"), dom) for k in _BOUNDARY_TENSORS
+    }
+    counts: dict[str, Any] = {k: c.count(b, k, f"{base}.boundary.{k}") for k in _BOUNDARY_COUNTS}
+    return BoundaryProjections(**arrays, **counts)
+
+
+def _platform(c: _Check, meta: dict) -> dict[str, str]:
+    """Where the fit ran; empty for files written before it was recorded."""
+    where: dict[str, str] = {}
+    if "platform" in meta:
         where = c.get(meta, "platform", "platform", dict)
         for key, value in where.items():
             if not isinstance(value, str):
                 raise c.fail(f"platform.{key}", f"must be str, got {value!r}")
-    return FitResult(
-        policy=policy,
-        domain=dom,
-        config=config,
-        history=history,
-        **{k: c.count(meta, k, k) for k in _COUNTS},
-        speculative=speculative,
-        wall_time_s=c.number(meta, "wall_time_s", "wall_time_s"),
-        stopped_by=stopped_by,
-        **{k: c.evaluation(meta, k, k) for k in _EVALUATIONS},
-        kept_run=kept,
-        run_selection=selection,
-        other_runs=other_runs,
-        platform=where,
-    )
+    return where

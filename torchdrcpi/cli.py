@@ -416,7 +416,8 @@ def _output_failed(what: str, path: str, exc: BaseException) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from torchdrcpi.api import PoorPolicyWarning, fit, resolve_config, with_task_settings
+    from torchdrcpi.api import fit, resolve_config, with_task_settings
+    from torchdrcpi.result import PoorPolicyWarning
 
     params = _parse_set(args.set)
     # the simulator's own names: fit's options (seed, ...) are not among them, so an
@@ -437,7 +438,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
         check_figure_path(args.plot, "--plot")
     env = _gym_env_to_judge(args, task, domain_params) if args.gym_evaluate else None
-    with warnings.catch_warnings():  # reported below, in the CLI's words
+    with warnings.catch_warnings():  # reported below, as the CLI reports warnings
         warnings.simplefilter("ignore", PoorPolicyWarning)
         result = fit(
             args.domain,
@@ -518,17 +519,12 @@ def _print_gym_evaluation(result, env, task) -> None:
 
 def _warn_if_poor(result) -> None:
     """A warning on stderr when the final policy succeeds in under half of its episodes,
-    with the noise or without it (fit's own PoorPolicyWarning, in the CLI's words)."""
-    from torchdrcpi.api import poor_success
+    with the noise or without it (fit's own PoorPolicyWarning message, as the CLI reports)."""
+    from torchdrcpi.result import poor_policy_message
 
-    poor = poor_success(result)
-    if poor is None:
-        return
-    print(
-        f"torchdrcpi: warning: {poor}; try another --seed, more rollouts "
-        "(--set K=...), or the domain's defaults",
-        file=sys.stderr,
-    )
+    message = poor_policy_message(result)
+    if message is not None:
+        print(f"torchdrcpi: warning: {message}", file=sys.stderr)
 
 
 def _cmd_table(args: argparse.Namespace) -> int:

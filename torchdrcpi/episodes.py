@@ -42,7 +42,8 @@ from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
 
 if TYPE_CHECKING:
-    from torchdrcpi.policies import Policy, PolicySet
+    from torchdrcpi.policies.base import Policy
+    from torchdrcpi.policies.batch import PolicySet
 
 __all__ = ["Episodes", "NoiseStreams", "Visited", "simulate", "visited_states"]
 
@@ -302,9 +303,11 @@ def simulate(
         raise ValueError(f"noise.rows must have shape [{n}], got {list(noise.rows.shape)}")
     for g in noise.generators:
         domain.check_generator(g)
-    # here, not at the top: importing the package loads every policy (the SVM's too), and
-    # the engine at module level depends on none of them (tests/test_policies.py checks it)
-    from torchdrcpi.policies import PolicySet, as_actor
+    # here, not at the top: importing any module of the policies package loads every
+    # policy (the SVM's too), and the engine's module-level imports reach none of them
+    # (tests/test_policies.py checks it)
+    from torchdrcpi.policies.base import as_actor
+    from torchdrcpi.policies.batch import PolicySet
 
     members = policy.policies if isinstance(policy, PolicySet) else None
     if on_blocks is not None and members is None:
