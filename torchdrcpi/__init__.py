@@ -6,12 +6,11 @@
 """
 
 from torchdrcpi import domains
+from torchdrcpi._version import __version__
 from torchdrcpi.api import fit
 from torchdrcpi.evaluation import Evaluation, evaluate
 from torchdrcpi.policies import LookaheadPolicy, RandomGridPolicy, SVMPolicy, load_policy
 from torchdrcpi.result import FitResult, PoorPolicyWarning, load_result
-
-__version__ = "0.1.0"
 
 __all__ = [
     "Evaluation",

@@ -14,6 +14,8 @@ import sys
 
 import torch
 
+from torchdrcpi._version import __version__
+
 # environment variables that change which kernels run, or how they round
 NUMERIC_VARIABLES = (
     "ATEN_CPU_CAPABILITY",
@@ -64,8 +66,6 @@ def describe(device: torch.device | str) -> dict[str, str]:
         intra-op threads; ``device``, with the GPU's name and CUDA version on a GPU; and
         every one of :data:`NUMERIC_VARIABLES` that is set, under its own name.
     """
-    from torchdrcpi import __version__
-
     device = torch.device(device)
     where = str(device)
     if device.type == "cuda":
