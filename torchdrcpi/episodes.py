@@ -33,14 +33,17 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
-from torchdrcpi.policies.base import Policy, as_actor
-from torchdrcpi.policies.batch import PolicySet
+
+if TYPE_CHECKING:
+    from torchdrcpi.policies.base import Policy
+    from torchdrcpi.policies.batch import PolicySet
 
 __all__ = ["Episodes", "NoiseStreams", "Visited", "simulate", "visited_states"]
 
@@ -300,6 +303,12 @@ def simulate(
         raise ValueError(f"noise.rows must have shape [{n}], got {list(noise.rows.shape)}")
     for g in noise.generators:
         domain.check_generator(g)
+    # here, not at the top: importing any module of the policies package loads every
+    # policy (the SVM's too), and the engine's module-level imports reach none of them
+    # (tests/test_policies.py checks it)
+    from torchdrcpi.policies.base import as_actor
+    from torchdrcpi.policies.batch import PolicySet
+
     members = policy.policies if isinstance(policy, PolicySet) else None
     if on_blocks is not None and members is None:
         raise ValueError("on_blocks needs a PolicySet")
