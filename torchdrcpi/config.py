@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -39,6 +40,8 @@ __all__ = [
     "RolloutSettings",
     "SVMSettings",
     "config_fields",
+    "field_letters",
+    "field_meaning",
 ]
 
 
@@ -152,6 +155,15 @@ def _view(group: type) -> property:
     return property(get, doc=group.__doc__)
 
 
+def _field(default: Any, *, meaning: str = "", letter: str | None = None, kind: str = "") -> Any:
+    """A :class:`Config` field: its default, its meaning, the paper's letter and the type
+    as the docs write it (default: the annotation), in the field's metadata."""
+    metadata = {"meaning": meaning, "kind": kind}
+    if letter is not None:
+        metadata["letter"] = letter
+    return dataclasses.field(default=default, metadata=metadata)
+
+
 @dataclass(frozen=True)
 class Config:
     """Parameters of one RCPI/DRCPI run; defaults are the paper's.
@@ -165,175 +177,257 @@ class Config:
     how Q̂ is estimated), ``config.labels`` (:class:`LabelSettings`: the dominance
     rule), ``config.probes`` (:class:`ProbeSettings`) and ``config.evaluation``
     (:class:`EvaluationSettings`: perf(π)).
-
-    Attributes
-    ----------
-    algorithm : {"rcpi", "drcpi"}
-    kernel : {"rbf", "poly"}
-    attempts : int
-        L, improvement attempts per iteration.
-    n_rollouts : int
-        K, rollouts per (state, action) (with ``rollouts="adaptive"``, the most; see
-        ``rollouts``).
-    horizon : int
-        H, transitions per rollout.
-    epsilon : float
-        ε of the relative dominance rule.
-    dominance : {"relative", "statistical"}
-        See :mod:`torchdrcpi.dominance`; ``"relative"`` is the paper's.
-    dominance_z : float
-        Standard errors of the statistical rule.
-    acceptance : {"return", "success", "robust"}
-        perf(π): ``"return"`` compares the mean discounted return from D (the paper);
-        ``"success"`` compares the success rate first, then (goal domains) fewer steps to
-        the goal, then the return. ``"robust"`` runs every acceptance episode twice, with
-        the domain's noise and without it (the same initial states), and compares the worse
-        of the two success rates first, then the mean return over both: a candidate is
-        accepted only if it does not lose success where nothing shakes the system.
-    C : float
-        SVM cost.
-    kernel_gamma : float
-        Kernel γ: the paper's β for RBF; 1 for POLY.
-    degree : int
-        d, the POLY kernel's degree.
-    coef0 : float
-        r, the POLY kernel's constant term.
-    n_uniform : int
-        U, uniform probe states.
-    n_directed : int
-        M, directed probe states (DRCPI after the first iteration).
-    max_iterations : int
-        Guard on the number of policy improvements.
-    evaluation_episodes : int
-        Episodes from D for perf(π) and success.
-    evaluation_steps : int
-        Their length (3000 steps): the success criterion.
-    svm_tol : float
-        Stopping tolerance of the dual solver.
-    initial_resolution : int
-        Grid cells per dimension of the random initial policy π0.
-    out_of_box : {"clip", "redraw"}
-        What happens to directed samples outside the state box.
-    batch_attempts : bool or "auto"
-        ``True`` runs the L attempts of an iteration as one batch (their rollouts, then all
-        their candidates evaluated together) and accepts the first improving one in
-        attempt order; ``False`` runs them one by one and stops at the accepted one. Both
-        give the same policies, histories and counts; the batch spends extra work on the
-        attempts after the accepted one (reported as speculative work) to save sequential
-        evaluation loops. ``"auto"`` (default) batches the directed attempts of an
-        iteration when their probe sets together are no larger than one uniform set
-        (L·M ≤ U), and runs uniform and recovery attempts one by one.
-    rollouts : {"fixed", "adaptive"}
-        ``"fixed"`` (the paper's): K rollouts per (state, action). ``"adaptive"``: rollouts in
-        rounds of ``round_size``; a state leaves the pool once its labels are decided at
-        confidence 1 − ``confidence_delta`` (one action better than the others by the
-        dominance margin, or all within it) or its K (``n_rollouts``) are spent; undecided
-        states give no data (see :func:`torchdrcpi.dominance.sequential_decision`). K is
-        rounded up to whole rounds: with the default ``round_size`` of 10,
-        ``n_rollouts=5`` spends up to 10 rollouts per (state, action), as 10 does.
-    crn : bool
-        Common random numbers across actions: rollout k of every action from a state shares
-        its noise sequence (and adaptive allocation then uses paired bounds).
-    round_size : int
-        Rollouts per (state, action) in one adaptive round.
-    confidence_delta : float
-        δ of adaptive allocation, per state, union bound over rounds and actions.
-    tie_resolution : float
-        Adaptive allocation counts gaps below ``tie_resolution·|Q*|`` as ties.
-    recovery_attempts : int
-        DRCPI after π0: the last ``recovery_attempts`` of the L attempts of an iteration probe
-        U uniform states instead of M directed ones. They only run once the directed attempts
-        before them failed, so they cost nothing while directed probes keep improving the
-        policy; 0 is the paper's DRCPI.
-    restarts : int
-        A budget of extra attempts for the whole run: when all attempts of an iteration
-        failed while π_k is still poor (its success, the worse of noisy and noise-free under
-        ``acceptance="robust"``, below ``restart_below``), further attempts with U uniform
-        probes run one by one, until one improves or the budget is spent, instead of
-        stopping there. 0 is the paper's stopping rule.
-    restart_below : float
-        The success rate under which a failed iteration may spend the restart budget.
-    noise_free_fraction : float
-        In [0, 1): of the K rollouts of every (state, action) (of every round of
-        ``round_size``, with adaptive allocation), the first ⌊fraction · K⌋ run without
-        control noise, so the estimates also see the noise-free dynamics; 0 is the paper's.
-    preserve_policy : bool
-        After π0, probe states where no action dominates become examples of π_k's own
-        action (see :func:`torchdrcpi.dominance.preserve_policy`): a candidate departs
-        from π_k only where the rollouts showed a better action. False is the paper's.
-    keep_improving : bool
-        Also spend the restart budget on failed iterations while π_k already succeeds (at or
-        above ``restart_below``), so that a policy that reaches the goal keeps improving its
-        return (its time to the goal) instead of stopping at its first success. False is the
-        paper's.
-    visited_fraction : float
-        In [0, 1]: after π0, this fraction of every set of U uniform probes (the uniform
-        attempts of RCPI, and DRCPI's recovery and restart attempts) is drawn instead from
-        the states π_k visits in ``evaluation_episodes`` episodes from D (under the
-        domain's noise, at most ``evaluation_steps`` long; see
-        :func:`torchdrcpi.episodes.visited_states`), so that the rollouts improve the
-        policy where it acts from D rather than anywhere in the state box. 0 is the
-        paper's.
-    success_steps : int or None
-        A stricter success criterion than ``evaluation_steps`` (at most it): a goal
-        domain's episode succeeds if it reaches the goal within ``success_steps`` steps (the
-        last one included, as gymnasium's time limit counts it); a survival domain's if it
-        does not fail during them. The episodes still run ``evaluation_steps`` steps, so
-        the return keeps ranking policies that are late. None (the paper's): success is
-        reaching the goal in fewer than ``evaluation_steps`` steps.
-    best_of : int
-        Independent runs of the whole loop, each from its own π0. Run 0 is the seed's own
-        run (the run of ``best_of=1``); run r > 0 runs from a seed derived from the seed and r.
-        The fit keeps the run whose final policy scores best under ``acceptance`` on one
-        shared set of ``evaluation_episodes`` episodes from D (a stream of their own), and
-        counts the other runs' work too. A run can end in a local optimum (e.g. a
-        mountain-car policy that swings once more than it needs to from part of the
-        starts); that every run does is less likely. Progress reports every run's attempts
-        in turn (printed lines start with ``run r/n``). 1 is the paper's.
-    first_action_steps : int
-        In [1, ``horizon``]: every rollout from a probe state takes the action under test
-        for this many transitions, then follows π_k, so Q̂ compares holding each action
-        for a while. 1 is the paper's (the action for one step); more lets a label see a
-        change that one step cannot make, e.g. swinging the other way first.
     """
 
-    algorithm: str = "drcpi"
-    kernel: str = "rbf"
-    attempts: int = 4
-    n_rollouts: int = 50
-    horizon: int = 100
-    epsilon: float = DEFAULT_EPSILON
-    dominance: str = "relative"
-    dominance_z: float = DEFAULT_Z
-    acceptance: str = "return"
-    C: float = 10.0
-    kernel_gamma: float = 1.0
-    degree: int = 4
-    coef0: float = 1.0
-    n_uniform: int = 200
-    n_directed: int = 50
-    max_iterations: int = 50
-    evaluation_episodes: int = 100
-    evaluation_steps: int = 3000
-    svm_tol: float = 1e-3
-    initial_resolution: int = 10
-    out_of_box: str = "clip"
-    batch_attempts: bool | str = "auto"
-    rollouts: str = "fixed"
-    crn: bool = False
-    round_size: int = 10
-    confidence_delta: float = 0.05
-    tie_resolution: float = 0.01
-    recovery_attempts: int = 0
-    restarts: int = 0
-    restart_below: float = 0.9
-    noise_free_fraction: float = 0.0
-    preserve_policy: bool = False
-    keep_improving: bool = False
-    success_steps: int | None = None
-    visited_fraction: float = 0.0
-    first_action_steps: int = 1
-    best_of: int = 1
+    # Every field says its meaning (and the paper's letter, where it has one) in its
+    # metadata: the docstring's Attributes section and the command line's listing are both
+    # made from it (see _attributes_section below the class).
+
+    algorithm: str = _field("drcpi", kind='{"rcpi", "drcpi"}')
+    kernel: str = _field("rbf", kind='{"rbf", "poly"}')
+    attempts: int = _field(
+        4,
+        letter="L",
+        meaning="L, improvement attempts per iteration.",
+    )
+    n_rollouts: int = _field(
+        50,
+        letter="K",
+        meaning=(
+            'K, rollouts per (state, action) (with ``rollouts="adaptive"``, the most; see '
+            "``rollouts``)."
+        ),
+    )
+    horizon: int = _field(
+        100,
+        letter="H",
+        meaning="H, transitions per rollout.",
+    )
+    epsilon: float = _field(
+        DEFAULT_EPSILON,
+        meaning="ε of the relative dominance rule.",
+    )
+    dominance: str = _field(
+        "relative",
+        kind='{"relative", "statistical"}',
+        meaning='See :mod:`torchdrcpi.dominance`; ``"relative"`` is the paper\'s.',
+    )
+    dominance_z: float = _field(
+        DEFAULT_Z,
+        meaning="Standard errors of the statistical rule.",
+    )
+    acceptance: str = _field(
+        "return",
+        kind='{"return", "success", "robust"}',
+        meaning=(
+            'perf(π): ``"return"`` compares the mean discounted return from D (the paper); '
+            '``"success"`` compares the success rate first, then (goal domains) fewer steps '
+            'to the goal, then the return. ``"robust"`` runs every acceptance episode '
+            "twice, with the domain's noise and without it (the same initial states), and "
+            "compares the worse of the two success rates first, then the mean return over "
+            "both: a candidate is accepted only if it does not lose success where nothing "
+            "shakes the system."
+        ),
+    )
+    C: float = _field(
+        10.0,
+        meaning="SVM cost.",
+    )
+    kernel_gamma: float = _field(
+        1.0,
+        letter="beta",
+        meaning="Kernel γ: the paper's β for RBF; 1 for POLY.",
+    )
+    degree: int = _field(
+        4,
+        letter="d",
+        meaning="d, the POLY kernel's degree.",
+    )
+    coef0: float = _field(
+        1.0,
+        letter="r",
+        meaning="r, the POLY kernel's constant term.",
+    )
+    n_uniform: int = _field(
+        200,
+        letter="U",
+        meaning="U, uniform probe states.",
+    )
+    n_directed: int = _field(
+        50,
+        letter="M",
+        meaning="M, directed probe states (DRCPI after the first iteration).",
+    )
+    max_iterations: int = _field(
+        50,
+        meaning="Guard on the number of policy improvements.",
+    )
+    evaluation_episodes: int = _field(
+        100,
+        meaning="Episodes from D for perf(π) and success.",
+    )
+    evaluation_steps: int = _field(
+        3000,
+        meaning="Their length (3000 steps): the success criterion.",
+    )
+    svm_tol: float = _field(
+        0.001,
+        meaning="Stopping tolerance of the dual solver.",
+    )
+    initial_resolution: int = _field(
+        10,
+        meaning="Grid cells per dimension of the random initial policy π0.",
+    )
+    out_of_box: str = _field(
+        "clip",
+        kind='{"clip", "redraw"}',
+        meaning="What happens to directed samples outside the state box.",
+    )
+    batch_attempts: bool | str = _field(
+        "auto",
+        kind='bool or "auto"',
+        meaning=(
+            "``True`` runs the L attempts of an iteration as one batch (their rollouts, "
+            "then all their candidates evaluated together) and accepts the first improving "
+            "one in attempt order; ``False`` runs them one by one and stops at the accepted "
+            "one. Both give the same policies, histories and counts; the batch spends extra "
+            "work on the attempts after the accepted one (reported as speculative work) to "
+            'save sequential evaluation loops. ``"auto"`` (default) batches the directed '
+            "attempts of an iteration when their probe sets together are no larger than one "
+            "uniform set (L·M ≤ U), and runs uniform and recovery attempts one by one."
+        ),
+    )
+    rollouts: str = _field(
+        "fixed",
+        kind='{"fixed", "adaptive"}',
+        meaning=(
+            '``"fixed"`` (the paper\'s): K rollouts per (state, action). ``"adaptive"``: '
+            "rollouts in rounds of ``round_size``; a state leaves the pool once its labels "
+            "are decided at confidence 1 − ``confidence_delta`` (one action better than the "
+            "others by the dominance margin, or all within it) or its K (``n_rollouts``) "
+            "are spent; undecided states give no data (see "
+            ":func:`torchdrcpi.dominance.sequential_decision`). K is rounded up to whole "
+            "rounds: with the default ``round_size`` of 10, ``n_rollouts=5`` spends up to "
+            "10 rollouts per (state, action), as 10 does."
+        ),
+    )
+    crn: bool = _field(
+        False,
+        meaning=(
+            "Common random numbers across actions: rollout k of every action from a state "
+            "shares its noise sequence (and adaptive allocation then uses paired bounds)."
+        ),
+    )
+    round_size: int = _field(
+        10,
+        meaning="Rollouts per (state, action) in one adaptive round.",
+    )
+    confidence_delta: float = _field(
+        0.05,
+        meaning="δ of adaptive allocation, per state, union bound over rounds and actions.",
+    )
+    tie_resolution: float = _field(
+        0.01,
+        meaning="Adaptive allocation counts gaps below ``tie_resolution·|Q*|`` as ties.",
+    )
+    recovery_attempts: int = _field(
+        0,
+        meaning=(
+            "DRCPI after π0: the last ``recovery_attempts`` of the L attempts of an "
+            "iteration probe U uniform states instead of M directed ones. They only run "
+            "once the directed attempts before them failed, so they cost nothing while "
+            "directed probes keep improving the policy; 0 is the paper's DRCPI."
+        ),
+    )
+    restarts: int = _field(
+        0,
+        meaning=(
+            "A budget of extra attempts for the whole run: when all attempts of an "
+            "iteration failed while π_k is still poor (its success, the worse of noisy and "
+            'noise-free under ``acceptance="robust"``, below ``restart_below``), further '
+            "attempts with U uniform probes run one by one, until one improves or the "
+            "budget is spent, instead of stopping there. 0 is the paper's stopping rule."
+        ),
+    )
+    restart_below: float = _field(
+        0.9,
+        meaning="The success rate under which a failed iteration may spend the restart budget.",
+    )
+    noise_free_fraction: float = _field(
+        0.0,
+        meaning=(
+            "In [0, 1): of the K rollouts of every (state, action) (of every round of "
+            "``round_size``, with adaptive allocation), the first ⌊fraction · K⌋ run "
+            "without control noise, so the estimates also see the noise-free dynamics; 0 is "
+            "the paper's."
+        ),
+    )
+    preserve_policy: bool = _field(
+        False,
+        meaning=(
+            "After π0, probe states where no action dominates become examples of π_k's own "
+            "action (see :func:`torchdrcpi.dominance.preserve_policy`): a candidate departs "
+            "from π_k only where the rollouts showed a better action. False is the paper's."
+        ),
+    )
+    keep_improving: bool = _field(
+        False,
+        meaning=(
+            "Also spend the restart budget on failed iterations while π_k already succeeds "
+            "(at or above ``restart_below``), so that a policy that reaches the goal keeps "
+            "improving its return (its time to the goal) instead of stopping at its first "
+            "success. False is the paper's."
+        ),
+    )
+    success_steps: int | None = _field(
+        None,
+        kind="int or None",
+        meaning=(
+            "A stricter success criterion than ``evaluation_steps`` (at most it): a goal "
+            "domain's episode succeeds if it reaches the goal within ``success_steps`` "
+            "steps (the last one included, as gymnasium's time limit counts it); a survival "
+            "domain's if it does not fail during them. The episodes still run "
+            "``evaluation_steps`` steps, so the return keeps ranking policies that are "
+            "late. None (the paper's): success is reaching the goal in fewer than "
+            "``evaluation_steps`` steps."
+        ),
+    )
+    visited_fraction: float = _field(
+        0.0,
+        meaning=(
+            "In [0, 1]: after π0, this fraction of every set of U uniform probes (the "
+            "uniform attempts of RCPI, and DRCPI's recovery and restart attempts) is drawn "
+            "instead from the states π_k visits in ``evaluation_episodes`` episodes from D "
+            "(under the domain's noise, at most ``evaluation_steps`` long; see "
+            ":func:`torchdrcpi.episodes.visited_states`), so that the rollouts improve the "
+            "policy where it acts from D rather than anywhere in the state box. 0 is the "
+            "paper's."
+        ),
+    )
+    first_action_steps: int = _field(
+        1,
+        meaning=(
+            "In [1, ``horizon``]: every rollout from a probe state takes the action under "
+            "test for this many transitions, then follows π_k, so Q̂ compares holding each "
+            "action for a while. 1 is the paper's (the action for one step); more lets a "
+            "label see a change that one step cannot make, e.g. swinging the other way "
+            "first."
+        ),
+    )
+    best_of: int = _field(
+        1,
+        meaning=(
+            "Independent runs of the whole loop, each from its own π0. Run 0 is the seed's "
+            "own run (the run of ``best_of=1``); run r > 0 runs from a seed derived from "
+            "the seed and r. The fit keeps the run whose final policy scores best under "
+            "``acceptance`` on one shared set of ``evaluation_episodes`` episodes from D (a "
+            "stream of their own), and counts the other runs' work too. A run can end in a "
+            "local optimum (e.g. a mountain-car policy that swings once more than it needs "
+            "to from part of the starts); that every run does is less likely. Progress "
+            "reports every run's attempts in turn (printed lines start with ``run r/n``). 1 "
+            "is the paper's."
+        ),
+    )
 
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
@@ -354,6 +448,26 @@ class Config:
             v.integer(self.success_steps, "success_steps", low=1, high=self.evaluation_steps)
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise v.InvalidArgument("dominance='statistical' needs n_rollouts >= 2", "n_rollouts")
+
+
+def _attributes_section() -> str:
+    """``Config``'s numpydoc Attributes section, made from the fields' metadata."""
+    lines = ["", "", "    Attributes", "    ----------"]
+    for f in dataclasses.fields(Config):
+        lines.append(f"    {f.name} : {f.metadata['kind'] or f.type}")
+        if f.metadata["meaning"]:
+            lines += textwrap.wrap(
+                f.metadata["meaning"],
+                88,
+                initial_indent=" " * 8,
+                subsequent_indent=" " * 8,
+                break_on_hyphens=False,
+                break_long_words=False,
+            )
+    return "\n".join(lines) + "\n"
+
+
+Config.__doc__ = (Config.__doc__ or "").rstrip() + _attributes_section()
 
 
 def _choice(allowed: tuple) -> Callable[[Any, str], Any]:
@@ -430,3 +544,32 @@ def config_fields() -> tuple[str, ...]:
     tuple of str
     """
     return tuple(f.name for f in dataclasses.fields(Config))
+
+
+def field_letters() -> dict[str, str]:
+    """The paper's letters of the :class:`Config` fields that have one.
+
+    Returns
+    -------
+    dict of str to str
+        Letter -> field name, e.g. ``"K"`` -> ``"n_rollouts"``.
+    """
+    return {
+        f.metadata["letter"]: f.name for f in dataclasses.fields(Config) if "letter" in f.metadata
+    }
+
+
+def field_meaning(name: str) -> str:
+    """The meaning of the :class:`Config` field ``name`` (its docstring text).
+
+    Parameters
+    ----------
+    name : str
+        A field name.
+
+    Returns
+    -------
+    str
+        One paragraph, in reStructuredText markup; empty for ``algorithm`` and ``kernel``.
+    """
+    return {f.name: f.metadata["meaning"] for f in dataclasses.fields(Config)}[name]
