@@ -414,7 +414,7 @@ def test_noise_free_fraction_counts_trials_per_round_or_per_k():
 
 def test_fit_and_the_loop_share_one_progress_contract():
     from torchdrcpi._progress import reporter as _reporter
-    from torchdrcpi.api import check_progress
+    from torchdrcpi._validate import progress as check_progress
 
     for ok in (True, False, None, print):
         check_progress(ok)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 import os
 import time
 import warnings
@@ -19,69 +18,35 @@ from torchdrcpi._limits import check_memory
 from torchdrcpi._platform import describe as describe_platform
 from torchdrcpi._progress import format_performance
 from torchdrcpi.algorithms import policy_iteration
-from torchdrcpi.config import Config, config_fields
+from torchdrcpi.config import Config
 from torchdrcpi.domains import Domain, gym_ids
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import Policy
+from torchdrcpi.presets import (  # re-exported: the names tests and docs use from here
+    LIBRARY_DEFAULTS,
+    PAPER_ALIASES,
+    RECIPES,
+    domain_defaults,
+    resolve_config,
+    with_task_settings,
+)
 from torchdrcpi.records import AttemptRecord, SpeculativeWork
 from torchdrcpi.threads import check_threads, thread_policy
 
-# Where the library's defaults depart from the paper on every domain (each measured:
-# docs/beyond_the_paper.md, docs/results.md); domains add their own
-# (:attr:`~torchdrcpi.domains.Domain.recommended_settings`). ``recipe="paper"`` drops them.
-# - acceptance "robust": a candidate is judged with and without the control noise on the
-#   same episodes, and must not lose success on the worse of the two;
-# - restarts: a failed iteration of a still-poor policy (success under 95%, the worse of
-#   the two) tries further uniform attempts, up to 8 in a run, instead of stopping.
-LIBRARY_DEFAULTS: dict[str, Any] = {"acceptance": "robust", "restarts": 8, "restart_below": 0.95}
-RECIPES = ("library", "paper")
-
-
-def domain_defaults(
-    domain: str | Domain | type[Domain], algorithm: str, recipe: str = "library"
-) -> dict:
-    """The defaults ``fit`` uses for a domain: the paper's, plus the library's departures.
-
-    Parameters
-    ----------
-    domain : str, Domain or Domain subclass
-        A registered name, or the domain (its class attributes
-        :attr:`~torchdrcpi.domains.Domain.paper_settings` and
-        :attr:`~torchdrcpi.domains.Domain.recommended_settings` decide).
-    algorithm : {"rcpi", "drcpi"}
-    recipe : {"library", "paper"}
-        ``"paper"`` gives the paper's parameters only.
-
-    Returns
-    -------
-    dict
-        :class:`~torchdrcpi.config.Config` field values.
-    """
-    if recipe not in RECIPES:
-        raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
-    cls = domains.domain_class(domain) if isinstance(domain, str) else domain
-    out = dict(cls.paper_settings)
-    if recipe == "library":
-        out.update(LIBRARY_DEFAULTS)
-        out.update(cls.recommended_settings.get("all", {}))
-        out.update(cls.recommended_settings.get(algorithm, {}))
-    return out
-
-
-# The paper's letters, accepted as aliases of the descriptive names.
-PAPER_ALIASES = {
-    "L": "attempts",
-    "K": "n_rollouts",
-    "H": "horizon",
-    "U": "n_uniform",
-    "M": "n_directed",
-    "beta": "kernel_gamma",
-    "r": "coef0",
-    "d": "degree",
-}
-
-DTYPES = v.FLOAT_DTYPES  # the dtype names fit accepts (kept under its former name)
-
+__all__ = [
+    "LIBRARY_DEFAULTS",
+    "PAPER_ALIASES",
+    "RECIPES",
+    "FitResult",
+    "PoorPolicyWarning",
+    "domain_defaults",
+    "fit",
+    "fit_resolved",
+    "load_result",
+    "poor_success",
+    "resolve_config",
+    "with_task_settings",
+]
 
 # The figure methods of FitResult share their docstring, but for the function they call.
 _FIGURE_DOC = """{summary}
@@ -301,95 +266,6 @@ class FitResult:
         )
 
 
-def resolve_config(
-    domain: str | Domain | type[Domain], algorithm: str, kernel: str, params: dict
-) -> Config:
-    """The defaults for ``domain`` (:func:`domain_defaults`), overridden by ``params``.
-
-    Parameters
-    ----------
-    domain : str, Domain or Domain subclass
-        Selects the per-domain defaults (a registered name, or the domain itself).
-    algorithm : {"drcpi", "rcpi"}
-        The algorithm.
-    kernel : {"rbf", "poly"}
-        The SVM kernel.
-    params : dict
-        :class:`~torchdrcpi.config.Config` fields or the paper's letters, and
-        optionally ``recipe`` (``"library"`` or ``"paper"``).
-
-    Returns
-    -------
-    Config
-
-    Raises
-    ------
-    ValueError
-        For an unknown parameter or one given twice (by name and by alias).
-    """
-    params = dict(params)
-    recipe = params.pop("recipe", "library")
-    fields = set(config_fields()) - {"algorithm", "kernel"}
-    given: dict[str, Any] = {}
-    for key, value in params.items():
-        name = PAPER_ALIASES.get(key, key)
-        if name not in fields:
-            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES) | {"recipe"}))
-            raise ValueError(f"unknown parameter {key!r}; allowed: {allowed}")
-        if name in given:
-            raise ValueError(f"parameter {name!r} given twice (as {key!r} and its alias)")
-        given[name] = value
-    merged = {**domain_defaults(domain, algorithm, recipe), **given}
-    return Config(algorithm=algorithm, kernel=kernel, **merged)
-
-
-def with_task_settings(task: gym_ids.GymTask, params: dict[str, Any]) -> dict[str, Any]:
-    """A call's settings on top of a gymnasium id's (the call's win, by name or letter).
-
-    Parameters
-    ----------
-    task : GymTask
-        The id's entry of :mod:`torchdrcpi.domains.gym_ids`.
-    params : dict
-        The caller's settings, as given (field names or the paper's letters).
-
-    Returns
-    -------
-    dict
-        ``params`` plus the task's settings the caller did not give.
-
-    Raises
-    ------
-    ValueError
-        ``recipe="paper"`` in ``params``: the task's settings are departures from it.
-    """
-    given = {PAPER_ALIASES.get(k, k): v for k, v in params.items()}
-    if given.get("recipe") == "paper":  # the id's settings are departures themselves
-        dynamics = ", ".join(f"{k!r}: {v!r}" for k, v in task.domain_params if k != "noise_std")
-        raise ValueError(
-            f"recipe='paper' does not apply to the gymnasium id {task.gym_id!r}: its settings "
-            "depart from the paper's recipe (see the gymnasium page); for the paper's recipe "
-            f"on its dynamics fit the domain by name: fit({task.domain!r}, recipe='paper'"
-            + (f", domain_params={{{dynamics}}})" if dynamics else ")")
-        )
-    return {**task.defaults_besides(given), **params}
-
-
-def check_progress(progress: Any) -> None:
-    """Raise ``TypeError`` unless ``progress`` is True, False, None or a callable.
-
-    Parameters
-    ----------
-    progress : object
-        The ``progress`` argument of :func:`fit` (None is False: no progress lines).
-    """
-    if not (progress is None or isinstance(progress, bool) or callable(progress)):
-        raise TypeError(
-            "progress must be True, False, None or a callable taking an AttemptRecord, "
-            f"got {progress!r}"
-        )
-
-
 def fit(
     domain: str | Domain = "mountain_car",
     *,
@@ -467,36 +343,81 @@ def fit(
     if task is not None:  # a gymnasium id: its domain, configured as the environment
         domain, domain_params = task.domain, {**dict(task.domain_params), **(domain_params or {})}
         params = with_task_settings(task, params)
-    if isinstance(domain, str):
-        domain_obj = domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
-    elif isinstance(domain, Domain):
-        if domain_params:
-            raise ValueError(
-                "domain_params apply to a domain given by name; this one has its own "
-                "(build it with the parameters you want)"
-            )
-        if device is not None or dtype is not None:
-            raise ValueError("device/dtype apply to a domain given by name; this one has its own")
-        domain_obj = domain
-    else:
-        raise TypeError(f"domain must be a name or a Domain, got {type(domain).__name__}")
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    seed = int(seed)
-    check_progress(progress)
+    domain_obj = _domain(domain, device, dtype, domain_params)
+    seed = v.seed(seed)
+    v.progress(progress)
     check_threads(threads)
     config = resolve_config(domain_obj, algorithm, kernel, params)
-    check_memory(estimate_memory(domain_obj, config), domain_obj.device)
+    result = fit_resolved(domain_obj, config, seed=seed, progress=progress, threads=threads)
+    if progress is True:
+        print(result.summary(), flush=True)
+    _warn_if_poor(result)
+    return result
 
+
+def _domain(
+    domain: Any, device: Any, dtype: torch.dtype | None, domain_params: dict | None
+) -> Domain:
+    """The domain ``fit`` runs on: built from a registered name, or the object given."""
+    if isinstance(domain, str):
+        return domains.make(domain, device=device, dtype=dtype, **(domain_params or {}))
+    if not isinstance(domain, Domain):
+        raise TypeError(f"domain must be a name or a Domain, got {type(domain).__name__}")
+    if domain_params:
+        raise ValueError(
+            "domain_params apply to a domain given by name; this one has its own "
+            "(build it with the parameters you want)"
+        )
+    if device is not None or dtype is not None:
+        raise ValueError("device/dtype apply to a domain given by name; this one has its own")
+    return domain
+
+
+def fit_resolved(
+    domain: Domain,
+    config: Config,
+    *,
+    seed: int,
+    progress: bool | Callable[[AttemptRecord], None] | None,
+    threads: int | None,
+) -> FitResult:
+    """The run of :func:`fit` once its domain is built and its config resolved.
+
+    For callers that resolved both themselves (the command line): nothing is printed and
+    no :class:`PoorPolicyWarning` is issued.
+
+    Parameters
+    ----------
+    domain : Domain
+        The domain to learn on.
+    config : Config
+        The run's settings.
+    seed : int
+        A checked seed (:func:`torchdrcpi._validate.seed`).
+    progress : bool, None or callable
+        As for :func:`fit`.
+    threads : int, optional
+        A checked thread count (:func:`torchdrcpi.threads.check_threads`).
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    ValueError
+        The sizes' memory estimate exceeds the memory available on the device.
+    """
+    check_memory(estimate_memory(domain, config), domain.device)
     t0 = time.perf_counter()
-    with thread_policy(domain_obj.device, threads):
-        where = describe_platform(domain_obj.device)  # inside: the fit's thread count
-        outcome = policy_iteration(domain_obj, config, seed=seed, progress=progress)
+    with thread_policy(domain.device, threads):
+        where = describe_platform(domain.device)  # inside: the fit's thread count
+        outcome = policy_iteration(domain, config, seed=seed, progress=progress)
     wall = time.perf_counter() - t0
     work = outcome.work()
-    result = FitResult(
+    return FitResult(
         policy=outcome.policy,
-        domain=domain_obj,
+        domain=domain,
         config=config,
         seed=seed,
         history=outcome.history,
@@ -516,10 +437,6 @@ def fit(
         other_runs=outcome.other_runs,
         platform=where,
     )
-    if progress is True:
-        print(result.summary(), flush=True)
-    _warn_if_poor(result)
-    return result
 
 
 POOR_SUCCESS = 0.5

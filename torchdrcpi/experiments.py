@@ -52,7 +52,8 @@ from torchdrcpi._records_file import (
     records_lock,
 )
 from torchdrcpi._table import aggregate, format_plan, progress_line, to_json, to_markdown
-from torchdrcpi.api import DTYPES, estimate_memory, fit, resolve_config
+from torchdrcpi._validate import FLOAT_DTYPES
+from torchdrcpi.api import estimate_memory, fit, resolve_config
 from torchdrcpi.config import ALGORITHMS, KERNELS
 
 __all__ = [
@@ -442,9 +443,9 @@ def check_params(jobs: Sequence[Job], params: dict[str, Any], local: bool = True
     if reserved:
         raise ValueError(f"params must not set {reserved}: every job sets them itself")
     rest = {k: v for k, v in params.items() if k not in ("dtype", "device")}
-    if "dtype" in params and params["dtype"] not in DTYPES:
-        raise ValueError(f"dtype must be one of {tuple(DTYPES)}, got {params['dtype']!r}")
-    dtype = DTYPES[params["dtype"]] if "dtype" in params else None
+    if "dtype" in params and params["dtype"] not in FLOAT_DTYPES:
+        raise ValueError(f"dtype must be one of {tuple(FLOAT_DTYPES)}, got {params['dtype']!r}")
+    dtype = FLOAT_DTYPES[params["dtype"]] if "dtype" in params else None
     for domain, kernel in sorted({(j.domain, j.kernel) for j in jobs}):
         dom = domains.make(domain, device=params.get("device") if local else None, dtype=dtype)
         for algorithm in sorted({j.algorithm for j in jobs}):

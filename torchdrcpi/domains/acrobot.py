@@ -137,18 +137,6 @@ class Acrobot(ContinuousDomain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (-1.0, 0.0)  # -1 per step, 0 on reaching the goal
     params_class = AcrobotParams
-    paper_settings = {"degree": 4, "n_uniform": 800, "n_directed": 100}
-    # the relative rule gets a few dozen examples from 800 probes (every Q̂ ≈ −43): the
-    # statistical rule; DRCPI as on mountain car, with 1 of every 10 rollouts noise-free
-    recommended_settings = {
-        "all": {"dominance": "statistical"},
-        "drcpi": {
-            "rollouts": "adaptive",
-            "crn": True,
-            "recovery_attempts": 1,
-            "noise_free_fraction": 0.1,
-        },
-    }
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
         super().__init__(params, device=device, dtype=dtype, **overrides)

@@ -53,7 +53,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import torch
@@ -82,6 +82,15 @@ class Domain:
     optionally :attr:`initial_low` / :attr:`initial_high`, or override
     :meth:`sample_initial`) in ``__init__`` after calling ``super().__init__``, and
     implement :meth:`_transition`.
+
+    A domain holds its physics and parameters only; the fit settings of the built-in
+    domains live in :mod:`torchdrcpi.presets`. A user's domain may declare its own as class
+    attributes: ``paper_settings`` (fit parameters by their long names, e.g.
+    ``{"degree": 4}``: what ``recipe="paper"`` uses on top of the paper's common ones) and
+    ``recommended_settings`` (where the library's defaults for it depart from the paper's:
+    ``{"all": {...}, "drcpi": {...}, "rcpi": {...}}``, each optional, applied on top of
+    ``paper_settings`` and of the library-wide defaults). Without them it gets the paper's
+    common settings and the library-wide ones, never another domain's.
 
     Parameters
     ----------
@@ -122,13 +131,6 @@ class Domain:
     #: which attempt is accepted (return acceptance only).
     reward_range: ClassVar[tuple[float, float] | None] = None
     params_class: ClassVar[type]
-    #: The paper's settings for this domain (fit parameters by their long names, e.g.
-    #: ``{"degree": 4}``): what ``recipe="paper"`` uses on top of the paper's common ones.
-    paper_settings: ClassVar[Mapping[str, Any]] = {}
-    #: Where the library's defaults for this domain depart from the paper's, measured:
-    #: ``{"all": {...}, "drcpi": {...}, "rcpi": {...}}`` (each optional), applied on top of
-    #: :attr:`paper_settings` and of the library-wide defaults.
-    recommended_settings: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
 
     actions: Tensor
     state_low: Tensor

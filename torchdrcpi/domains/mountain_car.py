@@ -82,18 +82,6 @@ class MountainCar(Domain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (0.0, 1.0)  # 1 on reaching the goal
     params_class = MountainCarParams
-    paper_settings = {"degree": 4}
-    # DRCPI: adaptive allocation with common random numbers and one recovery attempt per
-    # directed iteration (no stuck seeds, 0.4–0.6× the rollout transitions); 2 of every
-    # 10 rollouts noise-free, so Q̂ sees where the car would orbit without the noise
-    recommended_settings = {
-        "drcpi": {
-            "rollouts": "adaptive",
-            "crn": True,
-            "recovery_attempts": 1,
-            "noise_free_fraction": 0.2,
-        },
-    }
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
         super().__init__(params, device=device, dtype=dtype, **overrides)

@@ -86,7 +86,6 @@ class Pendulum(ContinuousDomain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (0.0, 1.0)  # 1 while upright, 0 on the falling step
     params_class = PendulumParams
-    paper_settings = {"degree": 2}
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
         super().__init__(params, device=device, dtype=dtype, **overrides)
