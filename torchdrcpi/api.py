@@ -41,7 +41,6 @@ __all__ = [
     "PoorPolicyWarning",
     "domain_defaults",
     "fit",
-    "fit_resolved",
     "load_result",
     "poor_success",
     "resolve_config",
@@ -348,7 +347,7 @@ def fit(
     v.progress(progress)
     check_threads(threads)
     config = resolve_config(domain_obj, algorithm, kernel, params)
-    result = fit_resolved(domain_obj, config, seed=seed, progress=progress, threads=threads)
+    result = _run(domain_obj, config, seed=seed, progress=progress, threads=threads)
     if progress is True:
         print(result.summary(), flush=True)
     _warn_if_poor(result)
@@ -373,7 +372,7 @@ def _domain(
     return domain
 
 
-def fit_resolved(
+def _run(
     domain: Domain,
     config: Config,
     *,
@@ -381,33 +380,8 @@ def fit_resolved(
     progress: bool | Callable[[AttemptRecord], None] | None,
     threads: int | None,
 ) -> FitResult:
-    """The run of :func:`fit` once its domain is built and its config resolved.
-
-    For callers that resolved both themselves (the command line): nothing is printed and
-    no :class:`PoorPolicyWarning` is issued.
-
-    Parameters
-    ----------
-    domain : Domain
-        The domain to learn on.
-    config : Config
-        The run's settings.
-    seed : int
-        A checked seed (:func:`torchdrcpi._validate.seed`).
-    progress : bool, None or callable
-        As for :func:`fit`.
-    threads : int, optional
-        A checked thread count (:func:`torchdrcpi.threads.check_threads`).
-
-    Returns
-    -------
-    FitResult
-
-    Raises
-    ------
-    ValueError
-        The sizes' memory estimate exceeds the memory available on the device.
-    """
+    """The run of :func:`fit` once its domain is built, its config resolved and its
+    arguments checked: a :class:`FitResult`, nothing printed, no warning."""
     check_memory(estimate_memory(domain, config), domain.device)
     t0 = time.perf_counter()
     with thread_policy(domain.device, threads):

@@ -1,0 +1,252 @@
+"""``torchdrcpi fit DOMAIN``: learn a policy, print its summary, save and draw it."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import warnings
+
+from torchdrcpi import _validate as v
+from torchdrcpi import domains
+from torchdrcpi._io import check_output_path
+from torchdrcpi.cli._common import (
+    EXPECTED_ERRORS,
+    FIT_OPTIONS,
+    SET_EPILOG,
+    add_command,
+    add_set_option,
+    as_typed,
+    output_failed,
+    parse_set,
+)
+from torchdrcpi.config import ALGORITHMS
+from torchdrcpi.domains import gym_ids
+from torchdrcpi.svm.kernels import KERNELS
+
+
+def add_parser(sub, names: list[str]) -> None:
+    """The ``fit`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse subparsers action
+        Where to add it.
+    names : list of str
+        The domains' names.
+    """
+    p_fit = add_command(
+        sub,
+        "fit",
+        run,
+        "learn a policy on a domain and print a summary",
+        description="Learn a policy with DRCPI or RCPI and print one line per attempt, "
+        "then a summary. With the default parameters a fit takes seconds (pendulum, "
+        "mountain car) to a minute or two (acrobot) on a laptop CPU.",
+        epilog=SET_EPILOG,
+    )
+    p_fit.add_argument(
+        "domain",
+        choices=names + gym_ids.ids(),
+        help="the domain to learn: a name, or a gymnasium id (see the gymnasium page)",
+    )
+    p_fit.add_argument(
+        "--algorithm",
+        choices=ALGORITHMS,
+        default="drcpi",
+        help="drcpi: directed probes around the policy's boundaries; rcpi: uniform probes",
+    )
+    p_fit.add_argument(
+        "--kernel", choices=KERNELS, default="rbf", help="the SVM kernel (rbf, or poly of degree d)"
+    )
+    p_fit.add_argument(
+        "--seed", type=int, default=0, help="seed of every random draw of the run (>= 0)"
+    )
+    p_fit.add_argument(
+        "--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)"
+    )
+    p_fit.add_argument(
+        "--dtype", choices=("float64", "float32"), default="float64", help="floating point type"
+    )
+    p_fit.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads during the run on a CPU (default: 1, as fast on a quiet machine "
+        "and robust on a busy one)",
+    )
+    p_fit.add_argument(
+        "--save", metavar="FILE", help="write the final policy to FILE (default: not saved)"
+    )
+    p_fit.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="draw the policy map per iteration, Figures 1-2 (default: no figure)",
+    )
+    add_set_option(
+        p_fit,
+        "override a parameter (e.g. --set K=20 --set dominance=statistical); "
+        "repeatable; the names: torchdrcpi params",
+    )
+    p_fit.add_argument(
+        "--domain-param",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="set a parameter of the simulator (e.g. --domain-param noise_std=0.0); "
+        "see `torchdrcpi domains`; repeatable",
+    )
+    p_fit.add_argument(
+        "--gym-evaluate",
+        action="store_true",
+        help="with a gymnasium id: after the fit, judge the policy in gymnasium's own "
+        "environment (100 episodes, reset seeds 0-99: mean and std episode reward, success, "
+        "the id's reward threshold); needs gymnasium",
+    )
+    p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``torchdrcpi fit DOMAIN``: fit, print the summary, write the outputs asked for.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        0, or 2 when an output could not be written.
+    """
+    from torchdrcpi import api
+
+    params = parse_set(args.set)
+    # the simulator's own names: fit's options (seed, ...) are not among them, so an
+    # unknown name is reported by the domain, with the names it has
+    domain_params = parse_set(args.domain_param, own={}, option="--domain-param") or {}
+    task = gym_ids.get(args.domain)  # a gymnasium id: its domain and its settings
+    if task is not None:
+        name, given = task.domain, api.with_task_settings(task, params)
+        domain_params = {**dict(task.domain_params), **domain_params}
+    else:
+        name, given = args.domain, params
+    try:  # the parameters, in the user's words, before anything else
+        config = api.resolve_config(name, args.algorithm, args.kernel, given)
+    except ValueError as exc:
+        raise as_typed(exc, params) from None
+    # Every output is checked before the (long) training, not after it; an empty path is
+    # refused, not taken for "no output".
+    if args.save is not None:
+        check_output_path(args.save, "--save")
+    if args.plot is not None:
+        from torchdrcpi.plotting import check_figure_path
+
+        check_figure_path(args.plot, "--plot")
+    if args.gym_evaluate:
+        _check_gym_evaluate(args, task)
+    dtype = v.dtype(args.dtype)
+    domain = domains.make(name, device=args.device, dtype=dtype, **domain_params)
+    env = _gym_env_to_judge(args.domain, domain) if args.gym_evaluate else None
+    resolved = {k: v for k, v in dataclasses.asdict(config).items() if k not in FIT_OPTIONS}
+    with warnings.catch_warnings():  # reported below, in the CLI's words
+        warnings.simplefilter("ignore", api.PoorPolicyWarning)
+        result = api.fit(  # the domain built and the config resolved once, above
+            domain,
+            algorithm=config.algorithm,
+            kernel=config.kernel,
+            seed=args.seed,
+            progress=not args.quiet,
+            threads=args.threads,
+            **resolved,
+        )
+    if args.quiet:
+        print(result.summary())
+    _warn_if_poor(result)
+    status = _write_outputs(args, result)
+    if env is not None:
+        _print_gym_evaluation(result, env, task)
+    return status
+
+
+def _write_outputs(args: argparse.Namespace, result) -> int:
+    """Save the policy and draw the figure, as asked: 0, or 2 if one of them failed."""
+    status = 0
+    # One failing output does not cost the others: each is tried, failures are reported.
+    if args.save:
+        try:  # every policy fit returns can be saved (π0 too)
+            result.policy.save(args.save)
+            print(f"policy written to {args.save}")
+        except EXPECTED_ERRORS as exc:
+            output_failed("the policy to", args.save, exc)
+            status = 2
+    if args.plot:
+        try:
+            result.plot(args.plot)
+            print(f"figure written to {args.plot}")
+        except Exception as exc:  # matplotlib raises many types (missing extra, bad format)
+            output_failed("the figure to", args.plot, exc)
+            status = 2
+    return status
+
+
+def _check_gym_evaluate(args: argparse.Namespace, task) -> None:
+    """``--gym-evaluate`` needs a gymnasium id and gymnasium (before anything is built)."""
+    import importlib.util
+
+    from torchdrcpi.gym import GYM_INSTALL_HINT
+
+    if task is None:
+        raise ValueError(
+            f"--gym-evaluate needs a gymnasium id ({', '.join(gym_ids.ids())}), got "
+            f"{args.domain!r}; judge other domains with torchdrcpi.gym.evaluate"
+        )
+    if importlib.util.find_spec("gymnasium") is None:
+        raise ValueError(f"--gym-evaluate needs gymnasium: {GYM_INSTALL_HINT}")
+
+
+def _gym_env_to_judge(gym_id: str, domain):
+    """gymnasium's environment of the id, checked against the domain the fit runs on
+    (before the fit: a mismatch is reported in seconds)."""
+    import gymnasium
+    import numpy as np
+
+    from torchdrcpi.gym import observation_to_state
+
+    env = gymnasium.make(gym_id)
+    try:  # only the match is checked here (a zero observation: no random draw)
+        observation_to_state(env, domain, np.zeros(env.observation_space.shape))
+    except ValueError as exc:
+        env.close()
+        raise ValueError(f"--gym-evaluate: {exc}") from None
+    return env
+
+
+def _print_gym_evaluation(result, env, task) -> None:
+    from torchdrcpi.gym import evaluate
+
+    try:
+        ev = evaluate(result.policy, env)
+    finally:
+        env.close()
+    verdict = "solved" if ev.mean_reward >= task.reward_threshold else "not solved"
+    print(
+        f"in gymnasium's {task.gym_id}: mean reward {ev.mean_reward:.1f} ± {ev.std_reward:.1f} "
+        f"over {len(ev.episode_rewards)} episodes (reset seeds 0-{len(ev.episode_rewards) - 1}), "
+        f"success {ev.success_rate:.0%}; reward threshold {task.reward_threshold:g}: {verdict}"
+    )
+
+
+def _warn_if_poor(result) -> None:
+    """A warning on stderr when the final policy succeeds in under half of its episodes,
+    with the noise or without it (fit's own PoorPolicyWarning, in the CLI's words)."""
+    from torchdrcpi.api import poor_success
+
+    poor = poor_success(result)
+    if poor is None:
+        return
+    print(
+        f"torchdrcpi: warning: {poor}; try another --seed, more rollouts "
+        "(--set K=...), or the domain's defaults",
+        file=sys.stderr,
+    )
