@@ -290,18 +290,19 @@ def task_defaults(task: GymTask, given: Mapping[str, Any]) -> dict[str, Any]:
     """
     settings = {"evaluation_steps": task.max_episode_steps, **GYM_SETTINGS[task.gym_id]}
     out = {k: v for k, v in settings.items() if k not in given}
-    steps = given.get("evaluation_steps")
-    if _is_int(steps) and steps < out.get("success_steps", steps):
+    steps = _integer(given.get("evaluation_steps"))
+    if steps is not None and steps < out.get("success_steps", steps):
         del out["success_steps"]
     return out
 
 
-def _is_int(value: Any) -> bool:
-    try:  # any integer: Config refuses a bad one later, in its own words
-        v.integer(value, "evaluation_steps", high=None)
+def _integer(value: Any) -> int | None:
+    """``value`` as an int if it is any integer, else None (Config refuses it later, in its
+    own words)."""
+    try:
+        return v.integer(value, "evaluation_steps", high=None)
     except v.InvalidArgument:
-        return False
-    return True
+        return None
 
 
 def with_task_settings(task: GymTask, params: dict[str, Any]) -> dict[str, Any]:
