@@ -342,15 +342,19 @@ def poor_success(result: FitResult) -> str | None:
     return f"{what} succeeds in only {' and '.join(poor)}"
 
 
-def poor_policy_message(result: FitResult) -> str | None:
+def poor_policy_message(
+    result: FitResult, seed: str = "seed", rollouts: str = "K=..."
+) -> str | None:
     """The warning about ``result``'s poor final policy, with what to try; None if it is not.
 
     :func:`~torchdrcpi.fit` warns with it (a :class:`PoorPolicyWarning`), the command line
-    prints it.
+    prints it, naming its own options.
 
     Parameters
     ----------
     result : FitResult
+    seed, rollouts : str
+        How the caller's interface spells the seed and the rollouts per (state, action).
 
     Returns
     -------
@@ -359,7 +363,7 @@ def poor_policy_message(result: FitResult) -> str | None:
     poor = poor_success(result)
     if poor is None:
         return None
-    return f"{poor}; try another seed, more rollouts (K=...), or the domain's defaults"
+    return f"{poor}; try another {seed}, more rollouts ({rollouts}), or the domain's defaults"
 
 
 def _warn_if_poor(result: FitResult) -> None:

@@ -21,10 +21,8 @@ from __future__ import annotations
 import functools
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
@@ -142,18 +140,6 @@ class Acrobot(ContinuousDomain):
     traceable = True  # _transition has no value-dependent branch
     reward_range = (-1.0, 0.0)  # -1 per step, 0 on reaching the goal
     params_class = AcrobotParams
-    paper_settings: ClassVar[Mapping[str, Any]] = {"degree": 4, "n_uniform": 800, "n_directed": 100}
-    # the relative rule gets a few dozen examples from 800 probes (every Q̂ ≈ −43): the
-    # statistical rule; DRCPI as on mountain car, with 1 of every 10 rollouts noise-free
-    recommended_settings: ClassVar[Mapping[str, Mapping[str, Any]]] = {
-        "all": {"dominance": "statistical"},
-        "drcpi": {
-            "rollouts": "adaptive",
-            "crn": True,
-            "recovery_attempts": 1,
-            "noise_free_fraction": 0.1,
-        },
-    }
 
     def __init__(self, params=None, *, device=None, dtype=None, **overrides) -> None:
         super().__init__(params, device=device, dtype=dtype, **overrides)
