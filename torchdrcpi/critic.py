@@ -1,0 +1,128 @@
+"""A critic for the rollouts: V̂^π by kernel ridge regression on landmarks.
+
+A rollout of H steps carries nothing beyond H: where the goal is further away every
+action's Q̂ ties, and where it is near a rollout's return is one noisy sample of a long
+sum. DPI-Critic (Gabillon, Lazaric, Ghavamzadeh & Scherrer, *Classification-based Policy
+Iteration with a Critic*, ICML 2011) truncates each rollout at m steps and adds the
+critic's value of the state it reached::
+
+    Q̂(s, a) = (1/K) Σ_k [ Σ_{t<m} γ^t r_t^k + γ^m V̂^π(s_m^k) ]      (0 at a terminal)
+
+trading the rollouts' variance for the critic's bias. :func:`fit_value` fits V̂ by ridge
+regression on the features ``φ(s) = k(s, landmarks)`` of the package's RBF kernel, with
+landmarks drawn from the training states: the cost is linear in the number of targets
+(``n · m`` kernel values and an ``m × m`` solve), so 10⁴–10⁶ targets fit in a second, and
+everything stays on the data's device and dtype.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torchdrcpi import _validate as v
+from torchdrcpi.svm.kernels import rbf_kernel
+
+__all__ = ["ValueFunction", "fit_value"]
+
+
+@dataclass(frozen=True)
+class ValueFunction:
+    """V̂(z) = bias + Σ_j w_j exp(−γ ‖z − c_j‖²), on scaled states z ∈ [−1, 1]^d.
+
+    Attributes
+    ----------
+    landmarks : Tensor
+        ``[m, d]`` the landmarks c_j (scaled states).
+    weights : Tensor
+        ``[m]`` w.
+    bias : Tensor
+        ``[]`` the targets' mean.
+    gamma : float
+        The RBF width γ.
+    """
+
+    landmarks: Tensor
+    weights: Tensor
+    bias: Tensor
+    gamma: float
+
+    def __call__(self, z: Tensor) -> Tensor:
+        """V̂ of scaled states.
+
+        Parameters
+        ----------
+        z : Tensor
+            ``[n, d]`` scaled states.
+
+        Returns
+        -------
+        Tensor
+            ``[n]`` values, in the landmarks' dtype.
+        """
+        if z.shape[0] == 0:
+            return z.new_zeros(0)
+        return self.bias + rbf_kernel(z, self.landmarks, self.gamma) @ self.weights
+
+
+def fit_value(
+    z: Tensor,
+    targets: Tensor,
+    *,
+    landmarks: int = 500,
+    gamma: float = 1.0,
+    ridge: float = 1e-3,
+    generator: torch.Generator | None = None,
+) -> ValueFunction:
+    """Fit V̂ to ``targets`` at the scaled states ``z`` by ridge regression on kernel
+    features at landmarks.
+
+    Minimises ``(1/n) Σ_i (V̂(z_i) − y_i)² + ridge · ‖w‖²`` over the weights w, the bias
+    being the targets' mean: ``w = (ΦᵀΦ/n + ridge·I)⁻¹ Φᵀ(y − ȳ)/n`` with
+    ``Φ_ij = exp(−γ‖z_i − c_j‖²)``.
+
+    Parameters
+    ----------
+    z : Tensor
+        ``[n, d]`` scaled training states.
+    targets : Tensor
+        ``[n]`` their returns.
+    landmarks : int
+        m ≥ 1: the landmarks are m of the training states drawn without replacement (all
+        of them when there are fewer).
+    gamma : float
+        The RBF width, > 0.
+    ridge : float
+        The regularisation, > 0.
+    generator : torch.Generator, optional
+        Draws the landmarks (on the CPU or the data's device).
+
+    Returns
+    -------
+    ValueFunction
+    """
+    m = v.positive_int(landmarks, "landmarks")
+    gamma = v.real(gamma, "gamma", low=0.0, low_open=True)
+    ridge = v.real(ridge, "ridge", low=0.0, low_open=True)
+    if z.ndim != 2 or targets.shape != (z.shape[0],) or z.shape[0] == 0:
+        raise ValueError(
+            f"z must be [n, d] with n >= 1 and targets [n], got {tuple(z.shape)} and "
+            f"{tuple(targets.shape)}"
+        )
+    targets = targets.to(z.dtype)
+    n = z.shape[0]
+    if n <= m:
+        centres = z
+    else:
+        device = generator.device if generator is not None else z.device
+        pick = torch.randperm(n, generator=generator, device=device)[:m].to(z.device)
+        centres = z[pick]
+    phi = rbf_kernel(z, centres, gamma)  # [n, m]
+    bias = targets.mean()
+    gram = phi.T @ phi / n
+    gram.diagonal().add_(ridge)
+    rhs = phi.T @ (targets - bias) / n
+    weights = torch.linalg.solve(gram, rhs)
+    return ValueFunction(centres, weights, bias, gamma)
