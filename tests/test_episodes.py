@@ -133,7 +133,7 @@ def test_recorded_step_equals_eager_step(pendulum_policies):
 def test_steps_are_recorded_only_once_a_layout_has_run_long(monkeypatch):
     """Short calls stay eager; a long one records its step at _RECORD_AFTER, and a set of
     policies records again after its layout shrinks; the episodes are those of eager."""
-    import torchdrcpi.episodes as engine
+    import torchdrcpi._engine_step as engine
 
     recorded = []
     real = engine._record

@@ -18,8 +18,9 @@ branch-free (:attr:`~torchdrcpi.domains.Domain.traceable`, true for the built-in
 one step (policy, controls, transition, bookkeeping) is recorded with ``torch.jit.trace``
 and replayed, which cuts that overhead; the recording is checked against the eager step on
 the same inputs before it is used. A recording costs about what a few hundred replayed
-steps save, so a call records its step only once it has run ``_RECORD_AFTER`` steps in one
-batch layout: short calls (most rollouts) stay eager and never pay for it.
+steps save, so a call records its step only once it has run ``_RECORD_AFTER`` steps
+(:mod:`torchdrcpi._engine_step`) in one batch layout: short calls (most rollouts) stay
+eager and never pay for it.
 
 Non-finite values: a transition that overflows (a huge time step or force, a custom domain
 returning NaN) gives NaN states, and as every comparison with NaN is false such an episode
@@ -30,7 +31,6 @@ domain, its parameters and the state variables otherwise; finite runs are unaffe
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -38,22 +38,17 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
+from torchdrcpi._engine_batch import Blocks, LiveBatch, OnBlocks
+from torchdrcpi._engine_step import Stepper, check_actions
 from torchdrcpi.domains import Domain
 from torchdrcpi.policies.base import Policy, as_actor
 from torchdrcpi.policies.batch import PolicySet
 
 __all__ = ["Episodes", "NoiseStreams", "Visited", "simulate", "visited_states"]
 
-# Remove ended episodes once this many (and this fraction) of the batch have ended: below
-# that, masking them costs less than compacting every tensor of the batch.
-_COMPACT_MIN_ENDED = 256
-_COMPACT_FRACTION = 0.125
 # Check that the live states and returns are finite every this many steps and at the end:
 # one reduction and one host transfer per check, next to the per-step one that exists.
 _FINITE_EVERY = 64
-# Record the step (with trace) once it has run this many steps eagerly in one layout: a
-# recording costs 10-30 ms on a CPU, about what 250 replayed steps save (~50-100 µs each).
-_RECORD_AFTER = 256
 
 
 @dataclass(frozen=True)
@@ -62,8 +57,8 @@ class NoiseStreams:
 
     Parameters
     ----------
-    generators : sequence of torch.Generator
-        One generator per stream, on the domain's device.
+    generators : sequence of torch.Generator or None
+        One generator per stream, on the domain's device (None: the global RNG).
     sizes : sequence of int
         Rows of each stream: stream ``j`` draws ``sizes[j]`` normals per step.
     rows : Tensor
@@ -74,7 +69,7 @@ class NoiseStreams:
         ``sum(sizes)`` run without noise (paired noisy / noise-free evaluations).
     """
 
-    generators: Sequence[torch.Generator]
+    generators: Sequence[torch.Generator | None]
     sizes: Sequence[int]
     rows: Tensor
     zero_row: bool = False
@@ -151,67 +146,6 @@ class Episodes:
     stopped: Tensor
 
 
-def _check_actions(actions, n: int, domain: Domain, who: str) -> None:
-    """Once per simulation: a policy's output must be valid action indices."""
-    try:
-        domain.check_actions(actions, n)
-    except (TypeError, ValueError) as exc:
-        raise type(exc)(
-            f"{who} returned invalid actions: {exc}; allowed: [0, {domain.n_actions}) "
-            f"{domain.action_names}, integer indices, one per state"
-        ) from None
-
-
-def _advance(domain: Domain, noise_std: float):
-    """The domain part of a step, shared by the eager and the recorded paths."""
-    values = domain.actions
-
-    def advance(s, a, noise, alive, returns, lengths, discount):
-        u = values.index_select(0, a)
-        if noise_std > 0.0:
-            u = u + noise * noise_std
-        s_next, r, term = domain.transition(s, u, validate=False)  # start states checked
-        returns = returns + torch.where(alive, r, 0.0) * discount
-        lengths = lengths + alive.long()
-        alive = alive & ~term
-        # Ended episodes keep their last state, so the policy never sees what lies past a
-        # termination (which may be outside the domain's valid region).
-        s = torch.where(alive[:, None], s_next, s)
-        return s, alive, returns, lengths
-
-    return advance
-
-
-def _same(x: Tensor, y: Tensor) -> bool:
-    """Equal values; NaN equal to NaN (overflowed states are reported by _check_finite)."""
-    if torch.equal(x, y):
-        return True
-    return x.is_floating_point() and torch.allclose(x, y, rtol=0.0, atol=0.0, equal_nan=True)
-
-
-def _record(fn, args, who: str):
-    """``torch.jit.trace(fn)`` if it replays ``fn`` exactly on ``args``, else ``fn``."""
-    try:
-        with warnings.catch_warnings():
-            # Only the tracer's own notes: torch deprecates jit.trace itself, and it flags
-            # Python branches on sizes (the replay is checked against the eager step below).
-            warnings.filterwarnings("ignore", "`torch.jit.trace` is deprecated", DeprecationWarning)
-            warnings.simplefilter("ignore", torch.jit.TracerWarning)
-            traced = torch.jit.trace(fn, args, check_trace=False)
-        same = all(_same(x, y) for x, y in zip(fn(*args), traced(*args), strict=True))
-    except Exception:  # tracing is an optimisation: any failure means eager
-        return fn
-    if not same:
-        warnings.warn(
-            f"{who}: the recorded step differs from the eager one (is the transition "
-            "free of value-dependent branches?); running eagerly",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        return fn
-    return traced
-
-
 def simulate(
     domain: Domain,
     policy: Policy | PolicySet,
@@ -223,7 +157,7 @@ def simulate(
     generator: torch.Generator | None = None,
     noise: NoiseStreams | None = None,
     trace: bool | None = None,
-    on_blocks: Callable[[int, list[float] | None, list[int]], Sequence[int]] | None = None,
+    on_blocks: OnBlocks | None = None,
     sums_every: int = 1,
 ) -> Episodes:
     """Run one episode from every row of ``states``, all in one batch.
@@ -272,23 +206,63 @@ def simulate(
     -------
     Episodes
     """
+    forced, noise, members = _checked(
+        domain,
+        policy,
+        states,
+        first_actions,
+        first_action_steps,
+        max_steps,
+        generator,
+        noise,
+        on_blocks,
+        sums_every,
+    )
+    if trace is None:
+        trace = bool(getattr(domain, "traceable", False))
+    batch = LiveBatch(states, noise.rows, forced)
+    blocks = None
+    if members is not None:
+        block = states.shape[0] // len(members)
+        blocks = Blocks(members, block, on_blocks, sums_every, domain.device)
+        act, who = blocks.actor()
+    else:
+        assert not isinstance(policy, PolicySet)
+        act, who = as_actor(policy), "the policy"
+    stepper = Stepper(domain, trace, act, who)
+    with torch.no_grad():
+        _run(domain, batch, blocks, stepper, noise, max_steps, first_action_steps)
+        batch.finish()
+    # Removed rows were checked while live; their returns once more here, in one reduction.
+    _check_finite(domain, None, batch.out_returns, None)
+    # An episode that ran all max_steps without terminating was cut, not terminated; a
+    # stopped one neither.
+    terminated = ~batch.out_alive & ~batch.out_stopped
+    lengths = batch.out_lengths
+    return Episodes(batch.out_returns, lengths, terminated, int(lengths.sum()), batch.out_stopped)
+
+
+def _checked(
+    domain: Domain,
+    policy: Policy | PolicySet,
+    states: Tensor,
+    first_actions: Tensor | None,
+    first_action_steps: int,
+    max_steps: int,
+    generator: torch.Generator | None,
+    noise: NoiseStreams | None,
+    on_blocks: OnBlocks | None,
+    sums_every: int,
+) -> tuple[Tensor | None, NoiseStreams, list[Callable[[Tensor], Tensor]] | None]:
+    """:func:`simulate`'s arguments checked: the forced actions (int64), the noise streams
+    and the set's policies (None for a single policy)."""
     domain.check_states(states)
     n = states.shape[0]
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    max_steps = v.positive_int(max_steps, "max_steps", high=None)
     if first_actions is not None:
         domain.check_actions(first_actions, n)
-    if (
-        isinstance(first_action_steps, bool)
-        or not isinstance(first_action_steps, int)
-        or not 1 <= first_action_steps <= max_steps
-    ):
-        raise ValueError(
-            f"first_action_steps must be an integer in [1, max_steps] = [1, {max_steps}], "
-            f"got {first_action_steps!r}"
-        )
-    if isinstance(sums_every, bool) or not isinstance(sums_every, int) or sums_every < 1:
-        raise ValueError(f"sums_every must be an integer >= 1, got {sums_every!r}")
+    v.integer(first_action_steps, "first_action_steps", low=1, high=max_steps)
+    v.positive_int(sums_every, "sums_every", high=None)
     if first_action_steps > 1 and first_actions is None:
         raise ValueError("first_action_steps > 1 needs first_actions (the action to hold)")
     forced = None
@@ -307,133 +281,78 @@ def simulate(
         raise ValueError(
             f"{n} episodes cannot form {len(members)} equal blocks, one per policy of the set"
         )
-    block = n // len(members) if members is not None else n
-    if trace is None:
-        trace = bool(getattr(domain, "traceable", False))
+    return forced, noise, members
 
-    device, dtype = domain.device, domain.dtype
-    noise_std = domain.noise_std
-    advance = _advance(domain, noise_std)
-    out_returns = torch.zeros(n, dtype=dtype, device=device)
-    out_lengths = torch.zeros(n, dtype=torch.long, device=device)
-    out_alive = torch.zeros(n, dtype=torch.bool, device=device)
-    out_stopped = torch.zeros(n, dtype=torch.bool, device=device)
 
-    def actor_for(live_members):
-        if live_members is None:
-            return as_actor(policy), "the policy"
-        return PolicySet(live_members).actor(block, device), "a policy of the set"
-
-    # The live batch: everything below is indexed by batch row, `ids` maps rows to episodes.
-    ids = torch.arange(n, device=device)
-    s, rows = states, noise.rows
-    returns = torch.zeros(n, dtype=dtype, device=device)
-    lengths = torch.zeros(n, dtype=torch.long, device=device)
-    alive = torch.ones(n, dtype=torch.bool, device=device)
-    live_members = members
-    live_blocks = list(range(len(members))) if members is not None else None
-    block_sums = [0.0] * len(members) if members is not None else None
-    block_alive = [block] * len(members) if members is not None else None
-    act, who = actor_for(live_members)
-    zero_noise = torch.zeros(0, dtype=dtype, device=device)
+def _discounts(gamma: float, max_steps: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """``[max_steps]`` γ^t by repeated products, in double precision."""
     discounts, d = [], 1.0
-    for _ in range(max_steps):  # γ^t by repeated products, in double precision
+    for _ in range(max_steps):
         discounts.append(d)
-        d *= domain.gamma
-    discounts = torch.tensor(discounts, dtype=dtype, device=device)
-    step = None  # the policy + domain step, eager until recorded (see _RECORD_AFTER)
-    eager_steps = 0  # steps run eagerly in the current layout
-    with torch.no_grad():
-        for t in range(max_steps):
-            eps = noise.draw(dtype, device).index_select(0, rows) if noise_std > 0 else zero_noise
-            disc = discounts[t]
-            if forced is not None and t < first_action_steps:
-                s, alive, returns, lengths = advance(s, forced, eps, alive, returns, lengths, disc)
-            elif step is None:
-                a = act(s)
-                _check_actions(a, s.shape[0], domain, who)
-                a = a if a.dtype == torch.int64 else a.long()
-                s, alive, returns, lengths = advance(s, a, eps, alive, returns, lengths, disc)
-                step = _make_step(act, advance, False, None, domain)
-            else:
-                s, alive, returns, lengths = step(s, eps, alive, returns, lengths, disc)
-            if step is not None:
-                eager_steps += 1
-                if trace and eager_steps == _RECORD_AFTER:  # long enough to pay for it
-                    step = _make_step(
-                        act, advance, True, (s, eps, alive, returns, lengths, disc), domain
-                    )
-            stop: set[int] = set()
-            if live_members is None:
-                n_alive = int(alive.sum())
-                finished = None
-            else:  # one host transfer per step: the live count of each block (and return sums)
-                shape = (len(live_members), block)
-                counts = alive.view(shape).sum(1).tolist()
-                if on_blocks is not None:
-                    check = (t + 1) % sums_every == 0
-                    if check or 0 in counts:  # a block that leaves keeps its final sum
-                        sums = returns.view(shape).sum(1).tolist()
-                        for j, c, r in zip(live_blocks, counts, sums, strict=True):
-                            if check or c == 0:
-                                block_sums[j] = r
-                    for j, c in zip(live_blocks, counts, strict=True):
-                        block_alive[j] = c
-                    given = list(block_sums) if check else None
-                    stop = {int(j) for j in on_blocks(t, given, list(block_alive))}
-                n_alive = sum(counts)
-                finished = [c == 0 or j in stop for c, j in zip(counts, live_blocks, strict=True)]
-            if n_alive == 0 or t + 1 == max_steps or (t + 1) % _FINITE_EVERY == 0:
-                _check_finite(domain, s, returns, t)
-            if n_alive == 0 or t + 1 == max_steps:
-                break
-            if finished is not None:
-                if not any(finished):
-                    continue
-                # Drop the blocks whose episodes have all ended (or that were stopped); the
-                # rest keep their layout.
-                keep_blocks = [j for j, f in enumerate(finished) if not f]
-                for j, f in enumerate(finished):
-                    # a block whose episodes all ended at this step is complete, not stopped
-                    if f and counts[j] > 0 and live_blocks[j] in stop:
-                        out_stopped[ids[j * block : (j + 1) * block]] = True
-                keep = torch.cat(
-                    [torch.arange(j * block, (j + 1) * block, device=device) for j in keep_blocks]
-                    or [ids[:0]]
-                )
-                live_members = [live_members[j] for j in keep_blocks]
-                live_blocks = [live_blocks[j] for j in keep_blocks]
-                if keep_blocks:  # (none left: every block ended or was stopped)
-                    act, who = actor_for(live_members)
-            else:
-                n_ended = s.shape[0] - n_alive
-                if n_ended < _COMPACT_MIN_ENDED or n_ended < _COMPACT_FRACTION * s.shape[0]:
-                    continue
-                keep = alive.nonzero().squeeze(1)
-            gone = torch.ones(s.shape[0], dtype=torch.bool, device=device)
-            gone[keep] = False
-            out_returns[ids[gone]] = returns[gone]
-            out_lengths[ids[gone]] = lengths[gone]
-            out_alive[ids[gone]] = alive[gone]
-            ids, s, rows = ids[keep], s[keep], rows[keep]
-            if forced is not None and t + 1 < first_action_steps:  # still held: its rows too
-                forced = forced[keep]
-            returns, lengths, alive = returns[keep], lengths[keep], alive[keep]
-            if ids.numel() == 0:  # every remaining block was stopped
-                break
-            if finished is not None:
-                # the new layout (fewer blocks) needs its own step, recorded in its turn
-                step, eager_steps = _make_step(act, advance, False, None, domain), 0
-        if ids.numel():
-            out_returns[ids] = returns
-            out_lengths[ids] = lengths
-            out_alive[ids] = alive
-    # Removed rows were checked while live; their returns once more here, in one reduction.
-    _check_finite(domain, None, out_returns, None)
-    # An episode that ran all max_steps without terminating was cut, not terminated; a
-    # stopped one neither.
-    terminated = ~out_alive & ~out_stopped
-    return Episodes(out_returns, out_lengths, terminated, int(out_lengths.sum()), out_stopped)
+        d *= gamma
+    return torch.tensor(discounts, dtype=dtype, device=device)
+
+
+def _run(
+    domain: Domain,
+    batch: LiveBatch,
+    blocks: Blocks | None,
+    stepper: Stepper,
+    noise: NoiseStreams,
+    max_steps: int,
+    first_action_steps: int,
+) -> None:
+    """Step ``batch`` until every episode has ended, was stopped, or ran ``max_steps``."""
+    dtype, device = domain.dtype, domain.device
+    noisy = domain.noise_std > 0
+    zero_noise = torch.zeros(0, dtype=dtype, device=device)
+    discounts = _discounts(domain.gamma, max_steps, dtype, device)
+    for t in range(max_steps):
+        eps = noise.draw(dtype, device).index_select(0, batch.rows) if noisy else zero_noise
+        held = batch.forced if batch.forced is not None and t < first_action_steps else None
+        batch.s, batch.alive, batch.returns, batch.lengths = stepper(
+            held, batch.s, eps, batch.alive, batch.returns, batch.lengths, discounts[t]
+        )
+        finished = None
+        if blocks is None:
+            n_alive = int(batch.alive.sum())
+        else:
+            n_alive, finished = blocks.observe(t, batch.alive, batch.returns)
+        last = n_alive == 0 or t + 1 == max_steps
+        if last or (t + 1) % _FINITE_EVERY == 0:
+            _check_finite(domain, batch.s, batch.returns, t)
+        held_next = t + 1 < first_action_steps
+        if last or not _settle(batch, blocks, stepper, finished, n_alive, held_next):
+            return
+
+
+def _settle(
+    batch: LiveBatch,
+    blocks: Blocks | None,
+    stepper: Stepper,
+    finished: list[bool] | None,
+    n_alive: int,
+    held_next: bool,
+) -> bool:
+    """Remove ended rows where it pays, or the blocks that finished; False once none is
+    left (every remaining block was stopped)."""
+    if blocks is None or finished is None:
+        keep = batch.worth_compacting(n_alive)
+        if keep is not None:
+            batch.compact(keep, held_next)
+        return keep is None or batch.ids.numel() > 0
+    if not any(finished):
+        return True
+    # Drop the blocks whose episodes have all ended (or that were stopped); the rest keep
+    # their layout.
+    keep = blocks.leave(finished, batch)
+    actor = blocks.actor() if blocks.members else None  # (none left: all ended or stopped)
+    batch.compact(keep, held_next)
+    if actor is None or batch.ids.numel() == 0:
+        return False
+    # the new layout (fewer blocks) needs its own step, recorded in its turn
+    stepper.relayout(*actor)
+    return True
 
 
 @dataclass(frozen=True)
@@ -503,7 +422,7 @@ def visited_states(
         for t in range(max_steps):
             pool.append(s)
             a = policy(s)
-            _check_actions(a, s.shape[0], domain, "the policy")
+            check_actions(a, s.shape[0], domain, "the policy")
             s, _, terminated = domain.step(s, a.long(), generator, validate=False)
             transitions += s.shape[0]
             s = s[~terminated]
@@ -540,34 +459,3 @@ def _check_finite(domain: Domain, s: Tensor | None, returns: Tensor, t: int | No
         "(e.g. a huge time step, force or gravity, or a tiny length); results would be "
         "meaningless, so the run stops"
     )
-
-
-def _make_step(act, advance, trace, args, domain):
-    """The step from the second policy call on: policy + domain, recorded when allowed.
-
-    The library's own policies are recorded with the domain in one graph; a user's policy
-    (which may branch on values) stays eager and only the domain part is recorded.
-    ``args`` are example inputs ``(states, noise, alive, returns, lengths, discount)``
-    (only read when ``trace``).
-    """
-
-    def step(s, eps, alive, returns, lengths, disc):
-        return advance(s, act(s), eps, alive, returns, lengths, disc)
-
-    if not trace:
-        return step
-    who = f"domain {domain.name!r}"
-    s = args[0]
-    if getattr(act, "recordable_rows", 0) >= s.shape[0]:
-        return _record(step, args, who)
-    # example actions (every action, in turn), not a policy call: a policy may cost a lot
-    # (a planner) or count its calls, and only the domain part is recorded here
-    a = torch.arange(s.shape[0], device=s.device) % domain.n_actions
-    recorded = _record(advance, (s, a, *args[1:]), who)
-    if recorded is advance:
-        return step
-
-    def mixed(s, eps, alive, returns, lengths, disc):
-        return recorded(s, act(s).long(), eps, alive, returns, lengths, disc)
-
-    return mixed
