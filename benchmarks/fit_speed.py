@@ -2,11 +2,12 @@
 
 For each domain (seed 0, the library's defaults, default threads of each revision) a fresh
 process runs ``torchdrcpi.fit`` and reports its wall time, the time in each phase
-(evaluation, rollouts, SVM fits, boundary projections), the transitions per second of the
-rollouts and of the evaluation, and the final success rate. The older revision is checked
-out side by side with ``git worktree`` (removed afterwards). With ``--busy`` every fit is
-repeated while one competing CPU-bound process (``yes > /dev/null``) runs, and the ratio
-busy / quiet is printed.
+(evaluation, rollouts, SVM fits, boundary projections, from the library's
+``torchdrcpi.<phase>`` profiler labels in a second, profiled run of the same fit), the
+transitions per second of the rollouts and of the evaluation, and the final success rate.
+The older revision is checked out side by side with ``git worktree`` (removed afterwards).
+With ``--busy`` every fit is repeated while one competing CPU-bound process
+(``yes > /dev/null``) runs, and the ratio busy / quiet is printed.
 
 Run: ``python benchmarks/fit_speed.py [--revision ac646b5] [--domains pendulum ...]
 [--busy] [--set NAME=VALUE ...]``.
@@ -26,59 +27,58 @@ from torchdrcpi.cli import _parse_set  # the command line's NAME=VALUE rules
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Runs in a fresh interpreter against whichever torchdrcpi PYTHONPATH selects. It wraps
-# the phase functions under the names either revision uses (the older one calls
-# estimate_q / evaluate per attempt, the newer estimate_q_many / evaluate_many per batch).
+# Runs in a fresh interpreter against whichever torchdrcpi PYTHONPATH selects: the fit once
+# as is (its wall time) and once under torch.profiler.profile, whose torchdrcpi.<phase>
+# labels (record_function scopes in the library's hot functions) give the time in each
+# phase: the union of a label's intervals, so that nested calls count once. A revision
+# without the labels reports no phases. The profiled run is slower (the profiler records
+# every tensor operation), so the phases are reported as fractions of it, scaled to the
+# unprofiled wall time.
 CHILD = r"""
-import collections, json, sys, time
+import json, sys, time
 import torch
-import torchdrcpi, torchdrcpi.algorithms as A, torchdrcpi.api as API
-T = collections.defaultdict(float)
-steps = collections.Counter()
-
-def timed(mod, name, phase, count=None):
-    f = getattr(mod, name, None)
-    if f is None:
-        return
-    def g(*a, **k):
-        t = time.perf_counter()
-        out = f(*a, **k)
-        T[phase] += time.perf_counter() - t
-        if count is not None:
-            steps[phase] += count(out)
-        return out
-    setattr(mod, name, g)
-
-q_steps = lambda out: sum(q.simulation_steps for q in (out if isinstance(out, list) else [out]))
-def ev_steps(out):
-    if isinstance(out, tuple):  # the batched evaluation: (evaluations, transitions)
-        return out[1]
-    return sum(e.steps for e in (out if isinstance(out, list) else [out]))
-for name in ("evaluate", "evaluate_many", "_evaluate_blocks"):
-    timed(A, name, "evaluation", ev_steps)
-timed(API, "evaluate", "evaluation", ev_steps)  # the older revision's final evaluation
-for name in ("estimate_q", "estimate_q_many", "estimate_q_adaptive_many"):
-    timed(A, name, "rollouts", q_steps)
-timed(A, "project_support_vectors", "projections")
-fit_svm = A.OneVsRestSVC.fit
-def svm(self, *a, **k):
-    t = time.perf_counter()
-    out = fit_svm(self, *a, **k)
-    T["svm"] += time.perf_counter() - t
-    return out
-A.OneVsRestSVC.fit = svm
-threads = []
-loop = API.policy_iteration
-def run_loop(*a, **k):
-    threads.append(torch.get_num_threads())  # what the fit runs with, before any restore
-    return loop(*a, **k)
-API.policy_iteration = run_loop
+import torchdrcpi
+PHASES = {"torchdrcpi.evaluation": "evaluation", "torchdrcpi.rollouts": "rollouts",
+          "torchdrcpi.svm.fit": "svm", "torchdrcpi.boundary": "projections",
+          "torchdrcpi.simulate": "engine"}
 params = json.loads(sys.argv[2])
+seen = []  # the threads the fit runs with (it restores the caller's setting after)
+def fit(progress=False):
+    return torchdrcpi.fit(sys.argv[1], seed=int(sys.argv[3]), progress=progress, **params)
 t = time.perf_counter()
-r = torchdrcpi.fit(sys.argv[1], seed=int(sys.argv[3]), progress=False, **params)
+try:  # a progress callable sees the fit's own thread setting
+    r = fit(lambda record: seen.append(torch.get_num_threads()))
+except (TypeError, ValueError):  # a revision without progress callables
+    t = time.perf_counter()
+    r = fit()
 wall = time.perf_counter() - t
+threads = seen[0] if seen else torch.get_num_threads()
+activities = [torch.profiler.ProfilerActivity.CPU]
+t = time.perf_counter()
+with torch.profiler.profile(activities=activities) as prof:
+    again = fit()
+profiled = time.perf_counter() - t
+spans = {}
+for e in prof.events():
+    if e.name in PHASES:
+        spans.setdefault(PHASES[e.name], []).append((e.time_range.start, e.time_range.end))
+def union(intervals):  # microseconds covered by at least one interval
+    total, end = 0, None
+    for a, b in sorted(intervals):
+        if end is None or a > end:
+            total, end = total + b - a, b
+        elif b > end:
+            total, end = total + b - end, b
+    return total
+scale = wall / profiled
+phases = {k: union(v) * 1e-6 * scale for k, v in spans.items()}
+spec = r.speculative
+evaluated = r.evaluation_steps + r.evaluation.total_steps + getattr(spec, "evaluation_steps", 0)
 print(json.dumps({
-    "wall": wall, "phases": dict(T), "steps": dict(steps), "threads": threads[0],
+    "wall": wall, "profiled": profiled, "phases": phases, "threads": threads,
+    "steps": {"rollouts": r.simulation_steps + getattr(spec, "simulation_steps", 0),
+              "evaluation": evaluated},
+    "same_fit": again.simulation_steps == r.simulation_steps,
     "success": r.evaluation.success_rate, "iterations": r.iterations, "attempts": r.attempts,
     "rollouts": r.rollouts, "simulation_steps": r.simulation_steps,
     "mean_return": r.evaluation.mean_return, "evaluation_steps": r.evaluation_steps,
@@ -190,10 +190,15 @@ def main() -> None:
         ph, st = r["phases"], r["steps"]
         roll_rate = st.get("rollouts", 0) / ph["rollouts"] / 1e6 if ph.get("rollouts") else 0
         eval_rate = st.get("evaluation", 0) / ph["evaluation"] / 1e6 if ph.get("evaluation") else 0
+
+        def phase(name: str, width: int, ph: dict = ph) -> str:
+            # "-": a revision without the profiler labels
+            return f"{ph[name]:>{width}.2f}" if name in ph else f"{'-':>{width}}"
+
         line = (
             f"{domain:<13} {label:<12} {r['threads']:>3} {r['wall']:>7.2f} "
-            f"{ph.get('evaluation', 0):>7.2f} {ph.get('rollouts', 0):>7.2f} "
-            f"{ph.get('svm', 0):>6.2f} {ph.get('projections', 0):>6.2f} {roll_rate:>9.2f} "
+            f"{phase('evaluation', 7)} {phase('rollouts', 7)} "
+            f"{phase('svm', 6)} {phase('projections', 6)} {roll_rate:>9.2f} "
             f"{eval_rate:>9.2f} {r['iterations']:>2}/{r['attempts']:<3} "
             f"{100 * r['success']:>6.0f}%"
         )

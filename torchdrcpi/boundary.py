@@ -27,6 +27,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
+from torchdrcpi._profile import labelled
 from torchdrcpi.svm.kernels import KernelSpec
 
 if TYPE_CHECKING:
@@ -161,6 +162,7 @@ def _project_one(expansion: _Expansion, x: Tensor, xtol: float) -> tuple[np.ndar
     return u, ok
 
 
+@labelled("boundary")
 def project_support_vectors(
     classifier: OneVsRestSVC,
     *,

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torchdrcpi._profile import labelled
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import (
     DEFAULT_EPSILON,
@@ -122,6 +123,7 @@ def estimate_q(
     )[0]
 
 
+@labelled("rollouts")
 def estimate_q_many(
     domain: Domain,
     policy: Policy,
@@ -235,6 +237,7 @@ def _check_sets(domain: Domain, states: Sequence[Tensor], generators: Sequence) 
             raise ValueError(f"states must have shape [n, {domain.state_dim}], got {got}")
 
 
+@labelled("rollouts")
 def estimate_q_adaptive_many(
     domain: Domain,
     policy: Policy,

@@ -14,6 +14,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
+from torchdrcpi._profile import labelled
 from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.svm.kernels import KERNELS, KernelSpec
 from torchdrcpi.svm.solver import BACKENDS, DEFAULT_MEMORY_BUDGET, solve_dual
@@ -295,6 +296,7 @@ class OneVsRestSVC(_Params):
     n_features_in_ : int
     """
 
+    @labelled("svm.fit")
     def fit(self, datasets: Sequence[tuple[Any, Any]]) -> OneVsRestSVC:
         """Fit one classifier per action on ``datasets[a] = (X_a [n_a, d], y_a [n_a])``."""
         self._validate()
