@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
+from torch import Tensor
 
-from torchdrcpi import _validate
+from torchdrcpi import _validate as v
+from torchdrcpi._engine_batch import OnBlocks
+from torchdrcpi._profile import labelled
 from torchdrcpi.domains import Domain
 from torchdrcpi.episodes import Episodes, NoiseStreams, simulate
 from torchdrcpi.policies import Policy, PolicySet
@@ -81,13 +83,6 @@ class Stopped:
     steps: int
 
 
-def _check_seed(seed, name: str = "seed") -> int:
-    """``seed`` as an int; ``ValueError`` unless a non-negative integer (not bool or float)."""
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
-    return int(seed)
-
-
 def evaluate(
     domain: Domain,
     policy: Policy,
@@ -134,11 +129,13 @@ def evaluate(
     if seed is not None:
         if generator is not None:
             raise ValueError("give seed or generator, not both")
-        seed = _check_seed(seed)
+        seed = v.seed(seed)
         generator = torch.Generator(device=domain.device).manual_seed(seed)
-    return evaluate_many(
+    out = evaluate_many(
         domain, [policy], episodes, max_steps, [generator], success_steps=success_steps
     )[0]
+    assert out is not None  # no stop rule: nothing is stopped
+    return out
 
 
 def evaluate_many(
@@ -187,17 +184,18 @@ def evaluate_many(
     return [None if isinstance(e, Stopped) else e for e in out]
 
 
+@labelled("evaluation")
 def _evaluate_blocks(
-    domain,
-    policies,
-    episodes,
-    max_steps,
-    generators,
-    stop_when=None,
-    paired=False,
-    success_steps=None,
-    stop_every=1,
-):
+    domain: Domain,
+    policies: Sequence[Policy],
+    episodes: int,
+    max_steps: int,
+    generators: Sequence[torch.Generator | None],
+    stop_when: Callable[[list[Bounds]], Sequence[int]] | None = None,
+    paired: bool = False,
+    success_steps: int | None = None,
+    stop_every: int = 1,
+) -> tuple[list[Evaluation | Stopped], int]:
     """:func:`evaluate_many`, plus the transitions simulated in all (stopped ones too); a
     stopped policy gets a :class:`Stopped` (where it stopped, what it cost) instead of None.
 
@@ -209,95 +207,17 @@ def _evaluate_blocks(
     ``stop_every`` > 1 asks ``stop_when`` only after every ``stop_every``-th step: the
     bounds and the rule cost about what a step of a small batch does.
     """
-    if not isinstance(domain, Domain):
-        hint = (
-            f" (build it: torchdrcpi.domains.make({domain!r}))" if isinstance(domain, str) else ""
-        )
-        raise TypeError(f"domain must be a Domain, got {type(domain).__name__}{hint}")
-    if isinstance(policies, str | bytes) or not isinstance(policies, Sequence):
-        raise TypeError(f"policies must be a sequence of policies, got {type(policies).__name__}")
-    for j, p in enumerate(policies):
-        if not callable(p):
-            who = "policy" if len(policies) == 1 else f"policies[{j}]"
-            raise TypeError(
-                f"{who} must be a policy (a callable: states [N, d] -> action indices), "
-                f"got {type(p).__name__}"
-            )
-    if isinstance(generators, str | bytes) or not isinstance(generators, Sequence):
-        raise TypeError(
-            f"generators must be a sequence of torch.Generator or None, "
-            f"got {type(generators).__name__}"
-        )
-    for name, v in (("episodes", episodes), ("max_steps", max_steps)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-    if len(policies) == 0 or len(policies) != len(generators):
-        raise ValueError("need one generator per policy, and at least one policy")
-    if success_steps is not None:
-        success_steps = _validate.integer(success_steps, "success_steps", low=1, high=max_steps)
-    E, device = int(episodes), domain.device
-    streams: list[torch.Generator | None] = []
-    for g in generators:
-        if not any(g is h for h in streams):
-            streams.append(g)
-    stream_of = [next(i for i, h in enumerate(streams) if h is g) for g in generators]
-    starts = [domain.sample_initial(E, g) for g in streams]
-    states = torch.cat([starts[i] for i in stream_of])
-    local = torch.arange(E, device=device)
-    rows = torch.cat([local + i * E for i in stream_of])
-    P = len(policies)
+    success_steps = _check_arguments(
+        domain, policies, episodes, max_steps, generators, success_steps
+    )
+    E, P = int(episodes), len(policies)
     paired = paired and domain.noise_std > 0
+    states, noise = _start(domain, generators, E, paired)
     if paired:  # the twins: the same states, the zero noise row
-        states = torch.cat([states, states])
-        rows = torch.cat([rows, torch.full_like(rows, E * len(streams))])
         policies = list(policies) * 2
-    noise = NoiseStreams(streams, [E] * len(streams), rows, zero_row=paired)
     on_blocks = None
     if stop_when is not None:
-        r_min, r_max = domain.reward_range or (-math.inf, math.inf)
-        # an episode that terminates earns 0 from then on: the bounds must cover 0 too
-        r_min, r_max = min(r_min, 0.0), max(r_max, 0.0)
-        # tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s: the most discounting left after step t, in
-        # closed form (γ^(max_steps) may underflow to 0, which is then truly negligible)
-        g = domain.gamma
-        if g == 1.0:
-            tail = [float(max_steps - t - 1) for t in range(max_steps)]
-        else:
-            g_end, tail, p = g**max_steps, [], g
-            for _ in range(max_steps):
-                tail.append(max(0.0, (p - g_end) / (1.0 - g)))
-                p *= g
-        goal = domain.termination_is_success
-        frozen: list[float] = []  # with success_steps: who had ended by then, per block
-
-        def on_blocks(t, sums, alive):
-            if t + 1 >= max_steps:  # the last step decides nothing any more
-                return []
-            if success_steps is not None and t + 1 == success_steps:
-                frozen[:] = [(E - a) / E for a in alive]
-            if sums is None:  # a step between two checks (stop_every)
-                return []
-            bounds = []
-            for j, (r, a) in enumerate(zip(sums, alive, strict=True)):
-                # an episode that ended before the last step ended by termination
-                ended = (E - a) / E
-                if frozen:  # past success_steps: every success is known
-                    low = high = frozen[j] if goal else 1.0 - frozen[j]
-                elif success_steps is not None and not goal:
-                    # a fall after success_steps still counts as a success
-                    low, high = 0.0, 1.0 - ended
-                else:
-                    low, high = (ended, 1.0) if goal else (0.0, a / E)
-                bounds.append(
-                    Bounds(
-                        (r + a * r_min * tail[t]) / E if a else r / E,
-                        (r + a * r_max * tail[t]) / E if a else r / E,
-                        low,
-                        high,
-                    )
-                )
-            return stop_when(bounds)
-
+        on_blocks = _stop_rule(domain, stop_when, E, max_steps, success_steps)
     batch = policies[0] if len(policies) == 1 and on_blocks is None else PolicySet(policies)
     ep = simulate(
         domain,
@@ -319,6 +239,127 @@ def _evaluate_blocks(
     if paired:
         out = [_pair(e, q) for e, q in zip(out[:P], out[P:], strict=True)]
     return out, ep.transitions
+
+
+def _check_arguments(
+    domain: object,
+    policies: object,
+    episodes: int,
+    max_steps: int,
+    generators: object,
+    success_steps: int | None,
+) -> int | None:
+    """Refuse bad arguments of :func:`_evaluate_blocks`; ``success_steps`` checked."""
+    if not isinstance(domain, Domain):
+        hint = (
+            f" (build it: torchdrcpi.domains.make({domain!r}))" if isinstance(domain, str) else ""
+        )
+        raise TypeError(f"domain must be a Domain, got {type(domain).__name__}{hint}")
+    if isinstance(policies, str | bytes) or not isinstance(policies, Sequence):
+        raise TypeError(f"policies must be a sequence of policies, got {type(policies).__name__}")
+    for j, p in enumerate(policies):
+        if not callable(p):
+            who = "policy" if len(policies) == 1 else f"policies[{j}]"
+            raise TypeError(
+                f"{who} must be a policy (a callable: states [N, d] -> action indices), "
+                f"got {type(p).__name__}"
+            )
+    if isinstance(generators, str | bytes) or not isinstance(generators, Sequence):
+        raise TypeError(
+            f"generators must be a sequence of torch.Generator or None, "
+            f"got {type(generators).__name__}"
+        )
+    v.positive_int(episodes, "episodes", high=None)
+    max_steps = v.positive_int(max_steps, "max_steps", high=None)
+    if len(policies) == 0 or len(policies) != len(generators):
+        raise ValueError("need one generator per policy, and at least one policy")
+    if success_steps is None:
+        return None
+    return v.integer(success_steps, "success_steps", low=1, high=max_steps)
+
+
+def _start(
+    domain: Domain, generators: Sequence[torch.Generator | None], E: int, paired: bool
+) -> tuple[Tensor, NoiseStreams]:
+    """The batch's start states and noise: one stream per distinct generator object, whose
+    ``E`` initial states and noise rows every policy given that generator shares; with
+    ``paired``, the noise-free twins after them (the same states, the zero noise row)."""
+    streams: list[torch.Generator | None] = []
+    for g in generators:
+        if not any(g is h for h in streams):
+            streams.append(g)
+    stream_of = [next(i for i, h in enumerate(streams) if h is g) for g in generators]
+    starts = [domain.sample_initial(E, g) for g in streams]
+    states = torch.cat([starts[i] for i in stream_of])
+    local = torch.arange(E, device=domain.device)
+    rows = torch.cat([local + i * E for i in stream_of])
+    if paired:
+        states = torch.cat([states, states])
+        rows = torch.cat([rows, torch.full_like(rows, E * len(streams))])
+    return states, NoiseStreams(streams, [E] * len(streams), rows, zero_row=paired)
+
+
+def _tails(gamma: float, max_steps: int) -> list[float]:
+    """``tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s``: the most discounting left after step
+    ``t``, in closed form (γ^(max_steps) may underflow to 0, which is then truly
+    negligible)."""
+    if gamma == 1.0:
+        return [float(max_steps - t - 1) for t in range(max_steps)]
+    g_end, tail, p = gamma**max_steps, [], gamma
+    for _ in range(max_steps):
+        tail.append(max(0.0, (p - g_end) / (1.0 - gamma)))
+        p *= gamma
+    return tail
+
+
+def _stop_rule(
+    domain: Domain,
+    stop_when: Callable[[list[Bounds]], Sequence[int]],
+    E: int,
+    max_steps: int,
+    success_steps: int | None,
+) -> OnBlocks:
+    """The engine's ``on_blocks`` for ``stop_when``: each block's :class:`Bounds` from its
+    return sum and live count."""
+    r_min, r_max = domain.reward_range or (-math.inf, math.inf)
+    # an episode that terminates earns 0 from then on: the bounds must cover 0 too
+    r_min, r_max = min(r_min, 0.0), max(r_max, 0.0)
+    tail = _tails(domain.gamma, max_steps)
+    goal = domain.termination_is_success
+    frozen: list[float] = []  # with success_steps: who had ended by then, per block
+
+    def success_range(j: int, a: int) -> tuple[float, float]:
+        # an episode that ended before the last step ended by termination
+        ended = (E - a) / E
+        if frozen:  # past success_steps: every success is known
+            low = high = frozen[j] if goal else 1.0 - frozen[j]
+            return low, high
+        if success_steps is not None and not goal:
+            # a fall after success_steps still counts as a success
+            return 0.0, 1.0 - ended
+        return (ended, 1.0) if goal else (0.0, a / E)
+
+    def on_blocks(t: int, sums: list[float] | None, alive: list[int]) -> Sequence[int]:
+        if t + 1 >= max_steps:  # the last step decides nothing any more
+            return []
+        if success_steps is not None and t + 1 == success_steps:
+            frozen[:] = [(E - a) / E for a in alive]
+        if sums is None:  # a step between two checks (stop_every)
+            return []
+        bounds = []
+        for j, (r, a) in enumerate(zip(sums, alive, strict=True)):
+            low, high = success_range(j, a)
+            bounds.append(
+                Bounds(
+                    (r + a * r_min * tail[t]) / E if a else r / E,
+                    (r + a * r_max * tail[t]) / E if a else r / E,
+                    low,
+                    high,
+                )
+            )
+        return stop_when(bounds)
+
+    return on_blocks
 
 
 def _pair(e: Evaluation | Stopped, q: Evaluation | Stopped) -> Evaluation | Stopped:

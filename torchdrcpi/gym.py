@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import copy
 import math
-import numbers
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -36,8 +35,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
-from torchdrcpi.evaluation import Evaluation, _check_seed
+from torchdrcpi.evaluation import Evaluation
 
 __all__ = [
     "ALLOWED_WRAPPERS",
@@ -409,6 +409,56 @@ def _has_time_limit(env: Any) -> bool:
     return any(isinstance(e, gymnasium.wrappers.TimeLimit) for e in _wrappers(env))
 
 
+@dataclass
+class _Group:
+    """What a group of episodes run side by side gave, episode by episode."""
+
+    returns: list[float]
+    rewards: list[float]
+    lengths: list[int]
+    successes: list[bool]
+
+
+def _run_group(
+    act: GymAgent, envs: list[Any], group: range, seed: int, max_steps: int | None
+) -> _Group:
+    """Run episodes ``group`` (reset seeds ``seed + k``) side by side, episode ``k`` in
+    ``envs[k - group.start]``, with one policy call per step for all of them."""
+    first, domain = group.start, act.domain
+    obs = {k: envs[k - first].reset(seed=seed + k)[0] for k in group}
+    total = dict.fromkeys(group, 0.0)
+    reward_sum = dict.fromkeys(group, 0.0)
+    steps = dict.fromkeys(group, 0)
+    success = dict.fromkeys(group, False)
+    discount = 1.0
+    while obs:
+        live = list(obs)
+        states = np.stack([act.to_state(obs[k]) for k in live])
+        with torch.no_grad():
+            actions = act.policy(
+                torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
+            ).tolist()
+        for k, a in zip(live, actions, strict=True):
+            obs[k], reward, terminated, truncated, _ = envs[k - first].step(int(a))
+            total[k] += discount * float(reward)
+            reward_sum[k] += float(reward)
+            steps[k] += 1
+            if terminated:
+                success[k] = domain.termination_is_success
+            elif truncated or (max_steps is not None and steps[k] >= max_steps):
+                success[k] = not domain.termination_is_success
+            else:
+                continue
+            del obs[k]
+        discount *= domain.gamma  # every live episode is at the same step
+    return _Group(
+        [total[k] for k in group],
+        [reward_sum[k] for k in group],
+        [steps[k] for k in group],
+        [success[k] for k in group],
+    )
+
+
 def evaluate(
     policy: Any,
     env: Any,
@@ -468,16 +518,11 @@ def evaluate(
         limit and no ``max_steps``, ``batch > 1`` with a wrapper that records episodes, or
         an environment that does not match (see :func:`agent`).
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, numbers.Integral) or episodes < 1:
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    episodes = int(episodes)
-    seed = _check_seed(seed)
-    if max_steps is not None and (
-        isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 1
-    ):
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    if isinstance(batch, bool) or not isinstance(batch, numbers.Integral) or batch < 1:
-        raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
+    episodes = v.positive_int(episodes, "episodes", high=None)
+    seed = v.seed(seed)
+    if max_steps is not None:
+        max_steps = v.positive_int(max_steps, "max_steps", high=None)
+    batch = v.positive_int(batch, "batch", high=None)
     act = agent(policy, env)
     if max_steps is None and not _has_time_limit(env):
         raise ValueError(
@@ -490,43 +535,15 @@ def evaluate(
             f"batch={batch} runs most episodes in copies of the environment, so its "
             f"{', '.join(recording)} wrapper would not see them; use batch=1 with it"
         )
-    batch = min(int(batch), episodes)
+    batch = min(batch, episodes)
     envs = [env] + [copy.deepcopy(env) for _ in range(batch - 1)]
-    domain, gamma = act.domain, act.domain.gamma
     returns, rewards, lengths, successes = [], [], [], []
     for first in range(0, episodes, batch):
-        group = range(first, min(first + batch, episodes))
-        obs = {k: envs[k - first].reset(seed=seed + k)[0] for k in group}
-        total = dict.fromkeys(group, 0.0)
-        reward_sum = dict.fromkeys(group, 0.0)
-        steps = dict.fromkeys(group, 0)
-        success = dict.fromkeys(group, False)
-        discount = 1.0
-        while obs:
-            live = list(obs)
-            states = np.stack([act.to_state(obs[k]) for k in live])
-            with torch.no_grad():
-                actions = act.policy(
-                    torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
-                ).tolist()
-            for k, a in zip(live, actions, strict=True):
-                obs[k], reward, terminated, truncated, _ = envs[k - first].step(int(a))
-                total[k] += discount * float(reward)
-                reward_sum[k] += float(reward)
-                steps[k] += 1
-                if terminated:
-                    success[k] = domain.termination_is_success
-                elif truncated or (max_steps is not None and steps[k] >= max_steps):
-                    success[k] = not domain.termination_is_success
-                else:
-                    continue
-                del obs[k]
-            discount *= gamma  # every live episode is at the same step
-        for k in group:
-            returns.append(total[k])
-            rewards.append(reward_sum[k])
-            lengths.append(steps[k])
-            successes.append(success[k])
+        group = _run_group(act, envs, range(first, min(first + batch, episodes)), seed, max_steps)
+        returns += group.returns
+        rewards += group.rewards
+        lengths += group.lengths
+        successes += group.successes
     r = np.asarray(returns, dtype=np.float64)
     episode_rewards = np.asarray(rewards, dtype=np.float64)
     return GymEvaluation(
