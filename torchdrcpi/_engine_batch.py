@@ -32,13 +32,23 @@ class LiveBatch:
     ----------
     states : Tensor
         ``[N, d]`` start states.
-    rows : Tensor
-        ``[N]`` the episodes' noise rows.
+    rows : Tensor or None
+        ``[N]`` the episodes' noise rows (None: the stepper draws its own noise).
     forced : Tensor or None
         ``[N]`` int64 actions held at the first steps.
+    compact_at : (float, float)
+        Remove the ended episodes once at least this many, and this fraction of the
+        batch, have ended (default: when it pays; ``(1, 0)``: at once; ``(inf, 1)``:
+        never, batch row = episode throughout).
     """
 
-    def __init__(self, states: Tensor, rows: Tensor, forced: Tensor | None) -> None:
+    def __init__(
+        self,
+        states: Tensor,
+        rows: Tensor | None,
+        forced: Tensor | None,
+        compact_at: tuple[float, float] = (COMPACT_MIN_ENDED, COMPACT_FRACTION),
+    ) -> None:
         n, dtype, device = states.shape[0], states.dtype, states.device
         self.device = device
         self.out_returns = torch.zeros(n, dtype=dtype, device=device)
@@ -50,6 +60,7 @@ class LiveBatch:
         self.returns = torch.zeros(n, dtype=dtype, device=device)
         self.lengths = torch.zeros(n, dtype=torch.long, device=device)
         self.alive = torch.ones(n, dtype=torch.bool, device=device)
+        self.compact_at = compact_at
 
     def worth_compacting(self, n_alive: int) -> Tensor | None:
         """The rows to keep if enough episodes have ended to make removing them pay.
@@ -65,7 +76,8 @@ class LiveBatch:
             The live rows, or None (keep the layout).
         """
         n_ended = self.s.shape[0] - n_alive
-        if n_ended < COMPACT_MIN_ENDED or n_ended < COMPACT_FRACTION * self.s.shape[0]:
+        least, fraction = self.compact_at
+        if n_ended < least or n_ended < fraction * self.s.shape[0]:
             return None
         return self.alive.nonzero().squeeze(1)
 
@@ -84,7 +96,9 @@ class LiveBatch:
         self.out_returns[self.ids[gone]] = self.returns[gone]
         self.out_lengths[self.ids[gone]] = self.lengths[gone]
         self.out_alive[self.ids[gone]] = self.alive[gone]
-        self.ids, self.s, self.rows = self.ids[keep], self.s[keep], self.rows[keep]
+        self.ids, self.s = self.ids[keep], self.s[keep]
+        if self.rows is not None:
+            self.rows = self.rows[keep]
         if self.forced is not None and forced_next:
             self.forced = self.forced[keep]
         self.returns, self.lengths, self.alive = (

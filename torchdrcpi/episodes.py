@@ -39,7 +39,8 @@ from torch import Tensor
 
 from torchdrcpi import _validate as v
 from torchdrcpi._engine_batch import Blocks, LiveBatch, OnBlocks
-from torchdrcpi._engine_step import Stepper, check_actions
+from torchdrcpi._engine_step import Stepper, StepsBatch, check_actions
+from torchdrcpi._profile import labelled
 from torchdrcpi.domains import Domain
 from torchdrcpi.policies.base import Policy, as_actor
 from torchdrcpi.policies.batch import PolicySet
@@ -146,6 +147,7 @@ class Episodes:
     stopped: Tensor
 
 
+@labelled("simulate")
 def simulate(
     domain: Domain,
     policy: Policy | PolicySet,
@@ -297,18 +299,27 @@ def _run(
     domain: Domain,
     batch: LiveBatch,
     blocks: Blocks | None,
-    stepper: Stepper,
-    noise: NoiseStreams,
+    stepper: StepsBatch,
+    noise: NoiseStreams | None,
     max_steps: int,
     first_action_steps: int,
+    finite: bool = True,
 ) -> None:
-    """Step ``batch`` until every episode has ended, was stopped, or ran ``max_steps``."""
+    """The engine's loop: step ``batch`` until every episode has ended, was stopped, or
+    ran ``max_steps``.
+
+    ``noise`` None: the stepper draws its own noise. ``finite``: check the states and
+    returns every :data:`_FINITE_EVERY` steps and at the end.
+    """
     dtype, device = domain.dtype, domain.device
-    noisy = domain.noise_std > 0
+    noisy = noise is not None and domain.noise_std > 0
     zero_noise = torch.zeros(0, dtype=dtype, device=device)
     discounts = _discounts(domain.gamma, max_steps, dtype, device)
     for t in range(max_steps):
-        eps = noise.draw(dtype, device).index_select(0, batch.rows) if noisy else zero_noise
+        eps = zero_noise
+        if noisy:
+            assert noise is not None and batch.rows is not None
+            eps = noise.draw(dtype, device).index_select(0, batch.rows)
         held = batch.forced if batch.forced is not None and t < first_action_steps else None
         batch.s, batch.alive, batch.returns, batch.lengths = stepper(
             held, batch.s, eps, batch.alive, batch.returns, batch.lengths, discounts[t]
@@ -319,7 +330,7 @@ def _run(
         else:
             n_alive, finished = blocks.observe(t, batch.alive, batch.returns)
         last = n_alive == 0 or t + 1 == max_steps
-        if last or (t + 1) % _FINITE_EVERY == 0:
+        if finite and (last or (t + 1) % _FINITE_EVERY == 0):
             _check_finite(domain, batch.s, batch.returns, t)
         held_next = t + 1 < first_action_steps
         if last or not _settle(batch, blocks, stepper, finished, n_alive, held_next):
@@ -329,7 +340,7 @@ def _run(
 def _settle(
     batch: LiveBatch,
     blocks: Blocks | None,
-    stepper: Stepper,
+    stepper: StepsBatch,
     finished: list[bool] | None,
     n_alive: int,
     held_next: bool,
@@ -351,6 +362,7 @@ def _settle(
     if actor is None or batch.ids.numel() == 0:
         return False
     # the new layout (fewer blocks) needs its own step, recorded in its turn
+    assert isinstance(stepper, Stepper)  # policy sets run on the engine's own stepper
     stepper.relayout(*actor)
     return True
 
@@ -374,6 +386,7 @@ class Visited:
     transitions: int
 
 
+@labelled("visited_states")
 def visited_states(
     domain: Domain,
     policy: Policy,
@@ -417,26 +430,111 @@ def visited_states(
     domain.check_generator(generator)
     s = domain.sample_initial(episodes, generator)
     pool: list[Tensor] = []
-    transitions = 0
-    with torch.no_grad():
-        for t in range(max_steps):
-            pool.append(s)
-            a = policy(s)
-            check_actions(a, s.shape[0], domain, "the policy")
-            s, _, terminated = domain.step(s, a.long(), generator, validate=False)
-            transitions += s.shape[0]
-            s = s[~terminated]
-            if (t + 1) % _FINITE_EVERY == 0 or s.shape[0] == 0 or t + 1 == max_steps:
-                _check_finite(domain, s, s.new_zeros(0), t)
-            if s.shape[0] == 0:
-                break
+    # every state before a transition; ended episodes leave the batch at once
+    batch = follow(
+        domain,
+        policy,
+        s,
+        generator,
+        max_steps,
+        observe=lambda before, after, alive: pool.append(before),
+        check=True,
+        compact_at=(1, 0.0),
+        finite=True,
+    )
     states = torch.cat(pool)
     m = states.shape[0]
     if n <= m:
         pick = torch.randperm(m, generator=generator, device=states.device)[:n]
     else:
         pick = torch.randint(m, (n,), generator=generator, device=states.device)
-    return Visited(states[pick], m, transitions)
+    return Visited(states[pick], m, int(batch.out_lengths.sum()))
+
+
+class _DomainStepper:
+    """A stepper through :meth:`Domain.step <torchdrcpi.domains.Domain.step>` itself: its
+    noise drawn from ``generator`` for the rows in the batch at every step, exactly as a
+    loop of ``Domain.step`` calls draws it; the rewards are not summed."""
+
+    def __init__(
+        self,
+        domain: Domain,
+        policy: Callable[[Tensor], Tensor],
+        generator: torch.Generator | None,
+        observe: Callable[[Tensor, Tensor, Tensor], object],
+        check: bool,
+    ) -> None:
+        self.domain, self.policy, self.generator = domain, policy, generator
+        self.observe, self.check = observe, check
+
+    def __call__(
+        self,
+        held: Tensor | None,
+        s: Tensor,
+        eps: Tensor,
+        alive: Tensor,
+        returns: Tensor,
+        lengths: Tensor,
+        disc: Tensor,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        a = self.policy(s)
+        if self.check:
+            check_actions(a, s.shape[0], self.domain, "the policy")
+        s_next, _, term = self.domain.step(s, a.long(), self.generator, validate=False)
+        self.observe(s, s_next, alive)
+        lengths = lengths + alive.long()
+        alive = alive & ~term
+        return torch.where(alive[:, None], s_next, s), alive, returns, lengths
+
+
+def follow(
+    domain: Domain,
+    policy: Callable[[Tensor], Tensor],
+    states: Tensor,
+    generator: torch.Generator | None,
+    max_steps: int,
+    *,
+    observe: Callable[[Tensor, Tensor, Tensor], object],
+    check: bool,
+    compact_at: tuple[float, float],
+    finite: bool,
+) -> LiveBatch:
+    """Episodes from ``states`` under ``policy`` through the engine, stepped by the
+    domain's own :meth:`~torchdrcpi.domains.Domain.step` (its noise from ``generator``).
+
+    Parameters
+    ----------
+    domain : Domain
+        The simulator (noise-free: nothing is drawn).
+    policy : callable
+        Raw states ``[n, d]`` -> action indices ``[n]``, called as it is.
+    states : Tensor
+        ``[N, d]`` start states (already checked).
+    generator : torch.Generator or None
+        The noise source.
+    max_steps : int
+        Transitions per episode at most (0: none).
+    observe : callable
+        Called at every step as ``observe(states, next_states, alive)`` with the batch
+        rows before the step, where they went, and which were running.
+    check : bool
+        Check the policy's actions at every step.
+    compact_at : (float, float)
+        When ended episodes leave the batch (:class:`~torchdrcpi._engine_batch.LiveBatch`).
+    finite : bool
+        Raise ``ValueError`` for NaN or infinite states (see :func:`simulate`).
+
+    Returns
+    -------
+    LiveBatch
+        The batch after the run, its results written out (``out_lengths``...).
+    """
+    batch = LiveBatch(states, None, None, compact_at)
+    stepper = _DomainStepper(domain, policy, generator, observe, check)
+    with torch.no_grad():
+        _run(domain, batch, None, stepper, None, max_steps, 0, finite)
+        batch.finish()
+    return batch
 
 
 def _check_finite(domain: Domain, s: Tensor | None, returns: Tensor, t: int | None) -> None:

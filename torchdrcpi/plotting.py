@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Iterable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import torch
 from torch import Tensor
@@ -37,6 +37,7 @@ from torchdrcpi._plot_base import (
     start,
 )
 from torchdrcpi.domains import Domain
+from torchdrcpi.episodes import follow
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -135,7 +136,15 @@ def plot_iterations(
             f"initial policy (no attempt improved)\n{perf(evaluation, goal)}{note}", fontsize=8
         )
     for ax, r in zip(axes.flat, accepted, strict=False):
-        policy_map(r.candidate, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
+        # an accepted attempt keeps its candidate (typed optional for the others)
+        policy_map(
+            cast("Callable[[Tensor], Tensor]", r.candidate),
+            domain,
+            ax=ax,
+            fixed=fixed,
+            resolution=resolution,
+            legend=False,
+        )
         overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
         ax.set_title(
             f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
@@ -351,19 +360,28 @@ def simulate_trajectories(
     else:
         domain.check_states(states)
         s = states
-    # the domain's own step (noise drawn, or none without it), unchecked after the start
+    # the domain's own step (noise drawn, or none without it), unchecked after the start;
+    # batch row = episode throughout (never compacted), each keeps the states it reached
     stepper = domain if noise else domain.without_noise()
     rows = [[x] for x in s.detach().cpu().double()]
-    alive = torch.ones(s.shape[0], dtype=torch.bool)
-    with torch.no_grad():
-        for _ in range(int(max_steps)):
-            s, _, done = stepper.step(s, policy(s).long(), g, validate=False)
-            cpu = s.detach().cpu().double()
-            for k in torch.nonzero(alive).flatten().tolist():
-                rows[k].append(cpu[k])
-            alive &= ~done.cpu()
-            if not bool(alive.any()):
-                break
+
+    def observe(before: Tensor, after: Tensor, alive: Tensor) -> None:
+        cpu = after.detach().cpu().double()
+        for k in torch.nonzero(alive.cpu()).flatten().tolist():
+            rows[k].append(cpu[k])
+
+    never = (math.inf, 1.0)
+    follow(
+        stepper,
+        policy,
+        s,
+        g,
+        int(max_steps),
+        observe=observe,
+        check=False,
+        compact_at=never,
+        finite=False,
+    )
     return [torch.stack(r) for r in rows]
 
 
