@@ -32,8 +32,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # labels (record_function scopes in the library's hot functions) give the time in each
 # phase: the union of a label's intervals, so that nested calls count once. A revision
 # without the labels reports no phases. The profiled run is slower (the profiler records
-# every tensor operation), so the phases are reported as fractions of it, scaled to the
-# unprofiled wall time.
+# every tensor operation: ~4x for a small mountain-car fit), so the phases are its
+# fractions scaled to the unprofiled wall time: an estimate, as the profiler slows phases
+# of many small operations (the episode engine) more than the SVM's large ones.
 CHILD = r"""
 import json, sys, time
 import torch
@@ -56,13 +57,20 @@ threads = seen[0] if seen else torch.get_num_threads()
 activities = [torch.profiler.ProfilerActivity.CPU]
 t = time.perf_counter()
 with torch.profiler.profile(activities=activities) as prof:
-    again = fit()
+    fit()
 profiled = time.perf_counter() - t
 spans = {}
-for e in prof.events():
-    if e.name in PHASES:
-        spans.setdefault(PHASES[e.name], []).append((e.time_range.start, e.time_range.end))
-def union(intervals):  # microseconds covered by at least one interval
+raw = getattr(prof.profiler, "kineto_results", None)
+if raw is not None:  # torch's raw events: parsing all into FunctionEvents takes minutes
+    for e in raw.events():
+        if e.name() in PHASES:
+            spans.setdefault(PHASES[e.name()], []).append((e.start_ns(), e.end_ns()))
+else:
+    for e in prof.events():
+        if e.name in PHASES:
+            span = (1000 * e.time_range.start, 1000 * e.time_range.end)
+            spans.setdefault(PHASES[e.name], []).append(span)
+def union(intervals):  # nanoseconds covered by at least one interval
     total, end = 0, None
     for a, b in sorted(intervals):
         if end is None or a > end:
@@ -71,14 +79,13 @@ def union(intervals):  # microseconds covered by at least one interval
             total, end = total + b - end, b
     return total
 scale = wall / profiled
-phases = {k: union(v) * 1e-6 * scale for k, v in spans.items()}
+phases = {k: union(v) * 1e-9 * scale for k, v in spans.items()}
 spec = r.speculative
 evaluated = r.evaluation_steps + r.evaluation.total_steps + getattr(spec, "evaluation_steps", 0)
 print(json.dumps({
     "wall": wall, "profiled": profiled, "phases": phases, "threads": threads,
     "steps": {"rollouts": r.simulation_steps + getattr(spec, "simulation_steps", 0),
               "evaluation": evaluated},
-    "same_fit": again.simulation_steps == r.simulation_steps,
     "success": r.evaluation.success_rate, "iterations": r.iterations, "attempts": r.attempts,
     "rollouts": r.rollouts, "simulation_steps": r.simulation_steps,
     "mean_return": r.evaluation.mean_return, "evaluation_steps": r.evaluation_steps,

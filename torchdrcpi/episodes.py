@@ -1,5 +1,8 @@
 """The one batched episode engine: every rollout and every evaluation runs through
-:func:`simulate`.
+:func:`simulate`; the visited states (:func:`visited_states`) and the plotted trajectories
+(:func:`torchdrcpi.plotting.simulate_trajectories`) through :func:`follow`, the same loop
+stepped by the domain's own :meth:`~torchdrcpi.domains.Domain.step` (its noise drawn per
+running episode, as a loop of ``Domain.step`` calls draws it).
 
 All episodes of a call advance together, one policy call and one domain transition per
 step for the whole batch. Ended episodes stay in the batch (masked, their state frozen)
