@@ -79,7 +79,9 @@ class NoiseStreams:
     zero_row: bool = False
 
     @classmethod
-    def single(cls, generator: torch.Generator | None, n: int, device) -> NoiseStreams:
+    def single(
+        cls, generator: torch.Generator | None, n: int, device: torch.device | str
+    ) -> NoiseStreams:
         """One stream, one row per episode (independent noise for every episode).
 
         Parameters
