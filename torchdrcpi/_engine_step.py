@@ -112,12 +112,13 @@ def _record(
     try:
         with warnings.catch_warnings():
             # torch deprecates jit.trace, but nothing replaces it here yet. Measured on a
-            # 2-core CPU (torch 2.13, one thread, one run each): simulate of 100 mountain-car
-            # episodes (274k transitions) eager 1.53 s, jit.trace 1.10 s, torch.compile
-            # 0.89 s after a 25 s first call (inductor's C++ build, again for every new
-            # batch layout); fit("mountain_car") eager 20.7 s, traced 8.2 s;
-            # fit("pendulum") 22.3 s, 15.4 s. So the step stays traced, and this note is
-            # the library's to act on, not the user's: it is not shown. The tracer's other
+            # shared 2-core CPU (torch 2.13, one thread): simulate of 100 mountain-car
+            # episodes (274k transitions) eager 1.31-1.35 s, jit.trace 1.06-1.12 s,
+            # torch.compile 0.89 s but after a 25 s first call (inductor's C++ build, again
+            # for every new batch layout); whole fits, two runs each, eager / traced:
+            # fit("mountain_car") 5.3-5.9 s / 4.7-5.8 s, fit("pendulum") 10.9-13.8 s /
+            # 10.5-11.2 s. So the step stays traced, and the deprecation note is the
+            # library's to act on, not the user's: it is not shown. The tracer's other
             # warnings flag Python branches on sizes (the replay is checked against the
             # eager step below).
             warnings.filterwarnings("ignore", "`torch.jit.trace` is deprecated", DeprecationWarning)
