@@ -28,6 +28,7 @@ from torch import Tensor
 
 from torchdrcpi import _validate as v
 from torchdrcpi._choices import OUT_OF_BOX_RULES
+from torchdrcpi._profile import labelled
 from torchdrcpi.svm.kernels import KernelSpec
 
 if TYPE_CHECKING:
@@ -162,6 +163,7 @@ def _project_one(expansion: _Expansion, x: Tensor, xtol: float) -> tuple[np.ndar
     return u, ok
 
 
+@labelled("boundary")
 def project_support_vectors(
     classifier: OneVsRestSVC,
     *,
