@@ -13,8 +13,6 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import Tensor
 
-from torchdrcpi.policies.batch import PolicySet
-
 # Remove ended episodes once this many (and this fraction) of the batch have ended: below
 # that, masking them costs less than compacting every tensor of the batch.
 COMPACT_MIN_ENDED = 256
@@ -157,6 +155,9 @@ class Blocks:
         tuple
             ``(actor, who)``.
         """
+        # here, not at the top: the policies package imports the engine (the planner)
+        from torchdrcpi.policies.batch import PolicySet
+
         return PolicySet(self.members).actor(self.block, self.device), "a policy of the set"
 
     def observe(self, t: int, alive: Tensor, returns: Tensor) -> tuple[int, list[bool]]:
