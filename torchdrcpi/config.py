@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,6 +24,15 @@ from torchdrcpi._choices import (
     OUT_OF_BOX_RULES,
     ROLLOUT_RULES,
 )
+from torchdrcpi._config_groups import (
+    CriticSettings,
+    EvaluationSettings,
+    LabelSettings,
+    LoopSettings,
+    ProbeSettings,
+    RolloutSettings,
+    SVMSettings,
+)
 
 __all__ = [
     "ACCEPTANCE_RULES",
@@ -33,6 +41,7 @@ __all__ = [
     "ROLLOUT_RULES",
     "RULES",
     "Config",
+    "CriticSettings",
     "EvaluationSettings",
     "LabelSettings",
     "LoopSettings",
@@ -43,106 +52,6 @@ __all__ = [
     "field_letters",
     "field_meaning",
 ]
-
-
-@dataclass(frozen=True)
-class LoopSettings:
-    """``config.loop``: the algorithm, its attempts and its stop (fields of :class:`Config`)."""
-
-    algorithm: str
-    attempts: int
-    max_iterations: int
-    initial_resolution: int
-    batch_attempts: bool | str
-    recovery_attempts: int
-    restarts: int
-    restart_below: float
-    keep_improving: bool
-    best_of: int
-
-
-@dataclass(frozen=True)
-class SVMSettings:
-    """``config.svm``: the one-vs-rest SVM of every candidate (fields of :class:`Config`)."""
-
-    kernel: str
-    C: float
-    kernel_gamma: float
-    degree: int
-    coef0: float
-    svm_tol: float
-
-    @property
-    def params(self) -> dict[str, Any]:
-        """dict: the keywords of :class:`~torchdrcpi.svm.OneVsRestSVC` for these settings
-        (``OneVsRestSVC(**config.svm.params, device=..., dtype=...)``)."""
-        return {
-            "kernel": self.kernel,
-            "C": self.C,
-            "gamma": self.kernel_gamma,
-            "degree": self.degree,
-            "coef0": self.coef0,
-            "tol": self.svm_tol,
-        }
-
-
-@dataclass(frozen=True)
-class RolloutSettings:
-    """``config.rollout``: how the rollouts estimate Q̂ (fields of :class:`Config`)."""
-
-    rollouts: str
-    n_rollouts: int
-    horizon: int
-    crn: bool
-    round_size: int
-    confidence_delta: float
-    tie_resolution: float
-    noise_free_fraction: float
-    first_action_steps: int
-
-    @property
-    def noise_free_trials(self) -> int:
-        """int: ⌊``noise_free_fraction`` · K⌋ (K: ``round_size`` when adaptive, else
-        ``n_rollouts``), the rollouts of every (state, action) or round without noise."""
-        per = self.round_size if self.rollouts == "adaptive" else self.n_rollouts
-        return math.floor(self.noise_free_fraction * per + 1e-9)
-
-
-@dataclass(frozen=True)
-class LabelSettings:
-    """``config.labels``: the dominance rule, Q̂ to labels (fields of :class:`Config`)."""
-
-    dominance: str
-    epsilon: float
-    dominance_z: float
-    preserve_policy: bool
-
-    @property
-    def rule(self) -> dict[str, Any]:
-        """dict: the rule as the keywords ``rule``, ``epsilon``, ``z`` of
-        :func:`~torchdrcpi.dominance.dominance_masks` and
-        :func:`~torchdrcpi.rollouts.estimate_q_adaptive_many`."""
-        return {"rule": self.dominance, "epsilon": self.epsilon, "z": self.dominance_z}
-
-
-@dataclass(frozen=True)
-class ProbeSettings:
-    """``config.probes``: the probe states (fields of :class:`Config`)."""
-
-    n_uniform: int
-    n_directed: int
-    out_of_box: str
-    visited_fraction: float
-
-
-@dataclass(frozen=True)
-class EvaluationSettings:
-    """``config.evaluation``: perf(π) and its episodes (fields of :class:`Config`)."""
-
-    acceptance: str
-    evaluation_episodes: int
-    evaluation_steps: int
-    success_steps: int | None
 
 
 def _view(group: type) -> property:
@@ -429,12 +338,46 @@ class Config:
         ),
     )
 
+    critic: bool = _field(
+        False,
+        meaning=(
+            "A critic for the rollouts (DPI-Critic): every iteration fits V̂ of π_k by ridge "
+            "regression (:func:`torchdrcpi.critic.fit_value`) on the returns of "
+            "``critic_starts`` episodes of π_k (``critic_horizon`` steps long, from states "
+            "drawn uniformly in the box), and every rollout runs ``critic_steps`` "
+            "transitions and adds γ^m V̂(s_m) (0 at a terminal). Their transitions count in "
+            "the first attempt's ``simulation_steps``. False is the paper's."
+        ),
+    )
+    critic_steps: int = _field(
+        20,
+        meaning="m, in [1, ``horizon``]: the rollouts' length when ``critic`` is on.",
+    )
+    critic_starts: int = _field(
+        1000, meaning="The episodes of π_k whose returns train the critic, per iteration."
+    )
+    critic_horizon: int | None = _field(
+        None,
+        meaning=(
+            "Their length; None: ``evaluation_steps``. A state's target is its return "
+            "within this many steps."
+        ),
+    )
+    critic_landmarks: int = _field(
+        500, meaning="The landmarks of the critic's kernel features (at most the targets)."
+    )
+    critic_gamma: float = _field(
+        2.0, meaning="The width γ of the critic's RBF features, on the states scaled to [−1, 1]."
+    )
+    critic_ridge: float = _field(1e-3, meaning="The critic's ridge regularisation.")
+
     loop = _view(LoopSettings)
     svm = _view(SVMSettings)
     rollout = _view(RolloutSettings)
     labels = _view(LabelSettings)
     probes = _view(ProbeSettings)
     evaluation = _view(EvaluationSettings)
+    critic_settings = _view(CriticSettings)
 
     def __post_init__(self) -> None:
         # an invalid value raises v.InvalidArgument (a ValueError) naming its field
@@ -446,6 +389,8 @@ class Config:
         v.integer(self.first_action_steps, "first_action_steps", low=1, high=self.horizon)
         if self.success_steps is not None:
             v.integer(self.success_steps, "success_steps", low=1, high=self.evaluation_steps)
+        if self.critic:  # the rollouts' length then: within the horizon
+            v.integer(self.critic_steps, "critic_steps", low=1, high=self.horizon)
         if self.dominance == "statistical" and self.n_rollouts < 2:
             raise v.InvalidArgument("dominance='statistical' needs n_rollouts >= 2", "n_rollouts")
 
@@ -533,6 +478,13 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "visited_fraction": v.probability,
     "first_action_steps": v.positive_int,
     "best_of": v.positive_int,
+    "critic": v.boolean,
+    "critic_steps": v.positive_int,
+    "critic_starts": v.positive_int,
+    "critic_horizon": _optional(v.positive_int),
+    "critic_landmarks": v.positive_int,
+    "critic_gamma": _POSITIVE,
+    "critic_ridge": _POSITIVE,
 }
 
 
