@@ -171,9 +171,11 @@ class Judge:
             c = self.config
             quiet_domain = self.domain.without_noise()
             args = (c.evaluation_episodes, c.evaluation_steps, [self.final_episodes()])
-            quiet = _evaluate_blocks(quiet_domain, [policy], *args, success_steps=c.success_steps)[
-                0
-            ][0]
+            (alone,), _ = _evaluate_blocks(
+                quiet_domain, [policy], *args, success_steps=c.success_steps
+            )
+            assert isinstance(alone, Evaluation)  # nothing stops it without a rule
+            quiet = alone
         return evaluation, quiet
 
     def score(self, evaluation: Evaluation) -> tuple:
