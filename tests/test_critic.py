@@ -68,3 +68,135 @@ def test_mismatched_targets_are_refused():
     z, y, _ = _data(n=20)
     with pytest.raises(ValueError, match="targets"):
         fit_value(z, y[:5])
+
+
+# --- the critic in the rollouts: Q̂ = Σ_{t<m} γ^t r_t + γ^m V̂(s_m) -----------------------
+
+from tests.walk import Walk  # noqa: E402
+from torchdrcpi.critic import Truncation  # noqa: E402
+from torchdrcpi.episodes import simulate  # noqa: E402
+from torchdrcpi.rollouts import estimate_q_adaptive_many, estimate_q_many  # noqa: E402
+
+
+def _right(s):
+    return torch.ones(s.shape[0], dtype=torch.long)
+
+
+def _true_value(walk):
+    """V of "always right" on the walk: the goal after n steps pays γ^(n−1)."""
+
+    def value(z):
+        x = walk.unscale(z)[:, 0]
+        n = torch.ceil((1.0 - x) / walk.params.step - 1e-9).clamp(min=1)
+        return walk.gamma ** (n - 1)
+
+    return value
+
+
+def _probes():
+    return torch.linspace(-1.0, 0.9, 20, dtype=torch.float64)[:, None]
+
+
+@pytest.mark.parametrize("m", [1, 2, 5])
+def test_the_exact_value_beyond_m_gives_the_full_rollout(m):
+    walk = Walk()
+    full = estimate_q_many(walk, _right, [_probes()], 1, 30, [None])[0]
+    cut = Truncation(_true_value(walk), m)
+    short = estimate_q_many(walk, _right, [_probes()], 1, 30, [None], truncation=cut)[0]
+    torch.testing.assert_close(short.q, full.q, rtol=0, atol=1e-12)
+    assert short.simulation_steps < full.simulation_steps  # m steps at most, not 30
+
+
+def test_a_zero_critic_at_m_equal_h_is_the_paper_rollout():
+    walk = Walk(noise_std=0.3)
+    zero = Truncation(lambda z: torch.zeros(z.shape[0], dtype=z.dtype), 12)
+    gens = [torch.Generator().manual_seed(4)]
+    paper = estimate_q_many(walk, _right, [_probes()], 3, 12, gens)[0]
+    gens = [torch.Generator().manual_seed(4)]
+    critic = estimate_q_many(walk, _right, [_probes()], 3, 12, gens, truncation=zero)[0]
+    assert torch.equal(paper.q, critic.q) and paper.simulation_steps == critic.simulation_steps
+
+
+def test_a_terminal_before_m_adds_nothing():
+    walk = Walk()
+    one = Truncation(lambda z: torch.ones(z.shape[0], dtype=z.dtype), 3)
+    states = torch.tensor([[0.75], [0.0]], dtype=torch.float64)
+    q = estimate_q_many(walk, _right, [states], 1, 10, [None], truncation=one)[0].q
+    g = walk.gamma
+    # from 0.75 right ends at once (reward 1); left, then right twice: 0.5, 0.75, 1.0 ends
+    # at the third step (γ², nothing added); a bootstrap would have added γ³ · 1
+    assert q[0].tolist() == pytest.approx([g**2, 1.0], abs=1e-12)
+    # from 0: nothing reached within 3 steps either way
+    assert q[1].tolist() == pytest.approx([g**3, g**3], abs=1e-12)
+
+
+def test_batched_probe_sets_equal_one_by_one_with_the_critic():
+    walk = Walk(noise_std=0.3)
+    cut = Truncation(_true_value(walk), 4)
+    a, b = _probes()[:7], _probes()[7:]
+
+    def gens():
+        return [torch.Generator().manual_seed(1), torch.Generator().manual_seed(2)]
+
+    both = estimate_q_many(walk, _right, [a, b], 5, 20, gens(), truncation=cut, crn=True)
+    g1, g2 = gens()
+    alone = [
+        estimate_q_many(walk, _right, [a], 5, 20, [g1], truncation=cut, crn=True)[0],
+        estimate_q_many(walk, _right, [b], 5, 20, [g2], truncation=cut, crn=True)[0],
+    ]
+    for x, y in zip(both, alone, strict=True):
+        assert torch.equal(x.q, y.q) and x.simulation_steps == y.simulation_steps
+
+
+def test_adaptive_rounds_use_the_critic_too():
+    walk = Walk()
+    cut = Truncation(_true_value(walk), 2)
+    full = estimate_q_many(walk, _right, [_probes()], 4, 30, [None])[0]
+    adaptive = estimate_q_adaptive_many(
+        walk, _right, [_probes()], 4, 30, lambda j, r: None, round_size=2, truncation=cut
+    )[0]
+    torch.testing.assert_close(adaptive.q, full.q, rtol=0, atol=1e-12)
+
+
+def test_the_critic_m_must_lie_within_the_horizon():
+    walk = Walk()
+    with pytest.raises(ValueError, match="critic_steps"):
+        estimate_q_many(walk, _right, [_probes()], 1, 5, [None], truncation=Truncation(len, 6))
+
+
+def test_the_walk_value_is_learned_from_episode_returns():
+    walk = Walk()
+    g = torch.Generator().manual_seed(0)
+    starts = walk.sample_uniform(3000, g)
+    returns = simulate(walk, _right, starts, max_steps=50).returns
+    value = fit_value(walk.scale(starts), returns, landmarks=200, gamma=20.0, generator=g)
+    grid = torch.linspace(-1.0, 0.99, 400, dtype=torch.float64)[:, None]
+    truth = _true_value(walk)(walk.scale(grid))
+    assert (value(walk.scale(grid)) - truth).abs().mean() < 0.02
+
+
+# --- fit with a critic ---------------------------------------------------------------------
+
+import torchdrcpi  # noqa: E402
+
+TINY = dict(K=4, U=40, M=12, L=2, H=40, evaluation_episodes=6, evaluation_steps=200)
+CRITIC = dict(critic=True, critic_steps=10, critic_starts=50, critic_landmarks=30)
+
+
+def test_a_fit_with_the_critic_is_reproducible_and_counts_its_episodes():
+    a = torchdrcpi.fit("mountain_car", seed=1, progress=False, max_iterations=2, **TINY, **CRITIC)
+    b = torchdrcpi.fit("mountain_car", seed=1, progress=False, max_iterations=2, **TINY, **CRITIC)
+    assert [r.simulation_steps for r in a.history] == [r.simulation_steps for r in b.history]
+    assert torch.equal(a.history[0].probe_states, b.history[0].probe_states)
+    # every rollout runs m = 10 steps at most; the first attempt of an iteration also
+    # counts the critic's episodes (50 of at most 200 steps)
+    first = a.history[0]
+    assert first.simulation_steps > first.rollouts * 10
+    assert all(r.simulation_steps <= r.rollouts * 10 for r in a.history[1:] if r.iteration == 1)
+
+
+def test_a_float32_fit_with_the_critic_computes_in_float32():
+    r = torchdrcpi.fit(
+        "mountain_car", seed=0, progress=False, dtype="float32", max_iterations=1, **TINY, **CRITIC
+    )
+    assert r.domain.dtype == torch.float32 and r.history[0].probe_states.dtype == torch.float32

@@ -15,9 +15,10 @@ from torchdrcpi._streams import Streams
 from torchdrcpi.acceptance import Judge
 from torchdrcpi.boundary import BoundaryProjections, project_support_vectors, sample_directed
 from torchdrcpi.config import Config
+from torchdrcpi.critic import Truncation, fit_value
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import dominance_masks, preserve_policy, sets_from_masks, training_summary
-from torchdrcpi.episodes import visited_states
+from torchdrcpi.episodes import simulate, visited_states
 from torchdrcpi.evaluation import Evaluation, Stopped
 from torchdrcpi.policies import Policy, SVMPolicy
 from torchdrcpi.records import AttemptRecord
@@ -29,6 +30,7 @@ __all__ = [
     "RunContext",
     "attempt",
     "boundary",
+    "critic",
     "improve",
     "probes",
     "record",
@@ -110,6 +112,43 @@ def boundary(ctx: RunContext, policy: Policy) -> BoundaryProjections | None:
     return None
 
 
+def critic(ctx: RunContext, policy: Policy, iteration: int) -> tuple[Truncation | None, int]:
+    """With ``config.critic``: V̂ of π_k fitted on the returns of ``critic_starts`` episodes
+    of π_k from states uniform in the box (each ``critic_horizon`` steps at most, under the
+    domain's noise), as the truncation of this iteration's rollouts.
+
+    Parameters
+    ----------
+    ctx : RunContext
+    policy : Policy
+        π_k.
+    iteration : int
+
+    Returns
+    -------
+    truncation : Truncation or None
+        None without a critic.
+    transitions : int
+        What its episodes simulated.
+    """
+    c, dom = ctx.config.critic_settings, ctx.domain
+    if not c.critic:
+        return None, 0
+    gen = ctx.streams.generator("critic", iteration)
+    starts = dom.sample_uniform(c.critic_starts, gen)
+    horizon = c.critic_horizon or ctx.config.evaluation_steps
+    episodes = simulate(dom, policy, starts, max_steps=horizon, generator=gen)
+    value = fit_value(
+        dom.scale(starts),
+        episodes.returns,
+        landmarks=c.critic_landmarks,
+        gamma=c.critic_gamma,
+        ridge=c.critic_ridge,
+        generator=gen,
+    )
+    return Truncation(value, c.critic_steps), episodes.transitions
+
+
 def probes(
     ctx: RunContext,
     policy: Policy,
@@ -170,7 +209,13 @@ def _uniform(ctx: RunContext, policy: Policy, iteration: int, number: int, kind:
     return Attempt(number, kind, both, probe_steps=visited.transitions)
 
 
-def rollouts(ctx: RunContext, policy: Policy, attempts: list[Attempt], iteration: int) -> None:
+def rollouts(
+    ctx: RunContext,
+    policy: Policy,
+    attempts: list[Attempt],
+    iteration: int,
+    truncation: Truncation | None = None,
+) -> None:
     """Q̂ for the probes of ``attempts``, in one batch, each on its own noise stream.
 
     Parameters
@@ -181,6 +226,8 @@ def rollouts(ctx: RunContext, policy: Policy, attempts: list[Attempt], iteration
     attempts : list of Attempt
         Their ``estimate`` is set.
     iteration : int
+    truncation : Truncation, optional
+        The iteration's critic (see :func:`critic`).
     """
     r, labels = ctx.config.rollout, ctx.config.labels
 
@@ -212,6 +259,7 @@ def rollouts(ctx: RunContext, policy: Policy, attempts: list[Attempt], iteration
         crn=r.crn,
         noise_free_trials=r.noise_free_trials,
         first_action_steps=r.first_action_steps,
+        truncation=truncation,
         **extra,
     )
     for a, est in zip(attempts, estimates, strict=True):
@@ -253,6 +301,7 @@ def attempt(
     iteration: int,
     number: int,
     projections: BoundaryProjections | None,
+    truncation: Truncation | None = None,
 ) -> Attempt:
     """Probes, rollouts and the candidate of one attempt (no evaluation).
 
@@ -262,13 +311,15 @@ def attempt(
     policy : Policy
     iteration, number : int
     projections : BoundaryProjections or None
+    truncation : Truncation, optional
+        The iteration's critic.
 
     Returns
     -------
     Attempt
     """
     one = probes(ctx, policy, iteration, number, projections)
-    rollouts(ctx, policy, [one], iteration)
+    rollouts(ctx, policy, [one], iteration, truncation)
     improve(ctx, one, policy)
     return one
 

@@ -22,6 +22,7 @@ from torchdrcpi._attempt import Attempt, Report, RunContext
 from torchdrcpi.acceptance import StopRule
 from torchdrcpi.boundary import BoundaryProjections
 from torchdrcpi.config import Config
+from torchdrcpi.critic import Truncation
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation, Stopped
 from torchdrcpi.policies import Policy
@@ -177,6 +178,7 @@ def run_batched(
     group: AttemptGroup,
     current: Evaluation,
     report: Report,
+    truncation: Truncation | None = None,
 ) -> GroupOutcome:
     """The attempts of ``group`` as one batch; the first improving one in attempt order is
     accepted, as one by one. With ``group.with_final``, π_k's final evaluation rides in the
@@ -194,6 +196,8 @@ def run_batched(
         perf(π_k).
     report : callable
         Receives each record, in attempt order.
+    truncation : Truncation, optional
+        The iteration's critic.
 
     Returns
     -------
@@ -201,7 +205,7 @@ def run_batched(
     """
     t0 = time.perf_counter()
     attempts = [step.probes(ctx, policy, iteration, n, boundary) for n in group.numbers]
-    step.rollouts(ctx, policy, attempts, iteration)
+    step.rollouts(ctx, policy, attempts, iteration, truncation)
     for a in attempts:
         step.improve(ctx, a, policy)
     judged = _evaluate_candidates(ctx, policy, attempts, group, current)

@@ -46,6 +46,7 @@ class LiveBatch:
         rows: Tensor | None,
         forced: Tensor | None,
         compact_at: tuple[float, float] = (COMPACT_MIN_ENDED, COMPACT_FRACTION),
+        keep_states: bool = False,
     ) -> None:
         n, dtype, device = states.shape[0], states.dtype, states.device
         self.device = device
@@ -59,6 +60,8 @@ class LiveBatch:
         self.lengths = torch.zeros(n, dtype=torch.long, device=device)
         self.alive = torch.ones(n, dtype=torch.bool, device=device)
         self.compact_at = compact_at
+        # the states of the episodes still running at the end (NaN for the others)
+        self.out_states = torch.full_like(states, float("nan")) if keep_states else None
 
     def worth_compacting(self, n_alive: int) -> Tensor | None:
         """The rows to keep if enough episodes have ended to make removing them pay.
@@ -111,6 +114,9 @@ class LiveBatch:
             self.out_returns[self.ids] = self.returns
             self.out_lengths[self.ids] = self.lengths
             self.out_alive[self.ids] = self.alive
+            if self.out_states is not None:
+                running = self.ids[self.alive]
+                self.out_states[running] = self.s[self.alive]
 
 
 class Blocks:

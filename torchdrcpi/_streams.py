@@ -31,6 +31,7 @@ class Streams:
         "visited",
         "runs",
         "selection",
+        "critic",
     )
 
     def __init__(self, seed: int, device: torch.device) -> None:

@@ -43,6 +43,7 @@ from torchdrcpi._streams import Streams
 from torchdrcpi.acceptance import StopRule, keep_best
 from torchdrcpi.boundary import BoundaryProjections
 from torchdrcpi.config import Config
+from torchdrcpi.critic import Truncation
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation, Stopped
 from torchdrcpi.policies import Policy, RandomGridPolicy
@@ -189,30 +190,43 @@ def iteration(
     IterationOutcome
     """
     boundary = step.boundary(ctx, policy)
+    truncation, critic_transitions = step.critic(ctx, policy, k)
     records: list[AttemptRecord] = []
     extra = WorkCount()
     final = None
     for group in schedule(ctx.config, boundary):
         if group.batched:
-            out = run_batched(ctx, policy, k, boundary, group, current, report)
+            out = run_batched(ctx, policy, k, boundary, group, current, report, truncation)
         else:
-            out = attempts_one_by_one(ctx, policy, k, boundary, group.numbers, current, report)
+            numbers = group.numbers
+            out = attempts_one_by_one(
+                ctx, policy, k, boundary, numbers, current, report, truncation
+            )
         records += out.records
         extra.add(out.extra)
         if out.accepted is not None:
+            _count_critic(records, critic_transitions)
             return IterationOutcome(records, out.accepted, None, extra)
         final = out.final if group.batched else final
     c = ctx.config
     if restarts_left == 0 or not (c.keep_improving or ctx.judge.poor(current)):
+        _count_critic(records, critic_transitions)
         return IterationOutcome(records, None, final, extra)
     first = c.attempts + 1
     numbers = tuple(range(first, first + restarts_left))
-    out = attempts_one_by_one(ctx, policy, k, boundary, numbers, current, report)
+    out = attempts_one_by_one(ctx, policy, k, boundary, numbers, current, report, truncation)
     records += out.records
+    _count_critic(records, critic_transitions)
     if out.accepted is not None and final is not None:
         extra.evaluation_steps += final.total_steps  # π_k's final evaluation, for nothing
         final = None
     return IterationOutcome(records, out.accepted, final, extra, len(out.records))
+
+
+def _count_critic(records: list[AttemptRecord], transitions: int) -> None:
+    """The critic's training episodes count in the iteration's first attempt (after its
+    progress line was printed: the counts of the run are what they add up to)."""
+    records[0].simulation_steps += transitions
 
 
 def attempts_one_by_one(
@@ -223,6 +237,7 @@ def attempts_one_by_one(
     numbers: tuple[int, ...],
     current: Evaluation,
     report: Report,
+    truncation: Truncation | None = None,
 ) -> GroupOutcome:
     """The attempts ``numbers`` one at a time, stopping at the first improving one (the
     sequential definition; each candidate's evaluation stops once it cannot beat π_k).
@@ -241,6 +256,8 @@ def attempts_one_by_one(
     current : Evaluation
         perf(π_k).
     report : callable
+    truncation : Truncation, optional
+        The iteration's critic.
 
     Returns
     -------
@@ -250,7 +267,7 @@ def attempts_one_by_one(
     records = []
     for number in numbers:
         t0 = time.perf_counter()
-        attempt = step.attempt(ctx, policy, k, number, boundary)
+        attempt = step.attempt(ctx, policy, k, number, boundary, truncation)
         evaluation: Evaluation | Stopped | None = None
         if attempt.candidate is not None:  # π': perf(π') > perf(π_k)?
             rule = StopRule(judge, current, 1, with_final=False)

@@ -17,7 +17,9 @@ everything stays on the data's device and dtype.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
@@ -25,7 +27,11 @@ from torch import Tensor
 from torchdrcpi import _validate as v
 from torchdrcpi.svm.kernels import rbf_kernel
 
-__all__ = ["ValueFunction", "fit_value"]
+if TYPE_CHECKING:
+    from torchdrcpi.domains import Domain
+    from torchdrcpi.episodes import Episodes
+
+__all__ = ["Truncation", "ValueFunction", "fit_value"]
 
 
 @dataclass(frozen=True)
@@ -126,3 +132,44 @@ def fit_value(
     rhs = phi.T @ (targets - bias) / n
     weights = torch.linalg.solve(gram, rhs)
     return ValueFunction(centres, weights, bias, gamma)
+
+
+@dataclass(frozen=True)
+class Truncation:
+    """Rollouts cut at ``steps`` transitions and valued beyond by a critic.
+
+    Attributes
+    ----------
+    value : callable
+        V̂ of scaled states ``[n, d]`` -> ``[n]`` (a :class:`ValueFunction`).
+    steps : int
+        m: the rollouts' length.
+    """
+
+    value: Callable[[Tensor], Tensor]
+    steps: int
+
+    def returns(self, domain: Domain, episodes: Episodes) -> Tensor:
+        """The rollouts' returns with γ^m V̂(s_m) added where an episode was cut at m
+        (nothing where it terminated earlier).
+
+        Parameters
+        ----------
+        domain : Domain
+            Its ``gamma`` and its scaling.
+        episodes : Episodes
+            From ``simulate(..., max_steps=steps, final_states=True)``.
+
+        Returns
+        -------
+        Tensor
+            ``[N]`` in the domain's dtype.
+        """
+        if episodes.final_states is None:
+            raise ValueError("the rollouts must keep their final states (final_states=True)")
+        cut = ~episodes.terminated
+        tail = torch.zeros_like(episodes.returns)
+        if bool(cut.any()):
+            z = domain.scale(episodes.final_states[cut])
+            tail[cut] = self.value(z).to(tail.dtype)
+        return episodes.returns + domain.gamma**self.steps * tail

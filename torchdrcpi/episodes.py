@@ -146,6 +146,10 @@ class Episodes:
     stopped : Tensor
         ``[N]`` bool, True for the episodes of a block that ``on_blocks`` stopped early
         (their returns and lengths are partial).
+    final_states : Tensor or None
+        With ``simulate(..., final_states=True)``: ``[N, d]`` the state each episode cut by
+        ``max_steps`` is in at the end (what a critic values); NaN rows for the episodes
+        that terminated or were stopped. None otherwise.
     """
 
     returns: Tensor
@@ -153,6 +157,7 @@ class Episodes:
     terminated: Tensor
     transitions: int
     stopped: Tensor
+    final_states: Tensor | None = None
 
 
 @labelled("simulate")
@@ -169,6 +174,7 @@ def simulate(
     trace: bool | None = None,
     on_blocks: OnBlocks | None = None,
     sums_every: int = 1,
+    final_states: bool = False,
 ) -> Episodes:
     """Run one episode from every row of ``states``, all in one batch.
 
@@ -211,6 +217,9 @@ def simulate(
         transfer) only after every ``sums_every``-th step, and for the blocks that end
         (so that a block that has left the batch reports its final sum); after the other
         steps ``on_blocks`` gets None for them, and the live counts as always.
+    final_states : bool
+        Also return the states the episodes cut by ``max_steps`` end in
+        (:attr:`Episodes.final_states`).
 
     Returns
     -------
@@ -230,7 +239,9 @@ def simulate(
     )
     if trace is None:
         trace = bool(getattr(domain, "traceable", False))
-    batch = LiveBatch(states, noise.rows, forced)
+    batch = LiveBatch(
+        states, noise.rows, forced, keep_states=v.boolean(final_states, "final_states")
+    )
     blocks = None
     if members is not None:
         block = states.shape[0] // len(members)
@@ -251,7 +262,14 @@ def simulate(
     # stopped one neither.
     terminated = ~batch.out_alive & ~batch.out_stopped
     lengths = batch.out_lengths
-    return Episodes(batch.out_returns, lengths, terminated, int(lengths.sum()), batch.out_stopped)
+    return Episodes(
+        batch.out_returns,
+        lengths,
+        terminated,
+        int(lengths.sum()),
+        batch.out_stopped,
+        batch.out_states,
+    )
 
 
 def _checked(

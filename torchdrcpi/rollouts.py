@@ -32,6 +32,7 @@ from torch import Tensor
 
 from torchdrcpi import _validate as v
 from torchdrcpi._profile import labelled
+from torchdrcpi.critic import Truncation
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import (
     DEFAULT_EPSILON,
@@ -137,6 +138,7 @@ def estimate_q_many(
     crn: bool = False,
     noise_free_trials: int = 0,
     first_action_steps: int = 1,
+    truncation: Truncation | None = None,
 ) -> list[QEstimate]:
     """:func:`estimate_q` for several probe sets at once, one noise stream each.
 
@@ -156,6 +158,9 @@ def estimate_q_many(
         The first ``noise_free_trials`` of the K trials of every (state, action) run without
         control noise, so Q̂ also sees the dynamics where nothing shakes the system (the
         other trials read the same rows as without them).
+    truncation : Truncation, optional
+        A critic: every rollout runs ``truncation.steps`` transitions (at most H, at least
+        ``first_action_steps``) and adds γ^m V̂(s_m) where it did not terminate.
 
     Returns
     -------
@@ -164,6 +169,7 @@ def estimate_q_many(
     """
     n_rollouts, horizon = _check_counts(n_rollouts, horizon)
     first_action_steps = _check_hold(first_action_steps, horizon)
+    length = _length(truncation, horizon, first_action_steps)
     noise_free_trials = _check_quiet(noise_free_trials, n_rollouts)
     _check_sets(domain, states, generators)
     A, K = domain.n_actions, int(n_rollouts)
@@ -194,17 +200,26 @@ def estimate_q_many(
         start,
         first_actions=first,
         first_action_steps=first_action_steps,
-        max_steps=int(horizon),
+        max_steps=length,
         noise=noise,
+        final_states=truncation is not None,
     )
+    all_returns = ep.returns if truncation is None else truncation.returns(domain, ep)
     out, offset = [], 0
     for s, size in zip(states, sizes, strict=True):
-        returns = ep.returns[offset : offset + size].view(s.shape[0], A, K)
+        returns = all_returns[offset : offset + size].view(s.shape[0], A, K)
         steps = int(ep.lengths[offset : offset + size].sum())
         std = returns.std(dim=2) if K > 1 else torch.zeros_like(returns[..., 0])
         out.append(QEstimate(returns.mean(dim=2), std, size, steps))
         offset += size
     return out
+
+
+def _length(truncation: Truncation | None, horizon: int, hold: int) -> int:
+    """The rollouts' length: H, or the critic's m in [``hold``, H]."""
+    if truncation is None:
+        return horizon
+    return v.integer(truncation.steps, "critic_steps", low=hold, high=horizon)
 
 
 def _sizes_of(states: Sequence[Tensor]) -> list[int]:
@@ -255,6 +270,7 @@ def estimate_q_adaptive_many(
     z: float = DEFAULT_Z,
     noise_free_trials: int = 0,
     first_action_steps: int = 1,
+    truncation: Truncation | None = None,
 ) -> list[QEstimate]:
     """Q̂ with adaptive allocation: rollouts in rounds until each state's labels are decided.
 
@@ -284,6 +300,8 @@ def estimate_q_adaptive_many(
     noise_free_trials : int
         The first ``noise_free_trials`` trials of every round run without control noise
         (see :func:`estimate_q_many`).
+    truncation : Truncation, optional
+        A critic (see :func:`estimate_q_many`).
 
     Returns
     -------
@@ -294,6 +312,7 @@ def estimate_q_adaptive_many(
     max_rollouts, horizon = _check_counts(max_rollouts, horizon)
     round_size, _ = _check_counts(round_size, horizon, "round_size")
     first_action_steps = _check_hold(first_action_steps, horizon)
+    length = _length(truncation, horizon, first_action_steps)
     noise_free_trials = _check_quiet(noise_free_trials, round_size)
     _check_sets(domain, states, list(range(len(states))))
     A, R = domain.n_actions, int(round_size)
@@ -340,13 +359,15 @@ def estimate_q_adaptive_many(
             torch.cat(start),
             first_actions=torch.cat(first),
             first_action_steps=first_action_steps,
-            max_steps=int(horizon),
+            max_steps=length,
             noise=noise,
+            final_states=truncation is not None,
         )
+        round_returns = ep.returns if truncation is None else truncation.returns(domain, ep)
         pos = 0
         for j, idx, m in owners:
             size = m * A * R
-            ret = ep.returns[pos : pos + size].view(m, A, R)
+            ret = round_returns[pos : pos + size].view(m, A, R)
             steps[j] += int(ep.lengths[pos : pos + size].sum())
             pos += size
             tables[j][idx, :, r * R : (r + 1) * R] = ret
