@@ -8,11 +8,15 @@
 from torchdrcpi import domains
 from torchdrcpi._version import __version__
 from torchdrcpi.api import fit
+from torchdrcpi.config import Config
 from torchdrcpi.evaluation import Evaluation, evaluate
 from torchdrcpi.policies import LookaheadPolicy, RandomGridPolicy, SVMPolicy, load_policy
+from torchdrcpi.records import AttemptRecord
 from torchdrcpi.result import FitResult, PoorPolicyWarning, load_result
 
 __all__ = [
+    "AttemptRecord",
+    "Config",
     "Evaluation",
     "FitResult",
     "LookaheadPolicy",

@@ -34,6 +34,15 @@ from torchdrcpi.svm.kernels import KernelSpec
 if TYPE_CHECKING:
     from torchdrcpi.svm import OneVsRestSVC
 
+__all__ = [
+    "DERIVATIVES",
+    "BoundaryProjections",
+    "normals",
+    "project_support_vectors",
+    "sample_directed",
+    "split_budget",
+]
+
 DERIVATIVES = ("closed_form", "autograd")
 
 

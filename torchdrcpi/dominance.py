@@ -37,6 +37,18 @@ from torch import Tensor
 from torchdrcpi import _validate as v
 from torchdrcpi._choices import DEFAULT_EPSILON, DEFAULT_Z, DOMINANCE_RULES
 
+__all__ = [
+    "Decision",
+    "TrainingSet",
+    "confidence_quantile",
+    "dominance_masks",
+    "preserve_policy",
+    "sequential_decision",
+    "sets_from_masks",
+    "training_sets",
+    "training_summary",
+]
+
 # Status of a state under the sequential rule.
 UNDECIDED, DOMINANT, TIED, BUDGET = 0, 1, 2, 3
 

@@ -26,6 +26,14 @@ from torchdrcpi.domains import Domain
 from torchdrcpi.episodes import Episodes, NoiseStreams, simulate
 from torchdrcpi.policies import Policy, PolicySet
 
+__all__ = [
+    "Bounds",
+    "Evaluation",
+    "Stopped",
+    "evaluate",
+    "evaluate_many",
+]
+
 
 @dataclass(frozen=True)
 class Evaluation:

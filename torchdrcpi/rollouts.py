@@ -44,6 +44,13 @@ from torchdrcpi.dominance import (
 from torchdrcpi.episodes import NoiseStreams, simulate
 from torchdrcpi.policies import Policy
 
+__all__ = [
+    "QEstimate",
+    "estimate_q",
+    "estimate_q_adaptive_many",
+    "estimate_q_many",
+]
+
 
 @dataclass(frozen=True)
 class QEstimate:

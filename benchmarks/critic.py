@@ -1,0 +1,99 @@
+"""The critic for the rollouts against the library's defaults, judged in gymnasium.
+
+For each task (a gymnasium id), seed and variant (the defaults, or the defaults with the
+critic and its settings), ``torchdrcpi.fit(id, seed=s, **variant)`` runs and its final
+policy is judged as ``benchmarks/gym_tasks.py`` judges it: the mean (± std) episode
+reward over 100 episodes of gymnasium's own environment (reset seeds 0–99), and the
+transitions and wall time of the fit counted the same way. Rows go to a JSONL record,
+one per (task, variant, seed); a run with the same record skips the rows it holds, so a
+killed run resumes.
+
+Run: ``python benchmarks/critic.py --tasks Acrobot-v1 --seeds 100 101 --variants defaults
+critic-m20 [--records benchmarks/records/critic.jsonl]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+from gym_tasks import TARGETS, score  # the same yardstick as the DQN comparison
+
+import torchdrcpi
+import torchdrcpi.gym
+from torchdrcpi._records_file import append_line, drop_torn_tail
+
+VARIANTS: dict[str, dict] = {
+    "defaults": {},
+    "critic-m20": {"critic": True, "critic_steps": 20},
+    "critic-m40": {"critic": True, "critic_steps": 40},
+    "critic-m20-H60": {"critic": True, "critic_steps": 20, "horizon": 60},
+}
+
+
+def run(task: str, variant: str, seed: int) -> dict:
+    """One fit and its gymnasium score."""
+    import gymnasium as gym
+
+    t0 = time.perf_counter()
+    r = torchdrcpi.fit(task, seed=seed, progress=False, **VARIANTS[variant])
+    wall = time.perf_counter() - t0
+    transitions = (
+        r.simulation_steps
+        + r.evaluation_steps
+        + r.speculative.simulation_steps
+        + r.speculative.evaluation_steps
+        + r.other_runs.simulation_steps
+        + r.other_runs.evaluation_steps
+    )
+    mean, std, success = score(torchdrcpi.gym.agent(r.policy, gym.make(task)), task)
+    return {
+        "task": task,
+        "variant": variant,
+        "settings": VARIANTS[variant],
+        "seed": seed,
+        "mean_reward": mean,
+        "std_reward": std,
+        "success_rate": success,
+        "transitions": transitions,
+        "wall_s": wall,
+        "iterations": r.iterations,
+        "attempts": r.attempts,
+        "meets_target": mean >= TARGETS.get(task, float("-inf")),
+        "platform": r.platform,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=["Acrobot-v1"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
+    parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
+    parser.add_argument("--records", default="benchmarks/records/critic.jsonl")
+    args = parser.parse_args()
+    os.makedirs(os.path.dirname(args.records) or ".", exist_ok=True)
+    done = set()
+    if os.path.exists(args.records):
+        drop_torn_tail(args.records)
+        with open(args.records) as f:
+            rows = [json.loads(line) for line in f if line.strip()]
+        done = {(r["task"], r["variant"], r["seed"]) for r in rows}
+    for task in args.tasks:
+        for seed in args.seeds:
+            for variant in args.variants:
+                if (task, variant, seed) in done:
+                    continue
+                row = run(task, variant, seed)
+                append_line(args.records, json.dumps(row) + "\n")
+                print(
+                    f"{task} {variant:16s} seed {seed:3d}: reward {row['mean_reward']:7.1f} "
+                    f"± {row['std_reward']:5.1f}, {row['transitions']:>12,} transitions, "
+                    f"{row['wall_s']:6.1f} s",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
