@@ -20,7 +20,7 @@ import torchdrcpi
 from torchdrcpi import gym as tgym
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from robustness import parse_seeds  # noqa: E402
+from robustness import parse_seeds
 
 
 def make_env(domain: str):

@@ -114,7 +114,7 @@ def main() -> None:
                 method = "ipm" if kname == "poly4" else "smo"
                 print(
                     f"{kname:>6} {d:>2} {n:>5} | {t_b:8.3f} {t_1:8.3f} {t_t:8.3f} {t_s:8.3f} | "
-                    f"{t_b / t_s:6.2f} | {method:>6} {str(ovr.n_iter_.tolist()):>20} "
+                    f"{t_b / t_s:6.2f} | {method:>6} {ovr.n_iter_.tolist()!s:>20} "
                     f"{rel:14.1e} {rel_t:10.1e}",
                     flush=True,
                 )

@@ -12,8 +12,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import torchdrcpi  # noqa: E402
-from torchdrcpi import experiments, plotting  # noqa: E402
+import torchdrcpi
+from torchdrcpi import experiments, plotting
 
 OUT = Path(__file__).with_name("results")
 # Two panels per row: each map and its title stay legible at the docs' page width.

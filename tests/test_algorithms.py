@@ -1,3 +1,5 @@
+from typing import ClassVar
+
 import pytest
 import torch
 
@@ -51,7 +53,7 @@ def test_config_groups_partition_its_fields_and_are_read_only_views():
     from torchdrcpi.config import RULES
 
     c = Config(kernel="poly", C=3.0, n_rollouts=7, rollouts="adaptive", round_size=5)
-    views = [c.loop, c.svm, c.rollout, c.labels, c.probes, c.evaluation]
+    views = [c.loop, c.svm, c.rollout, c.labels, c.probes, c.evaluation, c.critic_settings]
     names = [f.name for view in views for f in dataclasses.fields(view)]
     assert sorted(names) == sorted(f.name for f in dataclasses.fields(Config)) == sorted(RULES)
     assert all(getattr(view, n) == getattr(c, n) for view in views for n in view.__dict__)
@@ -249,8 +251,8 @@ def test_a_domain_declares_its_own_settings_whatever_its_name():
     assert resolve_config(Named(), "drcpi", "rbf", {}).n_uniform == 200
 
     class Tuned(Walk):
-        paper_settings = {"degree": 3}
-        recommended_settings = {"all": {"n_rollouts": 7}, "rcpi": {"horizon": 11}}
+        paper_settings: ClassVar = {"degree": 3}
+        recommended_settings: ClassVar = {"all": {"n_rollouts": 7}, "rcpi": {"horizon": 11}}
 
     rcpi, drcpi = (resolve_config(Tuned(), a, "rbf", {}) for a in ("rcpi", "drcpi"))
     assert (rcpi.degree, rcpi.n_rollouts, rcpi.horizon) == (3, 7, 11)

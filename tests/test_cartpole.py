@@ -20,7 +20,7 @@ SPREAD = np.array([2.7, 4.0, 0.26, 4.0])
 def _gym_step(env, state, action):
     env.state = np.array(state, dtype=np.float64)
     env.steps_beyond_terminated = None
-    _, reward, terminated, truncated, _ = env.step(int(action))
+    _, reward, terminated, _truncated, _ = env.step(int(action))
     return env.state.copy(), reward, terminated
 
 

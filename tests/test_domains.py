@@ -148,7 +148,7 @@ def test_step_rejects_bad_inputs(car, states, actions, error, match):
 
 def test_step_rejects_device_mismatch(car):
     s = torch.zeros(2, 2, dtype=torch.float64, device="meta")
-    with pytest.raises(ValueError, match="device|on meta"):
+    with pytest.raises(ValueError, match=r"device|on meta"):
         car.step(s, torch.zeros(2, dtype=torch.long))
 
 
@@ -362,5 +362,5 @@ def test_transition_checks_its_inputs_unless_told_not_to():
     with pytest.raises(ValueError, match="NaN"):
         env.transition(s, bad)
     env.transition(s, bad, validate=False)  # the hot path trusts its caller
-    with pytest.raises(TypeError, match="torch.Generator"):
+    with pytest.raises(TypeError, match=r"torch.Generator"):
         env.check_generator(0)

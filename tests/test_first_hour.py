@@ -102,8 +102,20 @@ def _fake_record(domain, kernel, algorithm, seed, time_s):
 def test_table_dry_run_prints_the_plan_and_runs_nothing(tmp_path, capsys):
     records = tmp_path / "runs.jsonl"
     code = main(
-        ["table", "--dry-run", "--domain", "pendulum", "--kernel", "rbf", "--runs", "3"]
-        + ["--records", str(records), "--workers", "2"]
+        [
+            "table",
+            "--dry-run",
+            "--domain",
+            "pendulum",
+            "--kernel",
+            "rbf",
+            "--runs",
+            "3",
+            "--records",
+            str(records),
+            "--workers",
+            "2",
+        ]
     )
     assert code == 0
     out = capsys.readouterr().out

@@ -35,7 +35,7 @@ def test_random_grid_policy_round_trips(tmp_path):
     assert loaded.domain.params == domain.params and loaded.domain.dtype == torch.float32
     states = domain.sample_uniform(2000, torch.Generator().manual_seed(0))
     assert torch.equal(loaded(states), policy(states))
-    with pytest.raises(ValueError, match="not on the given|not for the given"):
+    with pytest.raises(ValueError, match=r"not on the given|not for the given"):
         load_policy(path, domain=domains.make("pendulum"))
 
 

@@ -31,9 +31,9 @@ def test_mountain_car_agent_follows_the_policy_and_the_env_matches_the_domain():
     for _ in range(50):
         a = act(obs)
         assert a == int(policy(torch.tensor(obs, dtype=torch.float64)[None])[0])
-        obs, reward, terminated, truncated, _ = env.step(a)
+        obs, _reward, terminated, truncated, _ = env.step(a)
         # the domain's noise-free step from the same state gives the env's next state
-        state, _, done = domain.step(state, torch.tensor([a]))
+        state, _, _done = domain.step(state, torch.tensor([a]))
         np.testing.assert_allclose(state[0].numpy(), obs, atol=1e-6)
         if terminated or truncated:
             break
@@ -84,7 +84,7 @@ def test_mountain_car_policy_refuses_changed_dynamics_and_other_envs():
     policy = RandomGridPolicy(domains.make("mountain_car"), seed=0)
     env = gym.make("MountainCar-v0")
     env.unwrapped.force = 0.002
-    with pytest.raises(ValueError, match="force: environment 0.002, domain 0.001"):
+    with pytest.raises(ValueError, match=r"force: environment 0.002, domain 0.001"):
         tgym.agent(policy, env)
     with pytest.raises(ValueError, match="matches no torchdrcpi domain"):
         tgym.agent(policy, gym.make("MountainCarContinuous-v0"))

@@ -101,13 +101,13 @@ def test_environments_changed_after_construction_are_refused():
 
 def test_policies_of_other_domains_are_still_refused():
     paper_acrobot = RandomGridPolicy(domains.make("acrobot"), seed=0)
-    with pytest.raises(ValueError, match="dt: environment 0.2, domain 0.05"):
+    with pytest.raises(ValueError, match=r"dt: environment 0.2, domain 0.05"):
         tgym.agent(paper_acrobot, gym.make("Acrobot-v1"))
     car = RandomGridPolicy(domains.make("mountain_car"), seed=0)
     with pytest.raises(ValueError, match="matches no torchdrcpi domain"):
         tgym.agent(car, gym.make("MountainCarContinuous-v0"))
     pole = RandomGridPolicy(domains.make("cartpole"), seed=0)
-    with pytest.raises(ValueError, match="tau: environment 0.05"):
+    with pytest.raises(ValueError, match=r"tau: environment 0.05"):
         env = gym.make("CartPole-v1")
         env.unwrapped.tau = 0.05
         tgym.agent(pole, env)

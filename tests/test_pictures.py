@@ -5,14 +5,14 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import pytest
+import torch
 
-import torchdrcpi  # noqa: E402
-from torchdrcpi import _plot_base, domains, plotting  # noqa: E402
+import torchdrcpi
+from torchdrcpi import _plot_base, domains, plotting
 
-from .walk import Walk  # noqa: E402
+from .walk import Walk
 
 FAST = {"K": 6, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 10, "max_iterations": 3}
 
@@ -26,7 +26,7 @@ def test_learning_curve_of_one_fit(pendulum, tmp_path):
     path = tmp_path / "lc.png"
     fig = pendulum.plot_learning_curve(path)
     assert path.stat().st_size > 10_000
-    ax_r, ax_s, ax_c = fig.axes
+    _ax_r, ax_s, _ax_c = fig.axes
     accepted = [r for r in pendulum.history if r.accepted]
     xs, ys = ax_s.lines[0].get_data()
     assert list(xs) == [0, *[r.iteration for r in accepted]]

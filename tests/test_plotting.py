@@ -4,13 +4,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import pytest
+import torch
 
-import torchdrcpi  # noqa: E402
-from torchdrcpi import domains, experiments, plotting  # noqa: E402
-from torchdrcpi.cli import main  # noqa: E402
+import torchdrcpi
+from torchdrcpi import domains, experiments, plotting
+from torchdrcpi.cli import main
 
 FAST = {"K": 6, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 10, "max_iterations": 2}
 

@@ -98,7 +98,7 @@ def test_without_ray_the_error_says_how_to_install_it(monkeypatch, tmp_path, cap
         experiments.sweep(jobs, executor="ray", records_path=path, progress=False)
     assert not path.exists()  # refused before anything ran
     argv = ["table", "--domain", "pendulum", "--runs", "1", "--executor", "ray"]
-    assert main(argv + ["--records", str(path)]) == 2
+    assert main([*argv, "--records", str(path)]) == 2
     assert 'pip install -e ".[ray]"' in capsys.readouterr().err
 
 

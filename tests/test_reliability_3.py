@@ -137,7 +137,7 @@ def test_figure_format_and_target_are_checked_before_drawing(tiny_result, tmp_pa
         raise AssertionError("drawing started")
 
     monkeypatch.setattr(_plot_base, "pyplot", no_drawing)
-    with pytest.raises(ValueError, match="extension 'xyz'.*png"):
+    with pytest.raises(ValueError, match=r"extension 'xyz'.*png"):
         tiny_result.plot(tmp_path / "f.xyz")
     with pytest.raises(ValueError, match="no extension"):
         tiny_result.plot_learning_curve(tmp_path / "figure")
@@ -287,7 +287,7 @@ def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
         left = [p for p in everything if _alive(p)]
         assert not left, f"processes of the killed driver still run: {left}"
     finally:
-        for p in _children(driver.pid) + [driver.pid]:
+        for p in [*_children(driver.pid), driver.pid]:
             with _suppress():
                 os.kill(p, signal.SIGKILL)
 

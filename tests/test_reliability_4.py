@@ -150,7 +150,7 @@ def test_the_sequential_test_gives_no_data_where_a_fixed_k_gives_none():
         [torch.zeros(10, dtype=torch.float64), -5 + 0.2 * torch.randn(10, generator=gen)]
     )[None].double()
     d = sequential_decision(returns, rule="relative")
-    pos, neg = dominance_masks(returns.mean(2), rule="relative")
+    _pos, neg = dominance_masks(returns.mean(2), rule="relative")
     assert d.status.tolist() == [TIED] and not d.negative.any() and not neg.any()
     # one rollout has no spread: the statistical rule labels nothing from it
     one = torch.tensor([[[1.0], [0.0]]], dtype=torch.float64)
@@ -172,7 +172,7 @@ def test_dominance_and_budget_inputs_that_are_not_numbers_are_refused():
         dominance_masks(q, rule="statistical", q_std=std, n_rollouts=5, z=math.nan)
     with pytest.raises(ValueError, match="q_std must hold finite standard deviations >= 0"):
         dominance_masks(q, rule="statistical", q_std=-std, n_rollouts=5)
-    with pytest.raises(ValueError, match="n_rollouts must be an integer, got 2.5"):
+    with pytest.raises(ValueError, match=r"n_rollouts must be an integer, got 2.5"):
         dominance_masks(q, rule="statistical", q_std=std, n_rollouts=2.5)
     for bad in (math.inf, math.nan):
         with pytest.raises(ValueError, match="weights must be finite"):

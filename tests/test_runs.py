@@ -111,7 +111,7 @@ def test_a_result_file_whose_choice_does_not_fit_its_config_is_refused(tmp_path)
         meta["config"]["best_of"] = 3
 
     for change in (kept_out_of_range, more_runs_in_config):
-        with pytest.raises(ValueError, match="runs keeps run .* but config.best_of is"):
+        with pytest.raises(ValueError, match=r"runs keeps run .* but config.best_of is"):
             torchdrcpi.load_result(tampered(change))
 
     def written_before_best_of(meta):  # an older file: no "runs" entry, one run
