@@ -35,6 +35,7 @@ __all__ = [
     "check_path_argument",
     "json_object",
     "load_payload",
+    "parse_json",
 ]
 
 
@@ -199,6 +200,40 @@ def check_format_version(
         )
 
 
+def parse_json(text: str | bytes) -> Any:
+    """``text`` parsed as JSON, or a ``ValueError`` saying why not (never another error).
+
+    Bytes must be UTF-8. JSON nested too deep for the parser (``RecursionError``) and
+    integers too long to convert (Python's 4,300-digit limit) are refused as not JSON, as
+    is a bad byte: a hostile file gets the same refusal as a damaged one.
+
+    Parameters
+    ----------
+    text : str or bytes
+        The JSON text.
+
+    Returns
+    -------
+    object
+        The parsed value.
+
+    Raises
+    ------
+    ValueError
+        ``text`` is not JSON that can be parsed; the message says what is wrong.
+    """
+    try:
+        if isinstance(text, bytes):
+            text = text.decode("utf-8")
+        return json.loads(text)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not UTF-8 ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise ValueError("nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError, or an integer beyond the digit limit
+        raise ValueError(str(exc)) from None
+
+
 def json_object(text: str, field: str, fail: Callable[[str, str], Exception]) -> dict:
     """``text`` parsed as a JSON object (a field of a file being loaded).
 
@@ -216,8 +251,8 @@ def json_object(text: str, field: str, fail: Callable[[str, str], Exception]) ->
     dict
     """
     try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
+        value = parse_json(text)
+    except ValueError as exc:
         raise fail(field, f"is not JSON: {exc}") from None
     if not isinstance(value, dict):
         raise fail(field, f"must be a JSON object, got {type(value).__name__}")

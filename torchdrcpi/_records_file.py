@@ -9,14 +9,13 @@ file while it runs (:func:`records_lock`), and cuts a line torn by a crash befor
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 from torchdrcpi import _validate as v
-from torchdrcpi._io import check_format_version, check_input_file
+from torchdrcpi._io import check_format_version, check_input_file, parse_json
 from torchdrcpi.config import ALGORITHMS, KERNELS
 
 METRICS = (
@@ -174,8 +173,8 @@ def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
             continue
         where = f"{os.fspath(path)!r} line {i + 1}"
         try:
-            record = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            record = parse_json(raw)
+        except ValueError:
             if torn and i == len(lines) - 1:
                 continue
             raise ValueError(f"{where} is not a JSON record") from None
@@ -210,7 +209,9 @@ def drop_torn_tail(path: str | os.PathLike) -> None:
     """Cut a last line the process died while writing, so the next record starts clean.
 
     A last line that is a whole record (only its newline is missing) gets its newline
-    instead: :func:`read_records` counted it as done.
+    instead: :func:`read_records` counted it as done. Both use one test of a torn line
+    (:func:`~torchdrcpi._io.parse_json` fails on it: not UTF-8, not JSON), so a line the
+    reader skipped is never kept here.
     """
     if not os.path.exists(path):
         return
@@ -220,8 +221,8 @@ def drop_torn_tail(path: str | os.PathLike) -> None:
             return
         start = data.rfind(b"\n") + 1
         try:
-            json.loads(data[start:].decode("utf-8", errors="replace"))
-        except json.JSONDecodeError:
+            parse_json(data[start:])
+        except ValueError:
             f.truncate(start)
         else:
             f.write(b"\n")
