@@ -36,6 +36,7 @@ __all__ = [
     "json_object",
     "load_payload",
     "parse_json",
+    "tensor_problem",
 ]
 
 
@@ -168,6 +169,30 @@ def load_payload(path: str | bytes | os.PathLike, what: str, noun: str) -> tuple
     except Exception as exc:  # torch raises several types for truncated or foreign files
         raise ValueError(f"{shown!r} is not a readable torchdrcpi {noun}: {exc}") from exc
     return shown, payload
+
+
+def tensor_problem(t: torch.Tensor) -> str | None:
+    """Why a tensor read from a file cannot be one of its fields, or None if it can.
+
+    Files hold dense tensors with data: a sparse one (any sparse layout) or one on the
+    ``meta`` device (no data) would fail later with a raw torch error, in the checksum or
+    in the first computation.
+
+    Parameters
+    ----------
+    t : torch.Tensor
+        A tensor ``torch.load`` returned.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"is a sparse tensor (torch.sparse_coo); a dense tensor is required"``.
+    """
+    if t.layout != torch.strided:
+        return f"is a sparse tensor ({t.layout}); a dense tensor is required"
+    if t.is_meta:
+        return "is a meta tensor (it holds no data); a tensor with data is required"
+    return None
 
 
 def check_format_version(

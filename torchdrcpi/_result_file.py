@@ -41,6 +41,7 @@ from torchdrcpi._io import (
     check_path_argument,
     json_object,
     load_payload,
+    tensor_problem,
 )
 from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.boundary import BoundaryProjections
@@ -203,7 +204,11 @@ class _Check:
 
     def number(self, data: Any, key: str, field: str) -> float:
         value = self.get(data, key, field, (int, float))
-        if not math.isfinite(value):
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:  # an int beyond the float range (10**400)
+            finite = False
+        if not finite:
             raise self.fail(field, f"must be a finite number, got {value!r}")
         return float(value)
 
@@ -257,6 +262,10 @@ def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
         items = c.get(payload, group, group, dict)
         if not all(isinstance(k, str) and isinstance(v, Tensor) for k, v in items.items()):
             raise c.fail(group, "must map names to tensors")
+        for name, t in items.items():  # before the checksum reads their bytes
+            problem = tensor_problem(t)
+            if problem:
+                raise c.fail(f"{group}.{name}", problem)
     if any(t.dtype != torch.uint8 or t.ndim != 1 for t in payload["policies"].values()):
         raise c.fail("policies", "must be 1-D uint8 tensors (policy files)")
     stored = c.get(payload, "checksum", "checksum", str)

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
-from torchdrcpi._io import atomic_write, check_output_path, json_object
+from torchdrcpi._io import atomic_write, check_output_path, json_object, tensor_problem
 from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.domains import Domain
 from torchdrcpi.svm import KernelSpec
@@ -118,7 +118,7 @@ class Fields:
 
     def number(self, data: Any, key: str, field: str, rule: str) -> float:
         x = self.get(data, key, field, (int, float))
-        ok = math.isfinite(x) and (x > 0 if rule == "> 0" else x >= 0 if rule == ">= 0" else True)
+        ok = _is_finite(x) and (x > 0 if rule == "> 0" else x >= 0 if rule == ">= 0" else True)
         if not ok:
             raise self.fail(field, f"must be a finite number {rule}, got {x!r}")
         return x
@@ -140,6 +140,37 @@ class Fields:
         return t
 
 
+def _is_finite(x: float) -> bool:
+    """Whether ``x`` is finite; an int beyond the float range (10**400) is not."""
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+# Deeper than any policy file (payload, classifier, estimators, one estimator, a field).
+_MAX_DEPTH = 16
+
+
+def check_plain(payload: dict, f: Fields) -> None:
+    """Refuse, before the checksum reads them, tensors no policy holds (sparse, meta) and
+    nesting deeper than any policy file's; the message names the field."""
+    stack: list[tuple[str, Any, int]] = [(str(k), x, 1) for k, x in payload.items()]
+    while stack:
+        field, value, depth = stack.pop()
+        if isinstance(value, Tensor):
+            problem = tensor_problem(value)
+            if problem:
+                raise f.fail(field, problem)
+        elif isinstance(value, dict | list | tuple):
+            if depth >= _MAX_DEPTH:
+                raise f.fail(field, f"nests deeper than {_MAX_DEPTH} levels")
+            items = value.items() if isinstance(value, dict) else enumerate(value)
+            for k, x in items:
+                sub = f"{field}[{k}]" if not isinstance(value, dict) else f"{field}.{k}"
+                stack.append((sub, x, depth + 1))
+
+
 def _names(types: type | tuple) -> str:
     types = types if isinstance(types, tuple) else (types,)
     return " or ".join(t.__name__ for t in types)
@@ -155,6 +186,7 @@ def check_header(payload: Any, f: Fields) -> None:
             f"{f.path!r} has policy format version {version!r}; this torchdrcpi reads "
             f"versions {list(READABLE_VERSIONS)}"
         )
+    check_plain(payload, f)
     if version >= 2:
         stored = f.get(payload, "checksum", "checksum", str)
         if stored != _checksum(payload):
