@@ -67,6 +67,7 @@ __all__ = [
     "Job",
     "aggregate",
     "check_executor",
+    "check_jobs",
     "check_params",
     "format_plan",
     "make_jobs",
@@ -228,16 +229,7 @@ def sweep(
     list of dict
         One record per job, in the order of ``jobs``: the recorded ones and the new ones.
     """
-    if isinstance(jobs, str | bytes) or not isinstance(jobs, Sequence):
-        raise TypeError(
-            f"jobs must be a sequence of Job (see make_jobs), got {type(jobs).__name__}"
-        )
-    bad = next((j for j in jobs if not isinstance(j, Job)), None)
-    if bad is not None:
-        raise TypeError(
-            f"jobs must be a sequence of Job (see make_jobs), got an item {bad!r} of type "
-            f"{type(bad).__name__}"
-        )
+    jobs = check_jobs(jobs)
     if not (isinstance(progress, bool) or callable(progress)):
         raise TypeError(
             "progress must be True, False or a callable taking (done, total, record), "
@@ -282,6 +274,53 @@ def sweep(
     return [results[j.key] for j in jobs]
 
 
+def check_jobs(jobs: Sequence[Job]) -> list[Job]:
+    """``jobs`` checked one by one before anything runs or is written, seeds as ``int``.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The runs of a sweep.
+
+    Returns
+    -------
+    list of Job
+        The same jobs; a NumPy integer seed becomes a Python ``int`` (records are JSON).
+
+    Raises
+    ------
+    TypeError
+        ``jobs`` is not a sequence of :class:`Job`.
+    ValueError
+        A job names an unknown domain, kernel or algorithm, or its seed is not an integer
+        >= 0 (a record of it would make the records file unreadable); the message names
+        the job (``jobs[i].seed``) and what is allowed.
+    """
+    if isinstance(jobs, str | bytes) or not isinstance(jobs, Sequence):
+        raise TypeError(
+            f"jobs must be a sequence of Job (see make_jobs), got {type(jobs).__name__}"
+        )
+    bad = next((j for j in jobs if not isinstance(j, Job)), None)
+    if bad is not None:
+        raise TypeError(
+            f"jobs must be a sequence of Job (see make_jobs), got an item {bad!r} of type "
+            f"{type(bad).__name__}"
+        )
+    checked = []
+    for i, job in enumerate(jobs):
+        for name, allowed in (
+            ("domain", tuple(domains.available())),
+            ("kernel", KERNELS),
+            ("algorithm", ALGORITHMS),
+        ):
+            value = getattr(job, name)
+            if not isinstance(value, str) or value not in allowed:
+                raise ValueError(f"jobs[{i}].{name} must be one of {allowed}, got {value!r}")
+        seed = v.seed(job.seed, f"jobs[{i}].seed")
+        checked.append(job if type(job.seed) is int else dataclasses.replace(job, seed=seed))
+    return checked
+
+
 def plan(
     jobs: Sequence[Job],
     *,
@@ -311,6 +350,7 @@ def plan(
     seconds : float
         Estimated wall time of the whole sweep with ``workers`` workers.
     """
+    jobs = check_jobs(jobs)
     params = recordable_params(params)
     workers = v.positive_int(workers, "workers", high=None)
     check_executor(executor, None, workers)
