@@ -243,9 +243,7 @@ def sweep(
     check_params(jobs, params, local=executor == "local")
     if executor == "ray":
         import_ray()  # fail before anything runs when the extra is missing
-    if records_path is not None:
-        check_output_path(records_path, "records file")  # before any run, not after one
-        check_input_file(records_path, "records file")
+    _check_records_path(records_path)
     with records_lock(records_path):
         previous = read_records(records_path) if records_path is not None else []
         done = _resumable(previous, params, records_path)
@@ -328,6 +326,7 @@ def plan(
     workers: int = 1,
     records_path: str | os.PathLike | None = None,
     executor: str = "local",
+    address: str | None = None,
 ) -> tuple[list[dict[str, Any]], float]:
     """What :func:`sweep` would run and how long it would take, without running anything.
 
@@ -339,8 +338,9 @@ def plan(
     Parameters
     ----------
     jobs : sequence of Job
-    params, workers, records_path, executor :
-        As in :func:`sweep`.
+    params, workers, records_path, executor, address :
+        As in :func:`sweep`, and refused where :func:`sweep` refuses them (Ray is neither
+        imported nor joined).
 
     Returns
     -------
@@ -353,9 +353,10 @@ def plan(
     jobs = check_jobs(jobs)
     params = recordable_params(params)
     workers = v.positive_int(workers, "workers", high=None)
-    check_executor(executor, None, workers)
+    check_executor(executor, address, workers)
     check_params(jobs, params, local=executor == "local")
-    previous = read_records(records_path) if records_path else []
+    _check_records_path(records_path)
+    previous = read_records(records_path) if records_path is not None else []
     done = _resumable(previous, params, records_path)  # refused as the sweep would refuse it
     estimator = RunTimeEstimator(workers=workers if executor == "local" else 1)
     for r in done.values():
@@ -385,6 +386,13 @@ def plan(
         row["seconds_per_run"] = estimator.run_seconds(kind)
         row["seconds"] = row["seconds_per_run"] * row["to_run"]
     return list(rows.values()), estimator.remaining(todo)
+
+
+def _check_records_path(records_path: str | os.PathLike | None) -> None:
+    """A records file the sweep can read and append to, checked before any run."""
+    if records_path is not None:
+        check_output_path(records_path, "records file")
+        check_input_file(records_path, "records file")
 
 
 def recordable_params(params: dict[str, Any] | None) -> dict[str, Any]:

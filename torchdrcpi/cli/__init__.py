@@ -60,8 +60,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         parameter error, 130 when interrupted (Ctrl-C), after one line on stderr. 141
         (128 + SIGPIPE, as for a command the signal ended) when the reader of the
         output went away early, e.g. ``torchdrcpi params | head -1``; nothing is printed
-        then.
+        then. 2, after one line on stderr, when there is no standard output at all
+        (``torchdrcpi params >&-``).
     """
+    if sys.stdout is None:  # started with its stdout closed: Python sets it to None
+        if sys.stderr is not None:
+            print(
+                "torchdrcpi: error: standard output is closed; nothing can be printed",
+                file=sys.stderr,
+            )
+        return 2
     try:
         try:
             return _main(argv)

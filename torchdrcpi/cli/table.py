@@ -109,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     own = {"seed": "--seed", "progress": "--quiet", "domain": "--domain", "kernel": "--kernel"}
     params = parse_set(args.set, own)
+    # Checked before the plan as before the sweep (an empty path is refused).
+    if args.records is not None:
+        check_output_path(args.records, "--records")
     if args.dry_run:
         jobs = experiments.make_jobs(names, kernels, args.runs, args.seed)
         with in_typed_words(params):  # plan checks the parameters as the sweep does
@@ -118,12 +121,11 @@ def run(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 records_path=args.records,
                 executor=args.executor,
+                address=args.address,
             )
         print(experiments.format_plan(rows, seconds, args.workers), end="")
         return 0
-    # Every output is checked before the sweep, not after it (an empty path is refused).
-    if args.records is not None:
-        check_output_path(args.records, "--records")
+    # Every output is checked before the sweep, not after it.
     for option, path in (("--json", args.json), ("--markdown", args.markdown)):
         if path is not None:
             check_output_path(path, option)
