@@ -8,12 +8,16 @@ sweep on the same records file retries.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import pickle
+import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import TYPE_CHECKING, Any
 
@@ -62,6 +66,51 @@ def check_executor(executor: str, address: str | None, workers: int = 1) -> None
         )
 
 
+MAIN_GUARD_MESSAGE = (
+    "sweep() was called again by a spawned worker process: each worker starts by running "
+    "the script that started the sweep, and this script calls sweep() at its top level. "
+    'Put the sweep under `if __name__ == "__main__":` (see docs/cluster.md, "Sweeps from '
+    'a script")'
+)
+# Set while a driver starts its workers: where a worker that re-ran the sweep says so.
+_GUARD_ENV = "TORCHDRCPI_SWEEP_GUARD_MARKER"
+
+
+def check_not_spawning() -> None:
+    """End a spawned worker that re-runs the driver's script up to a sweep (no guard).
+
+    A spawned worker imports the main script before it takes any work; a script without
+    ``if __name__ == "__main__":`` then calls ``sweep()`` again, which would meet the
+    driver's records lock or start workers of its own. The worker leaves a mark for the
+    driver (which raises :data:`MAIN_GUARD_MESSAGE`) and exits.
+    """
+    if not getattr(multiprocessing.current_process(), "_inheriting", False):
+        return
+    marker = os.environ.get(_GUARD_ENV)
+    if marker:
+        with contextlib.suppress(OSError):
+            open(marker, "w").close()
+        raise SystemExit(1)  # the driver explains, once
+    raise SystemExit(MAIN_GUARD_MESSAGE)
+
+
+@contextlib.contextmanager
+def _guard_marker() -> Iterator[str]:
+    """A path the workers started in this block can mark (see :func:`check_not_spawning`)."""
+    folder = tempfile.mkdtemp(prefix="torchdrcpi-sweep-")
+    marker = os.path.join(folder, "unguarded")
+    before = os.environ.get(_GUARD_ENV)
+    os.environ[_GUARD_ENV] = marker
+    try:
+        yield marker
+    finally:
+        if before is None:
+            os.environ.pop(_GUARD_ENV, None)
+        else:
+            os.environ[_GUARD_ENV] = before
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def local_runs(run: Run, todo: list[Job], params: dict[str, Any], workers: int) -> Iterator[dict]:
     """Records of ``todo`` as they finish, from this process or spawned worker processes.
 
@@ -89,13 +138,15 @@ def local_runs(run: Run, todo: list[Job], params: dict[str, Any], workers: int) 
         initializer=_start_worker,
         initargs=(os.getpid(), user),
     )
-    with pool:
+    with _guard_marker() as marker, pool:
         futures = {pool.submit(run, job, params): job for job in todo}
         try:
             for fut in as_completed(futures):
                 try:
                     record = fut.result()
                 except Exception as exc:  # the worker process died (OOM, signal, ...)
+                    if isinstance(exc, BrokenProcessPool) and os.path.exists(marker):
+                        raise RuntimeError(MAIN_GUARD_MESSAGE) from None
                     error = f"worker died: {type(exc).__name__}: {exc}"
                     record = failed_record(futures[fut], params, error)
                 yield record

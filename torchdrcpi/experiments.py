@@ -30,6 +30,7 @@ from torchdrcpi._executors import (
     EXECUTORS,
     RAY_INSTALL_HINT,
     check_executor,
+    check_not_spawning,
     check_ray_device,
     import_ray,
     local_runs,
@@ -229,6 +230,7 @@ def sweep(
     list of dict
         One record per job, in the order of ``jobs``: the recorded ones and the new ones.
     """
+    check_not_spawning()  # first: a worker re-running an unguarded script stops here
     jobs = check_jobs(jobs)
     if not (isinstance(progress, bool) or callable(progress)):
         raise TypeError(
