@@ -138,9 +138,10 @@ def local_runs(run: Run, todo: list[Job], params: dict[str, Any], workers: int) 
         initializer=_start_worker,
         initargs=(os.getpid(), user),
     )
-    with _guard_marker() as marker, pool:
-        futures = {pool.submit(run, job, params): job for job in todo}
+    with _guard_marker() as marker:
         try:
+            with _sigint_ignored():  # Ctrl-C is the driver's alone (workers inherit SIG_IGN)
+                futures = {pool.submit(run, job, params): job for job in todo}
             for fut in as_completed(futures):
                 try:
                     record = fut.result()
@@ -150,9 +151,41 @@ def local_runs(run: Run, todo: list[Job], params: dict[str, Any], workers: int) 
                     error = f"worker died: {type(exc).__name__}: {exc}"
                     record = failed_record(futures[fut], params, error)
                 yield record
-        finally:
-            for fut in futures:
-                fut.cancel()
+        except BaseException:  # Ctrl-C, or the driver stopped early: abandon the runs
+            _abandon(pool)
+            raise
+        pool.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored in this block (main thread only), so the processes it spawns ignore
+    it: a Ctrl-C to the terminal's whole group reaches the driver only, which stops them."""
+    import signal
+
+    try:
+        before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are not ours to change
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def _abandon(pool: ProcessPoolExecutor) -> None:
+    """Stop ``pool`` without waiting for its running runs: their workers are terminated.
+
+    The pool cancels its queued runs itself (``cancel_futures``), so its manager thread
+    never sets a result on a future cancelled here (``InvalidStateError`` in 3.11).
+    """
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    time.sleep(0.05)  # let the manager thread drop the queued runs first
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.terminate()
 
 
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
