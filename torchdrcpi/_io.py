@@ -35,6 +35,8 @@ __all__ = [
     "check_path_argument",
     "json_object",
     "load_payload",
+    "parse_json",
+    "tensor_problem",
 ]
 
 
@@ -169,6 +171,30 @@ def load_payload(path: str | bytes | os.PathLike, what: str, noun: str) -> tuple
     return shown, payload
 
 
+def tensor_problem(t: torch.Tensor) -> str | None:
+    """Why a tensor read from a file cannot be one of its fields, or None if it can.
+
+    Files hold dense tensors with data: a sparse one (any sparse layout) or one on the
+    ``meta`` device (no data) would fail later with a raw torch error, in the checksum or
+    in the first computation.
+
+    Parameters
+    ----------
+    t : torch.Tensor
+        A tensor ``torch.load`` returned.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"is a sparse tensor (torch.sparse_coo); a dense tensor is required"``.
+    """
+    if t.layout != torch.strided:
+        return f"is a sparse tensor ({t.layout}); a dense tensor is required"
+    if t.is_meta:
+        return "is a meta tensor (it holds no data); a tensor with data is required"
+    return None
+
+
 def check_format_version(
     version: object, expected: int, where: str, what: str, advice: str = ""
 ) -> None:
@@ -199,6 +225,40 @@ def check_format_version(
         )
 
 
+def parse_json(text: str | bytes) -> Any:
+    """``text`` parsed as JSON, or a ``ValueError`` saying why not (never another error).
+
+    Bytes must be UTF-8. JSON nested too deep for the parser (``RecursionError``) and
+    integers too long to convert (Python's 4,300-digit limit) are refused as not JSON, as
+    is a bad byte: a hostile file gets the same refusal as a damaged one.
+
+    Parameters
+    ----------
+    text : str or bytes
+        The JSON text.
+
+    Returns
+    -------
+    object
+        The parsed value.
+
+    Raises
+    ------
+    ValueError
+        ``text`` is not JSON that can be parsed; the message says what is wrong.
+    """
+    try:
+        if isinstance(text, bytes):
+            text = text.decode("utf-8")
+        return json.loads(text)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not UTF-8 ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise ValueError("nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError, or an integer beyond the digit limit
+        raise ValueError(str(exc)) from None
+
+
 def json_object(text: str, field: str, fail: Callable[[str, str], Exception]) -> dict:
     """``text`` parsed as a JSON object (a field of a file being loaded).
 
@@ -216,8 +276,8 @@ def json_object(text: str, field: str, fail: Callable[[str, str], Exception]) ->
     dict
     """
     try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
+        value = parse_json(text)
+    except ValueError as exc:
         raise fail(field, f"is not JSON: {exc}") from None
     if not isinstance(value, dict):
         raise fail(field, f"must be a JSON object, got {type(value).__name__}")

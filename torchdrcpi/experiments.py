@@ -30,6 +30,7 @@ from torchdrcpi._executors import (
     EXECUTORS,
     RAY_INSTALL_HINT,
     check_executor,
+    check_not_spawning,
     check_ray_device,
     import_ray,
     local_runs,
@@ -67,6 +68,7 @@ __all__ = [
     "Job",
     "aggregate",
     "check_executor",
+    "check_jobs",
     "check_params",
     "format_plan",
     "make_jobs",
@@ -228,16 +230,8 @@ def sweep(
     list of dict
         One record per job, in the order of ``jobs``: the recorded ones and the new ones.
     """
-    if isinstance(jobs, str | bytes) or not isinstance(jobs, Sequence):
-        raise TypeError(
-            f"jobs must be a sequence of Job (see make_jobs), got {type(jobs).__name__}"
-        )
-    bad = next((j for j in jobs if not isinstance(j, Job)), None)
-    if bad is not None:
-        raise TypeError(
-            f"jobs must be a sequence of Job (see make_jobs), got an item {bad!r} of type "
-            f"{type(bad).__name__}"
-        )
+    check_not_spawning()  # first: a worker re-running an unguarded script stops here
+    jobs = check_jobs(jobs)
     if not (isinstance(progress, bool) or callable(progress)):
         raise TypeError(
             "progress must be True, False or a callable taking (done, total, record), "
@@ -251,9 +245,7 @@ def sweep(
     check_params(jobs, params, local=executor == "local")
     if executor == "ray":
         import_ray()  # fail before anything runs when the extra is missing
-    if records_path is not None:
-        check_output_path(records_path, "records file")  # before any run, not after one
-        check_input_file(records_path, "records file")
+    _check_records_path(records_path)
     with records_lock(records_path):
         previous = read_records(records_path) if records_path is not None else []
         done = _resumable(previous, params, records_path)
@@ -282,6 +274,53 @@ def sweep(
     return [results[j.key] for j in jobs]
 
 
+def check_jobs(jobs: Sequence[Job]) -> list[Job]:
+    """``jobs`` checked one by one before anything runs or is written, seeds as ``int``.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The runs of a sweep.
+
+    Returns
+    -------
+    list of Job
+        The same jobs; a NumPy integer seed becomes a Python ``int`` (records are JSON).
+
+    Raises
+    ------
+    TypeError
+        ``jobs`` is not a sequence of :class:`Job`.
+    ValueError
+        A job names an unknown domain, kernel or algorithm, or its seed is not an integer
+        >= 0 (a record of it would make the records file unreadable); the message names
+        the job (``jobs[i].seed``) and what is allowed.
+    """
+    if isinstance(jobs, str | bytes) or not isinstance(jobs, Sequence):
+        raise TypeError(
+            f"jobs must be a sequence of Job (see make_jobs), got {type(jobs).__name__}"
+        )
+    bad = next((j for j in jobs if not isinstance(j, Job)), None)
+    if bad is not None:
+        raise TypeError(
+            f"jobs must be a sequence of Job (see make_jobs), got an item {bad!r} of type "
+            f"{type(bad).__name__}"
+        )
+    checked = []
+    for i, job in enumerate(jobs):
+        for name, allowed in (
+            ("domain", tuple(domains.available())),
+            ("kernel", KERNELS),
+            ("algorithm", ALGORITHMS),
+        ):
+            value = getattr(job, name)
+            if not isinstance(value, str) or value not in allowed:
+                raise ValueError(f"jobs[{i}].{name} must be one of {allowed}, got {value!r}")
+        seed = v.seed(job.seed, f"jobs[{i}].seed")
+        checked.append(job if type(job.seed) is int else dataclasses.replace(job, seed=seed))
+    return checked
+
+
 def plan(
     jobs: Sequence[Job],
     *,
@@ -289,6 +328,7 @@ def plan(
     workers: int = 1,
     records_path: str | os.PathLike | None = None,
     executor: str = "local",
+    address: str | None = None,
 ) -> tuple[list[dict[str, Any]], float]:
     """What :func:`sweep` would run and how long it would take, without running anything.
 
@@ -300,8 +340,9 @@ def plan(
     Parameters
     ----------
     jobs : sequence of Job
-    params, workers, records_path, executor :
-        As in :func:`sweep`.
+    params, workers, records_path, executor, address :
+        As in :func:`sweep`, and refused where :func:`sweep` refuses them (Ray is neither
+        imported nor joined).
 
     Returns
     -------
@@ -311,11 +352,13 @@ def plan(
     seconds : float
         Estimated wall time of the whole sweep with ``workers`` workers.
     """
+    jobs = check_jobs(jobs)
     params = recordable_params(params)
     workers = v.positive_int(workers, "workers", high=None)
-    check_executor(executor, None, workers)
+    check_executor(executor, address, workers)
     check_params(jobs, params, local=executor == "local")
-    previous = read_records(records_path) if records_path else []
+    _check_records_path(records_path)
+    previous = read_records(records_path) if records_path is not None else []
     done = _resumable(previous, params, records_path)  # refused as the sweep would refuse it
     estimator = RunTimeEstimator(workers=workers if executor == "local" else 1)
     for r in done.values():
@@ -345,6 +388,13 @@ def plan(
         row["seconds_per_run"] = estimator.run_seconds(kind)
         row["seconds"] = row["seconds_per_run"] * row["to_run"]
     return list(rows.values()), estimator.remaining(todo)
+
+
+def _check_records_path(records_path: str | os.PathLike | None) -> None:
+    """A records file the sweep can read and append to, checked before any run."""
+    if records_path is not None:
+        check_output_path(records_path, "records file")
+        check_input_file(records_path, "records file")
 
 
 def recordable_params(params: dict[str, Any] | None) -> dict[str, Any]:
