@@ -21,7 +21,7 @@ def test_plan_refuses_an_empty_records_path():
 
 def test_plan_refuses_a_records_path_in_a_missing_folder(tmp_path):
     path = tmp_path / "missing" / "runs.jsonl"
-    with pytest.raises(ValueError, match="folder .* does not exist"):
+    with pytest.raises(ValueError, match=r"folder .* does not exist"):
         experiments.plan(JOBS, records_path=path)
 
 
