@@ -153,16 +153,24 @@ def probability(value: Any, name: str, *, open_ends: bool = False) -> float:
 
 
 def one_of(value: Any, name: str, allowed: Collection[Any]) -> Any:
-    """``value`` unchanged if it is one of ``allowed``, else a ``ValueError`` listing them."""
+    """The element of ``allowed`` equal to ``value``, else a ``ValueError`` listing them.
+
+    The allowed element is returned, not ``value``: a NumPy bool or string given for a
+    Python one comes back as the Python one (what JSON and ``is True`` tests take). A bool
+    matches only a bool, so ``1`` is not ``True`` here.
+    """
+    for a in allowed:
+        # compared one by one, never hashed: an unhashable value (a list) is simply unknown
+        if _is_bool(a) == _is_bool(value) and _equal(a, value):
+            return a
+    raise InvalidArgument(f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}", name)
+
+
+def _equal(a: Any, value: Any) -> bool:
     try:
-        ok = value in allowed
-    except TypeError:  # unhashable
-        ok = False
-    if not ok or _is_bool(value) != any(_is_bool(a) for a in allowed if a == value):
-        raise InvalidArgument(
-            f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}", name
-        )
-    return value
+        return bool(a == value)
+    except (TypeError, ValueError):  # an array's elementwise == has no single truth value
+        return False
 
 
 def seed(value: Any, name: str = "seed", *, high: int | None = None) -> int:
