@@ -5,9 +5,12 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 import torchdrcpi
+import torchdrcpi.presets
 from torchdrcpi import _validate as v
+from torchdrcpi import experiments
 from torchdrcpi.config import RULES, Config
 
 # the fields whose rule is a choice or a boolean, with a numpy value of an allowed choice
@@ -66,3 +69,24 @@ def test_a_fit_with_a_numpy_bool_saves_its_result(tmp_path):
     )
     result.save(tmp_path / "result.json")
     assert torchdrcpi.load_result(tmp_path / "result.json").config.batch_attempts is True
+
+
+UNHASHABLE = ["rcpi"]
+
+
+def test_an_unhashable_algorithm_is_refused_naming_it():
+    with pytest.raises(v.InvalidArgument, match=r"algorithm must be one of \('rcpi', 'drcpi'\)"):
+        torchdrcpi.fit("pendulum", algorithm=UNHASHABLE, progress=False)
+    with pytest.raises(v.InvalidArgument, match="algorithm must be one of"):
+        torchdrcpi.presets.domain_defaults("pendulum", UNHASHABLE)
+
+
+def test_an_unhashable_dtype_name_is_unknown_not_a_hashing_error():
+    assert ["float32"] not in v.FLOAT_DTYPES
+    assert "float32" in v.FLOAT_DTYPES and v.FLOAT_DTYPES["float64"] is torch.float64
+
+
+def test_an_unhashable_sweep_dtype_is_refused_naming_it():
+    jobs = [experiments.Job("pendulum", "rbf", "rcpi", 0)]
+    with pytest.raises(ValueError, match=r"dtype must be one of \('float32', 'float64'\)"):
+        experiments.sweep(jobs, params={"dtype": ["float32"]}, progress=False)

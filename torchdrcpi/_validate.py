@@ -36,8 +36,20 @@ __all__ = [
     "seed",
 ]
 
+
+class _Names(dict):
+    """A dict keyed by names whose ``in`` answers False for an unhashable value (a list
+    given for a name) instead of raising "unhashable type"."""
+
+    def __contains__(self, key: object) -> bool:
+        try:
+            return super().__contains__(key)
+        except TypeError:
+            return False
+
+
 #: The floating dtypes the library computes in, by the names files and options use.
-FLOAT_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+FLOAT_DTYPES: dict[str, torch.dtype] = _Names(float32=torch.float32, float64=torch.float64)
 
 _INT64_MAX = 2**63 - 1
 

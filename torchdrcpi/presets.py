@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 from torchdrcpi import _validate as v
 from torchdrcpi import domains
+from torchdrcpi._choices import ALGORITHMS
 from torchdrcpi.config import RULES, Config, config_fields, field_letters
 
 if TYPE_CHECKING:
@@ -215,6 +216,8 @@ def domain_defaults(
     """
     if recipe not in RECIPES:
         raise ValueError(f"unknown recipe {recipe!r}; allowed: {RECIPES}")
+    # checked before it keys the recommended settings (a list there is "unhashable")
+    algorithm = v.one_of(algorithm, "algorithm", ALGORITHMS)
     cls = domains.domain_class(domain) if isinstance(domain, str) else domain
     if not isinstance(cls, type):
         cls = type(cls)
