@@ -89,11 +89,12 @@ def integer(value: Any, name: str, *, low: int | None = None, high: int | None =
     Integral values of any kind (Python, NumPy) pass; bools, floats and strings do not.
     """
     if _is_bool(value) or not isinstance(value, numbers.Integral):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}", name)
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {_shown(value)}", name)
     v = int(value)
     above = high is not None and v > high
     if above or (low is not None and v < low):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high, above)}, got {value!r}", name)
+        rule = _int_rule(low, high, above)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
     return v
 
 
@@ -136,16 +137,29 @@ def real(
     """
     rule = _real_rule(low, high, low_open, high_open)
     if _is_bool(value) or not isinstance(value, numbers.Real):
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
-    v = float(value)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond float range (10**400)
+        v = math.inf
     ok = math.isfinite(v)
     if ok and low is not None:
         ok = v > low if low_open else v >= low
     if ok and high is not None:
         ok = v < high if high_open else v <= high
     if not ok:
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
     return v
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)``, but a huge integer by its size: Python refuses to print an int of
+    over 4,300 digits, and one of hundreds would drown the message."""
+    if isinstance(value, numbers.Integral) and not _is_bool(value):
+        bits = int(value).bit_length()
+        if bits > 128:
+            return f"an integer of about {int(bits * math.log10(2)) + 1} digits"
+    return repr(value)
 
 
 def _real_rule(low, high, low_open, high_open) -> str:
@@ -191,7 +205,7 @@ def seed(value: Any, name: str = "seed", *, high: int | None = None) -> int:
     out_of_range = high is not None and _is_integer(value) and value > high
     if not _is_integer(value) or value < 0 or out_of_range:
         rule = "a non-negative integer" + ("" if high is None else f" <= {high}")
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
     return int(value)
 
 

@@ -14,6 +14,8 @@ from torch import Tensor
 from torchdrcpi import _validate
 
 __all__ = [
+    "MAX_PARAMETER",
+    "MAX_SUBSTEPS",
     "check_common_params",
     "check_positive",
     "check_state_box",
@@ -22,18 +24,36 @@ __all__ = [
     "rk4",
 ]
 
+#: The most RK4 sub-steps per control step. Each sub-step is a whole RK4 step (four
+#: evaluations of the derivatives, ~0.5-1 ms for a batch of 100 states on one CPU core), so
+#: at 1000 a control step costs about a second and a fit days; nor can more sub-steps make
+#: a step more accurate: RK4's error falls as ``(dt / substeps)**4``, which at 1000 sub-steps
+#: of the built-in domains' ``dt`` (0.05-0.1 s) is already below float64's rounding.
+MAX_SUBSTEPS = 1000
 
-def check_common_params(params: Any) -> None:
+#: The largest magnitude of a float parameter :func:`check_common_params` accepts. The
+#: built-in domains' parameters are of order 0.01-100 in SI units; each one alone at ±1e6
+#: still keeps every built-in step finite from any state of its box (measured: at 1e9 the
+#: acrobot's ``lc2`` makes its dynamics singular, from 1e50 the pendulum's and acrobot's
+#: physics overflow, at 1e308 the box widths themselves do).
+MAX_PARAMETER = 1e6
+
+
+def check_common_params(params: Any, *, max_magnitude: float = MAX_PARAMETER) -> None:
     """Validate the fields most domains share; raise ``ValueError`` on a bad one.
 
-    Checks, when the field exists: ``noise_std >= 0``, ``0 < gamma <= 1``,
-    ``dt > 0``, ``substeps`` an integer ``>= 1``, and that every float field is finite.
-    Parameter dataclasses call it from ``__post_init__``.
+    Checks, when the field exists: ``noise_std >= 0``, ``0 < gamma <= 1``, ``dt > 0``,
+    ``substeps`` an integer in ``[1, MAX_SUBSTEPS]``, and that every float field is a
+    finite number of magnitude at most ``max_magnitude``. Parameter dataclasses call it
+    from ``__post_init__``.
 
     Parameters
     ----------
     params : dataclass instance
         The parameters to check.
+    max_magnitude : float
+        The bound on ``|value|`` of every float field (default :data:`MAX_PARAMETER`); a
+        user's domain whose units need larger values may pass its own.
 
     Raises
     ------
@@ -43,7 +63,10 @@ def check_common_params(params: Any) -> None:
     for f in dataclasses.fields(params):
         v = getattr(params, f.name)
         if f.type in (float, "float") or isinstance(v, float):
-            _validate.real(v, f"{type(params).__name__}.{f.name}")
+            # bounded, not only finite: 1e308 would overflow the box widths and the physics
+            _validate.real(
+                v, f"{type(params).__name__}.{f.name}", low=-max_magnitude, high=max_magnitude
+            )
     if hasattr(params, "noise_std") and not params.noise_std >= 0.0:
         raise ValueError(f"noise_std must be >= 0 (0 = noise-free), got {params.noise_std!r}")
     if hasattr(params, "gamma") and not 0.0 < params.gamma <= 1.0:
@@ -51,7 +74,7 @@ def check_common_params(params: Any) -> None:
     if hasattr(params, "dt") and not params.dt > 0.0:
         raise ValueError(f"dt must be > 0, got {params.dt!r}")
     if hasattr(params, "substeps"):
-        _validate.positive_int(params.substeps, "substeps")
+        _validate.positive_int(params.substeps, "substeps", high=MAX_SUBSTEPS)
 
 
 def check_positive(params: Any, *names: str) -> None:
@@ -121,7 +144,7 @@ def resolve_params(name: str, params_class: type, params: Any, overrides: dict) 
 
 
 def check_state_box(name: str, state_names: tuple[str, ...], low: Tensor, high: Tensor) -> None:
-    """Raise ``ValueError`` unless ``[low, high]`` is a finite box of positive width.
+    """Raise ``ValueError`` unless ``[low, high]`` is a box of positive, finite width.
 
     :meth:`Domain.scale` divides by the width, so a zero-width (or inverted, or non-finite)
     box would turn every state into NaN or infinity far from where it is defined.
@@ -142,12 +165,13 @@ def check_state_box(name: str, state_names: tuple[str, ...], low: Tensor, high: 
             f"[{len(names)}] (one value per state variable {names}), got "
             f"{list(low.shape)} and {list(high.shape)}"
         )
-    k = first_true(~(torch.isfinite(low) & torch.isfinite(high) & (high > low)))
+    # the width itself must be finite too: bounds of ±1e308 are, their difference is not
+    k = first_true(~(torch.isfinite(high - low) & (high > low)))
     if k is not None:
         raise ValueError(
             f"domain {name!r}: the state box needs finite bounds with state_high > "
-            f"state_low in every dimension (states are scaled by its width), but "
-            f"{names[k]} has low {float(low[k])!r} and high {float(high[k])!r}"
+            f"state_low and a finite width in every dimension (states are scaled by its "
+            f"width), but {names[k]} has low {float(low[k])!r} and high {float(high[k])!r}"
         )
 
 

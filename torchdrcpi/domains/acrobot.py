@@ -51,7 +51,8 @@ class AcrobotParams:
     dt : float
         Control step (s).
     substeps : int
-        RK4 sub-steps per control step.
+        RK4 sub-steps per control step (at most :data:`~torchdrcpi.domains.base.MAX_SUBSTEPS`,
+        1000).
     max_vel1, max_vel2 : float
         Clip of θ̇ and ψ̇ (4π, 9π); also the probe box in the velocities.
     noise_std : float

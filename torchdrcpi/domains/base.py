@@ -62,6 +62,8 @@ from torch import Tensor
 from torchdrcpi import _validate
 from torchdrcpi._limits import check_device
 from torchdrcpi.domains._physics import (
+    MAX_PARAMETER,
+    MAX_SUBSTEPS,
     check_common_params,
     check_positive,
     check_state_box,
@@ -70,7 +72,15 @@ from torchdrcpi.domains._physics import (
     rk4,
 )
 
-__all__ = ["ContinuousDomain", "Domain", "check_common_params", "check_positive", "rk4"]
+__all__ = [
+    "MAX_PARAMETER",
+    "MAX_SUBSTEPS",
+    "ContinuousDomain",
+    "Domain",
+    "check_common_params",
+    "check_positive",
+    "rk4",
+]
 
 
 class Domain:

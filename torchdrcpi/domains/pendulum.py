@@ -31,7 +31,8 @@ class PendulumParams:
     dt : float
         Control step (s).
     substeps : int
-        RK4 sub-steps per control step.
+        RK4 sub-steps per control step (at most :data:`~torchdrcpi.domains.base.MAX_SUBSTEPS`,
+        1000).
     noise_std : float
         Standard deviation of the Gaussian noise on the control (paper: √10 N).
     gamma : float
