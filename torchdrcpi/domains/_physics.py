@@ -16,7 +16,10 @@ from torchdrcpi import _validate
 __all__ = [
     "MAX_PARAMETER",
     "MAX_SUBSTEPS",
+    "check_actions_tensor",
     "check_common_params",
+    "check_domain_params",
+    "check_initial_box",
     "check_positive",
     "check_state_box",
     "first_true",
@@ -173,6 +176,128 @@ def check_state_box(name: str, state_names: tuple[str, ...], low: Tensor, high: 
             f"state_low and a finite width in every dimension (states are scaled by its "
             f"width), but {names[k]} has low {float(low[k])!r} and high {float(high[k])!r}"
         )
+
+
+def check_initial_box(
+    name: str,
+    state_names: tuple[str, ...],
+    box: tuple[Tensor, Tensor],
+    initial: tuple[Tensor | None, Tensor | None],
+) -> None:
+    """Raise ``ValueError`` unless the initial box lies inside the state box.
+
+    Episodes start there, and a policy is learnt and judged on the state box: an initial
+    box outside it would have evaluations start where no probe was (a custom domain's
+    ``[5, 6]`` in ``[-1, 1]`` reported "success 100% in 1 step"). A box of zero width in a
+    dimension (a fixed start) is fine; an inverted one is not.
+
+    Parameters
+    ----------
+    name : str
+        The domain's name, for the message.
+    state_names : tuple of str
+        Names of the state variables (empty: ``s[k]``).
+    box : tuple of Tensor
+        ``(state_low, state_high)``, already checked by :func:`check_state_box`.
+    initial : tuple of Tensor or None
+        ``(initial_low, initial_high)``; both None: the state box.
+    """
+    (low, high), (ilow, ihigh) = box, initial
+    if ilow is None and ihigh is None:
+        return
+    if ilow is None or ihigh is None:
+        raise ValueError(
+            f"domain {name!r}: initial_low and initial_high must be set together (or "
+            "neither, for the state box)"
+        )
+    if not (isinstance(ilow, Tensor) and isinstance(ihigh, Tensor)):
+        raise TypeError(f"domain {name!r}: initial_low and initial_high must be tensors")
+    names = state_names or tuple(f"s[{k}]" for k in range(low.numel()))
+    if ilow.shape != low.shape or ihigh.shape != low.shape:
+        raise ValueError(
+            f"domain {name!r}: initial_low and initial_high must both have shape "
+            f"{list(low.shape)} (one value per state variable {names}), got "
+            f"{list(ilow.shape)} and {list(ihigh.shape)}"
+        )
+    ilow, ihigh = ilow.to(low), ihigh.to(low)
+    rules = [
+        (torch.isfinite(ilow) & torch.isfinite(ihigh), "finite bounds"),
+        (ilow <= ihigh, "initial_low <= initial_high"),
+        ((low <= ilow) & (ihigh <= high), "to lie inside the state box"),
+    ]
+    for ok, rule in rules:
+        k = first_true(~ok)
+        if k is not None:
+            raise ValueError(
+                f"domain {name!r}: the initial box (where episodes start) needs {rule} in "
+                f"every dimension, but {names[k]} has initial "
+                f"[{float(ilow[k])!r}, {float(ihigh[k])!r}] and state box "
+                f"[{float(low[k])!r}, {float(high[k])!r}]"
+            )
+
+
+def check_actions_tensor(name: str, actions: Any, dtype: torch.dtype, device: Any) -> None:
+    """Raise unless ``actions`` is a finite 1-D tensor of at least one control value, in
+    the domain's dtype and on its device (each action's value is added to the noise and
+    handed to the dynamics as is).
+
+    Parameters
+    ----------
+    name : str
+        The domain's name, for the message.
+    actions : object
+        What the domain set as its ``actions``.
+    dtype : torch.dtype
+        The domain's dtype.
+    device : torch.device
+        The domain's device.
+    """
+    if actions is None:
+        raise ValueError(
+            f"domain {name!r} sets no actions: assign self.actions, a 1-D tensor of the "
+            "actions' control values (e.g. self.tensor([-1.0, 1.0])), in __init__"
+        )
+    if not isinstance(actions, Tensor) or actions.dtype != dtype or actions.device != device:
+        got = f"{actions.dtype} on {actions.device}" if isinstance(actions, Tensor) else actions
+        raise TypeError(
+            f"domain {name!r}: actions must be a tensor of {dtype} on {device} (use "
+            f"self.tensor([...])), got {type(actions).__name__ if got is actions else got}"
+        )
+    if actions.ndim != 1 or actions.numel() == 0:
+        raise ValueError(
+            f"domain {name!r}: actions must be a 1-D tensor of at least one control value, "
+            f"got shape {list(actions.shape)}"
+        )
+    if not bool(torch.isfinite(actions).all()):
+        raise ValueError(f"domain {name!r}: actions must be finite, got {actions.tolist()}")
+
+
+def check_domain_params(name: str, params_class: Any) -> None:
+    """Raise ``TypeError`` unless ``params_class`` is a dataclass with ``gamma`` and
+    ``noise_std`` fields (what every domain's discount and control noise read).
+
+    Parameters
+    ----------
+    name : str
+        The domain's name, for the message.
+    params_class : object
+        The domain's ``params_class``.
+    """
+    if not (isinstance(params_class, type) and dataclasses.is_dataclass(params_class)):
+        raise _validate.InvalidArgument(
+            f"domain {name!r}: params_class must be a dataclass (see the custom-domain "
+            f"guide), got {params_class!r}",
+            "params_class",
+        )
+    fields = {f.name for f in dataclasses.fields(params_class)}
+    for field in ("gamma", "noise_std"):
+        if field not in fields:
+            raise _validate.InvalidArgument(
+                f"domain {name!r}: {params_class.__name__} has no field {field!r}; a "
+                "domain's parameters need gamma (the discount factor, in (0, 1]) and "
+                "noise_std (the control noise's standard deviation, >= 0)",
+                f"{params_class.__name__}.{field}",
+            )
 
 
 def rk4(derivs, y: tuple[Tensor, ...], u: Tensor, dt: float, substeps: int = 1):

@@ -64,7 +64,10 @@ from torchdrcpi._limits import check_device
 from torchdrcpi.domains._physics import (
     MAX_PARAMETER,
     MAX_SUBSTEPS,
+    check_actions_tensor,
     check_common_params,
+    check_domain_params,
+    check_initial_box,
     check_positive,
     check_state_box,
     first_true,
@@ -163,10 +166,15 @@ class Domain:
         cls.__init__ = checked_init  # type: ignore[method-assign]  # wrapped, on purpose
 
     def _check_box(self) -> None:
-        """Once the subclass has set its spaces: the state box must have a positive width."""
+        """Once the subclass has set its spaces: finite 1-D actions, a state box of
+        positive width and an initial box inside it."""
+        check_actions_tensor(self.name, getattr(self, "actions", None), self.dtype, self.device)
         low, high = getattr(self, "state_low", None), getattr(self, "state_high", None)
         if isinstance(low, Tensor) and isinstance(high, Tensor):
             check_state_box(self.name, self.state_names, low, high)
+            check_initial_box(
+                self.name, self.state_names, (low, high), (self.initial_low, self.initial_high)
+            )
         # (not set yet: the first use fails with its own error)
 
     def __init__(
@@ -177,7 +185,12 @@ class Domain:
         dtype: torch.dtype | None = None,
         **overrides: Any,
     ) -> None:
+        check_domain_params(self.name, getattr(type(self), "params_class", None))
         params = resolve_params(self.name, self.params_class, params, overrides)
+        # a user's dataclass need not call check_common_params; these two every domain uses
+        where = type(params).__name__
+        _validate.real(params.gamma, f"{where}.gamma", low=0.0, high=1.0, low_open=True)
+        _validate.real(params.noise_std, f"{where}.noise_std", low=0.0)
         dtype = torch.float64 if dtype is None else dtype
         if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating torch.dtype, got {dtype!r}")
