@@ -23,8 +23,17 @@ __all__ = ["KernelSVC", "OneVsRestSVC"]
 _CHUNK = 1 << 22  # kernel entries per decision-function chunk (32 MiB in float64)
 
 
+def _check_dense(t: Tensor, name: str) -> None:
+    """Refuse a tensor without values to compute on: the meta device holds none, and the
+    solver and kernels are dense code (torch's own errors there name neither)."""
+    if t.is_meta or t.layout != torch.strided:
+        where = "on the meta device" if t.is_meta else f"of layout {t.layout}"
+        raise ValueError(f"{name} must be a dense tensor with values, got one {where}")
+
+
 def _as_tensor(a: Any, name: str, dtype: torch.dtype, device: torch.device | None) -> Tensor:
     if isinstance(a, Tensor):
+        _check_dense(a, name)
         t = a.detach()
     else:
         try:
@@ -42,6 +51,10 @@ def _check_xy(X: Any, y: Any, dtype, device, name: str = "") -> tuple[Tensor, Te
     y = _as_tensor(y, "y" + sfx, dtype, X.device)
     if X.ndim != 2:
         raise ValueError(f"X{sfx} must be 2-D [n, d], got shape {tuple(X.shape)}")
+    if X.shape[0] and X.shape[1] == 0:  # (an empty set's width is only a placeholder)
+        raise ValueError(
+            f"X{sfx} must have at least one feature (column), got shape {tuple(X.shape)}"
+        )
     if y.ndim != 1 or y.shape[0] != X.shape[0]:
         raise ValueError(f"y{sfx} must be 1-D with {X.shape[0]} labels, got shape {tuple(y.shape)}")
     if not torch.isfinite(X).all():
@@ -137,8 +150,10 @@ class _Params:
         self._check_fitted()
         if not isinstance(X, Tensor):  # a tensor keeps its graph: f is differentiable in X
             X = _as_tensor(X, "X", self.intercept_.dtype, self.intercept_.device)
-        elif X.dtype == torch.bool or X.is_complex():
-            raise ValueError(f"X must hold real numbers, got dtype {X.dtype}")
+        else:
+            _check_dense(X, "X")
+            if X.dtype == torch.bool or X.is_complex():
+                raise ValueError(f"X must hold real numbers, got dtype {X.dtype}")
         X = X.to(device=self.intercept_.device, dtype=self.intercept_.dtype)
         if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise ValueError(f"X must be [n, {self.n_features_in_}], got shape {tuple(X.shape)}")
