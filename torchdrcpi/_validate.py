@@ -36,8 +36,20 @@ __all__ = [
     "seed",
 ]
 
+
+class _Names(dict):
+    """A dict keyed by names whose ``in`` answers False for an unhashable value (a list
+    given for a name) instead of raising "unhashable type"."""
+
+    def __contains__(self, key: object) -> bool:
+        try:
+            return super().__contains__(key)
+        except TypeError:
+            return False
+
+
 #: The floating dtypes the library computes in, by the names files and options use.
-FLOAT_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+FLOAT_DTYPES: dict[str, torch.dtype] = _Names(float32=torch.float32, float64=torch.float64)
 
 _INT64_MAX = 2**63 - 1
 
@@ -77,11 +89,12 @@ def integer(value: Any, name: str, *, low: int | None = None, high: int | None =
     Integral values of any kind (Python, NumPy) pass; bools, floats and strings do not.
     """
     if _is_bool(value) or not isinstance(value, numbers.Integral):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {value!r}", name)
+        raise InvalidArgument(f"{name} must be {_int_rule(low, high)}, got {_shown(value)}", name)
     v = int(value)
     above = high is not None and v > high
     if above or (low is not None and v < low):
-        raise InvalidArgument(f"{name} must be {_int_rule(low, high, above)}, got {value!r}", name)
+        rule = _int_rule(low, high, above)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
     return v
 
 
@@ -124,16 +137,29 @@ def real(
     """
     rule = _real_rule(low, high, low_open, high_open)
     if _is_bool(value) or not isinstance(value, numbers.Real):
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
-    v = float(value)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond float range (10**400)
+        v = math.inf
     ok = math.isfinite(v)
     if ok and low is not None:
         ok = v > low if low_open else v >= low
     if ok and high is not None:
         ok = v < high if high_open else v <= high
     if not ok:
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
     return v
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)``, but a huge integer by its size: Python refuses to print an int of
+    over 4,300 digits, and one of hundreds would drown the message."""
+    if isinstance(value, numbers.Integral) and not _is_bool(value):
+        bits = int(value).bit_length()
+        if bits > 128:
+            return f"an integer of about {int(bits * math.log10(2)) + 1} digits"
+    return repr(value)
 
 
 def _real_rule(low, high, low_open, high_open) -> str:
@@ -153,16 +179,24 @@ def probability(value: Any, name: str, *, open_ends: bool = False) -> float:
 
 
 def one_of(value: Any, name: str, allowed: Collection[Any]) -> Any:
-    """``value`` unchanged if it is one of ``allowed``, else a ``ValueError`` listing them."""
+    """The element of ``allowed`` equal to ``value``, else a ``ValueError`` listing them.
+
+    The allowed element is returned, not ``value``: a NumPy bool or string given for a
+    Python one comes back as the Python one (what JSON and ``is True`` tests take). A bool
+    matches only a bool, so ``1`` is not ``True`` here.
+    """
+    for a in allowed:
+        # compared one by one, never hashed: an unhashable value (a list) is simply unknown
+        if _is_bool(a) == _is_bool(value) and _equal(a, value):
+            return a
+    raise InvalidArgument(f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}", name)
+
+
+def _equal(a: Any, value: Any) -> bool:
     try:
-        ok = value in allowed
-    except TypeError:  # unhashable
-        ok = False
-    if not ok or _is_bool(value) != any(_is_bool(a) for a in allowed if a == value):
-        raise InvalidArgument(
-            f"unknown {name} {value!r}: {name} must be one of {tuple(allowed)}", name
-        )
-    return value
+        return bool(a == value)
+    except (TypeError, ValueError):  # an array's elementwise == has no single truth value
+        return False
 
 
 def seed(value: Any, name: str = "seed", *, high: int | None = None) -> int:
@@ -171,7 +205,7 @@ def seed(value: Any, name: str = "seed", *, high: int | None = None) -> int:
     out_of_range = high is not None and _is_integer(value) and value > high
     if not _is_integer(value) or value < 0 or out_of_range:
         rule = "a non-negative integer" + ("" if high is None else f" <= {high}")
-        raise InvalidArgument(f"{name} must be {rule}, got {value!r}", name)
+        raise InvalidArgument(f"{name} must be {rule}, got {_shown(value)}", name)
     return int(value)
 
 
