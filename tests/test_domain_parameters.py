@@ -87,5 +87,5 @@ class _Wide(domains.Pendulum):
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_a_state_box_whose_width_overflows_is_refused_naming_the_variable(dtype):
-    with pytest.raises(ValueError, match="finite width.*theta_dot"):
+    with pytest.raises(ValueError, match=r"finite width.*theta_dot"):
         _Wide(dtype=dtype)

@@ -161,9 +161,10 @@ def test_figure_format_follows_the_extension(grid_policy, pend, tmp_path):
 
 # ------------------------------------------------------------- 4. non-finite states
 def test_an_overflowing_time_step_is_an_error_not_a_success():
-    with pytest.raises(ValueError, match=r"'pendulum'.*NaN or infinite.*dt=1e\+300") as info:
+    # refused before any work now (every float parameter is bounded); a state that turns
+    # NaN or infinite during a run is still an error (the NaN walk below)
+    with pytest.raises(ValueError, match=r"dt must be a finite number in \[-1e\+06, 1e\+06\]"):
         torchdrcpi.fit("pendulum", domain_params={"dt": 1e300}, **TINY)
-    assert "theta, theta_dot" in str(info.value)
 
 
 class _NaNWalk(Walk):
