@@ -24,6 +24,8 @@ from torchdrcpi.config import ALGORITHMS
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
 
+__all__ = ["add_parser", "run"]
+
 
 def add_parser(sub, names: list[str]) -> None:
     """The ``fit`` subcommand.

@@ -13,6 +13,8 @@ from torchdrcpi.config import ALGORITHMS, Config, field_meaning
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.presets import RECIPES
 
+__all__ = ["add_parsers", "config_parameters", "run_domains", "run_params"]
+
 
 def add_parsers(sub, names: list[str]) -> None:
     """The ``domains`` and ``params`` subcommands.

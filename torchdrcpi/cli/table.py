@@ -18,6 +18,8 @@ from torchdrcpi.cli._common import (
 )
 from torchdrcpi.svm.kernels import KERNELS
 
+__all__ = ["add_parser", "run"]
+
 
 def add_parser(sub, names: list[str]) -> None:
     """The ``table`` subcommand.
