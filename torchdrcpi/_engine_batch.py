@@ -234,3 +234,55 @@ class Blocks:
         self.members = [self.members[j] for j in keep_blocks]
         self.live = [self.live[j] for j in keep_blocks]
         return keep
+
+
+# Discounts are tabulated this many steps at a time, as the steps reach them: nothing is
+# sized by max_steps (which may be huge when every episode ends at once).
+POWERS_CHUNK = 4096
+
+
+class Powers:
+    """``γ^t`` for ``t = 0, 1, ...``, by repeated products in double precision, one chunk
+    of :data:`POWERS_CHUNK` values at a time.
+
+    Every value is the one a whole table ``d = 1; d *= γ`` gives, whatever the chunking:
+    the product runs on from one chunk to the next.
+
+    Parameters
+    ----------
+    gamma : float
+        The discount factor.
+    limit : int
+        Steps at most (no chunk goes past it).
+    """
+
+    def __init__(self, gamma: float, limit: int) -> None:
+        self.gamma, self.limit = gamma, limit
+        self.start = 0  # the first step of the current chunk
+        self.values: list[float] = []
+        self._next = 1.0  # γ^t of the first step after the chunk
+
+    def chunk(self, t: int) -> list[float]:
+        """The chunk holding step ``t`` (the steps are asked for in increasing order).
+
+        Parameters
+        ----------
+        t : int
+            A step in ``[start, limit)``.
+
+        Returns
+        -------
+        list of float
+            ``values[t - start]`` is ``γ^t``.
+        """
+        while t >= self.start + len(self.values) and self.start + len(self.values) < self.limit:
+            self.start += len(self.values)
+            d, gamma, values = self._next, self.gamma, []
+            for _ in range(min(POWERS_CHUNK, self.limit - self.start)):
+                values.append(d)
+                d *= gamma
+            self.values, self._next = values, d
+        return self.values
+
+    def __getitem__(self, t: int) -> float:
+        return self.chunk(t)[t - self.start]

@@ -56,7 +56,84 @@ def check_actions(actions: Tensor, n: int, domain: Domain, who: str) -> None:
         ) from None
 
 
-def advance_for(domain: Domain, noise_std: float) -> Advance:
+def check_outputs(domain: Domain, n: int, states: object, rewards: object, term: object) -> None:
+    """Raise ``ValueError`` unless a transition of ``n`` states returned ``[n, d]`` next
+    states in the domain's dtype, ``[n]`` floating rewards and ``[n]`` bool terminations,
+    on the domain's device.
+
+    Parameters
+    ----------
+    domain : Domain
+        Whose step it was (named in the message).
+    n : int
+        States stepped.
+    states, rewards, term : object
+        What its transition returned.
+    """
+    outputs = (
+        ("next states", states, (n, domain.state_dim), domain.dtype),
+        ("rewards", rewards, (n,), None),
+        ("terminated", term, (n,), torch.bool),
+    )
+    for what, x, shape, dtype in outputs:
+        if not isinstance(x, Tensor):
+            problem = f"a {type(x).__name__}"
+        elif tuple(x.shape) != shape:
+            problem = f"shape {list(x.shape)}"
+        elif (x.dtype != dtype) if dtype is not None else not x.dtype.is_floating_point:
+            problem = f"dtype {x.dtype}"
+        elif x.device != domain.device:
+            problem = f"device {x.device}"
+        else:
+            continue
+        want = "a floating dtype" if dtype is None else f"dtype {dtype}"
+        raise ValueError(
+            f"domain {domain.name!r}: its transition returned {what} of {problem} for {n} "
+            f"states; they must be a tensor of shape {list(shape)} and {want} on "
+            f"{domain.device} (one row per state: next states [N, d], rewards [N], "
+            "terminated [N] bool)"
+        )
+
+
+def checked_actor(act: Actor, domain: Domain, who: str) -> Actor:
+    """``act`` with every output checked, cheaply: type, dtype, shape and device at each
+    call (attribute reads, no reduction); the index range, which needs a reduction and a
+    host transfer, only off the CPU, where an index out of range is a fatal device error
+    (on the CPU the step's own lookup raises, and :func:`make_step` names the cause).
+
+    Parameters
+    ----------
+    act : callable
+        A policy's actor, states -> actions.
+    domain : Domain
+        Whose actions they must be.
+    who : str
+        The policy, as the message names it.
+
+    Returns
+    -------
+    callable
+        States -> int64 actions.
+    """
+    device, on_cpu = domain.device, domain.device.type == "cpu"
+
+    def checked(s: Tensor) -> Tensor:
+        a = act(s)
+        if (
+            not isinstance(a, Tensor)
+            or a.dtype != torch.int64
+            or a.shape != s.shape[:1]
+            or a.device != device
+            or not on_cpu
+        ):
+            check_actions(a, s.shape[0], domain, who)
+            a = a.long()
+        return a
+
+    return checked
+
+
+def advance_for(domain: Domain, noise_std: float, check: bool = False) -> Advance:
     """The domain part of a step, shared by the eager and the recorded paths.
 
     Parameters
@@ -65,6 +142,9 @@ def advance_for(domain: Domain, noise_std: float) -> Advance:
         The simulator.
     noise_std : float
         Its control noise (the noise given to the step is scaled by it).
+    check : bool
+        Check the transition's outputs (:func:`check_outputs`): for the first step of a
+        simulation.
 
     Returns
     -------
@@ -87,6 +167,8 @@ def advance_for(domain: Domain, noise_std: float) -> Advance:
         if noise_std > 0.0:
             u = u + noise * noise_std
         s_next, r, term = domain.transition(s, u, validate=False)  # start states checked
+        if check:
+            check_outputs(domain, s.shape[0], s_next, r, term)
         returns = returns + torch.where(alive, r, 0.0) * discount
         lengths = lengths + alive.long()
         alive = alive & ~term
@@ -143,11 +225,13 @@ def make_step(
     advance: Advance,
     domain: Domain,
     args: tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor] | None = None,
+    who: str = "the policy",
 ) -> Step:
     """The step from the second policy call on: policy + domain, recorded given ``args``.
 
     The library's own policies are recorded with the domain in one graph; a user's policy
-    (which may branch on values) stays eager and only the domain part is recorded.
+    (which may branch on values) stays eager, its actions checked at every call
+    (:func:`checked_actor`), and only the domain part is recorded.
 
     Parameters
     ----------
@@ -160,6 +244,8 @@ def make_step(
     args : tuple of Tensor, optional
         Example inputs ``(states, noise, alive, returns, lengths, discount)``: record the
         step on them. None: the eager step.
+    who : str
+        How an invalid action's message names the policy.
 
     Returns
     -------
@@ -168,28 +254,47 @@ def make_step(
         lengths)``.
     """
 
+    # the library's own actors (recordable) are trusted; any other's actions are checked
+    trusted = getattr(act, "recordable_rows", 0) > 0
+    actor = act if trusted else checked_actor(act, domain, who)
+
+    def explained(a: Tensor, n: int) -> None:
+        # a failing lookup of the actions (an index out of range on the CPU): say so
+        if not trusted:
+            check_actions(a, n, domain, who)
+
     def step(
         s: Tensor, eps: Tensor, alive: Tensor, returns: Tensor, lengths: Tensor, disc: Tensor
     ) -> StepOut:
-        return advance(s, act(s), eps, alive, returns, lengths, disc)
+        a = actor(s)
+        try:
+            return advance(s, a, eps, alive, returns, lengths, disc)
+        except (IndexError, RuntimeError):
+            explained(a, s.shape[0])
+            raise
 
     if args is None:
         return step
-    who = f"domain {domain.name!r}"
+    label = f"domain {domain.name!r}"
     s = args[0]
     if getattr(act, "recordable_rows", 0) >= s.shape[0]:
-        return _record(step, args, who)
+        return _record(step, args, label)
     # example actions (every action, in turn), not a policy call: a policy may cost a lot
     # (a planner) or count its calls, and only the domain part is recorded here
     a = torch.arange(s.shape[0], device=s.device) % domain.n_actions
-    recorded = _record(advance, (s, a, *args[1:]), who)
+    recorded = _record(advance, (s, a, *args[1:]), label)
     if recorded is advance:
         return step
 
     def mixed(
         s: Tensor, eps: Tensor, alive: Tensor, returns: Tensor, lengths: Tensor, disc: Tensor
     ) -> StepOut:
-        return recorded(s, act(s).long(), eps, alive, returns, lengths, disc)
+        a = actor(s).long()
+        try:
+            return recorded(s, a, eps, alive, returns, lengths, disc)
+        except (IndexError, RuntimeError):
+            explained(a, s.shape[0])
+            raise
 
     return mixed
 
@@ -213,6 +318,8 @@ class Stepper:
         self.domain = domain
         self.trace = trace
         self.advance = advance_for(domain, domain.noise_std)
+        # the first transition of a simulation checks the domain's outputs
+        self.first: Advance | None = advance_for(domain, domain.noise_std, check=True)
         self.act, self.who = act, who
         self.step: Step | None = None  # eager until recorded (see _RECORD_AFTER)
         self.eager_steps = 0  # steps run eagerly in the current layout
@@ -242,14 +349,17 @@ class Stepper:
         tuple of Tensor
             The states, alive flags, returns and lengths after the step.
         """
+        advance = self.advance
+        if self.first is not None:
+            advance, self.first = self.first, None
         if held is not None:
-            out = self.advance(s, held, eps, alive, returns, lengths, disc)
+            out = advance(s, held, eps, alive, returns, lengths, disc)
         elif self.step is None:
             a = self.act(s)
             check_actions(a, s.shape[0], self.domain, self.who)
             a = a if a.dtype == torch.int64 else a.long()
-            out = self.advance(s, a, eps, alive, returns, lengths, disc)
-            self.step = make_step(self.act, self.advance, self.domain)
+            out = advance(s, a, eps, alive, returns, lengths, disc)
+            self.step = make_step(self.act, self.advance, self.domain, who=self.who)
         else:
             out = self.step(s, eps, alive, returns, lengths, disc)
         if self.step is not None:
@@ -257,7 +367,7 @@ class Stepper:
             if self.trace and self.eager_steps == _RECORD_AFTER:  # long enough to pay for it
                 s1, alive1, returns1, lengths1 = out
                 example = (s1, eps, alive1, returns1, lengths1, disc)
-                self.step = make_step(self.act, self.advance, self.domain, example)
+                self.step = make_step(self.act, self.advance, self.domain, example, self.who)
         return out
 
     def relayout(self, act: Actor, who: str) -> None:
@@ -271,4 +381,4 @@ class Stepper:
             How an invalid action's message names them.
         """
         self.act, self.who = act, who
-        self.step, self.eager_steps = make_step(act, self.advance, self.domain), 0
+        self.step, self.eager_steps = make_step(act, self.advance, self.domain, who=who), 0

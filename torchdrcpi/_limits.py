@@ -59,7 +59,13 @@ def _format_bytes(n: float) -> str:
     return f"{n:.3g} PiB"  # pragma: no cover
 
 
-def check_memory(estimate: dict[str, int], device: torch.device) -> None:
+_FIT_SIZES = (
+    "n_rollouts K, n_uniform U, n_directed M, attempts L, evaluation_episodes, "
+    "initial_resolution, horizon H, evaluation_steps"
+)
+
+
+def check_memory(estimate: dict[str, int], device: torch.device, sizes: str = _FIT_SIZES) -> None:
     """Raise ``ValueError`` if the largest item of ``estimate`` cannot fit on ``device``.
 
     Parameters
@@ -68,6 +74,8 @@ def check_memory(estimate: dict[str, int], device: torch.device) -> None:
         Bytes of the large allocations of the work, by what they are for (they are not all
         alive at once: the largest has to fit).
     device : torch.device
+    sizes : str
+        The parameters that set the sizes, as the message names them (default: ``fit``'s).
 
     Raises
     ------
@@ -85,6 +93,24 @@ def check_memory(estimate: dict[str, int], device: torch.device) -> None:
         raise ValueError(
             f"this run needs about {_format_bytes(peak)} for {name} at once, more than the "
             f"{have} available on {device} (estimate: {items}); lower the sizes "
-            "(n_rollouts K, n_uniform U, n_directed M, attempts L, evaluation_episodes, "
-            "initial_resolution, horizon H, evaluation_steps)"
+            f"({sizes})"
         )
+
+
+def check_rows(rows: int, row_bytes: int, what: str, device: torch.device, sizes: str) -> None:
+    """:func:`check_memory` for ``rows`` rows of ``row_bytes`` bytes each, skipped (no
+    look at the free memory) below 64 MiB, which always fits.
+
+    Parameters
+    ----------
+    rows, row_bytes : int
+        The work's rows (e.g. episodes in one batch) and the bytes each holds at once.
+    what : str
+        What they are, for the message.
+    device : torch.device
+    sizes : str
+        The parameters that set ``rows``, as the message names them.
+    """
+    need = rows * row_bytes
+    if need >= 1 << 26:
+        check_memory({what: need}, device, sizes)

@@ -42,8 +42,8 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
-from torchdrcpi._engine_batch import Blocks, LiveBatch, OnBlocks
-from torchdrcpi._engine_step import Stepper, StepsBatch, check_actions
+from torchdrcpi._engine_batch import Blocks, LiveBatch, OnBlocks, Powers
+from torchdrcpi._engine_step import Stepper, StepsBatch, check_actions, check_outputs
 from torchdrcpi._profile import labelled
 from torchdrcpi.domains import Domain
 
@@ -319,15 +319,6 @@ def _checked(
     return forced, noise, members
 
 
-def _discounts(gamma: float, max_steps: int, dtype: torch.dtype, device: torch.device) -> Tensor:
-    """``[max_steps]`` γ^t by repeated products, in double precision."""
-    discounts, d = [], 1.0
-    for _ in range(max_steps):
-        discounts.append(d)
-        d *= gamma
-    return torch.tensor(discounts, dtype=dtype, device=device)
-
-
 def _run(
     domain: Domain,
     batch: LiveBatch,
@@ -347,15 +338,20 @@ def _run(
     dtype, device = domain.dtype, domain.device
     noisy = noise is not None and domain.noise_std > 0
     zero_noise = torch.zeros(0, dtype=dtype, device=device)
-    discounts = _discounts(domain.gamma, max_steps, dtype, device)
+    # γ^t tabulated a chunk at a time as the steps reach it (nothing sized by max_steps)
+    powers, discounts, base, end = Powers(domain.gamma, max_steps), zero_noise, 0, 0
     for t in range(max_steps):
+        if t == end:
+            chunk = powers.chunk(t)
+            base, end = t, t + len(chunk)
+            discounts = torch.tensor(chunk, dtype=dtype, device=device)
         eps = zero_noise
         if noisy:
             assert noise is not None and batch.rows is not None
             eps = noise.draw(dtype, device).index_select(0, batch.rows)
         held = batch.forced if batch.forced is not None and t < first_action_steps else None
         batch.s, batch.alive, batch.returns, batch.lengths = stepper(
-            held, batch.s, eps, batch.alive, batch.returns, batch.lengths, discounts[t]
+            held, batch.s, eps, batch.alive, batch.returns, batch.lengths, discounts[t - base]
         )
         finished = None
         if blocks is None:
@@ -499,6 +495,7 @@ class _DomainStepper:
     ) -> None:
         self.domain, self.policy, self.generator = domain, policy, generator
         self.observe, self.check = observe, check
+        self.first = True  # the first transition checks the domain's outputs
 
     def __call__(
         self,
@@ -513,7 +510,10 @@ class _DomainStepper:
         a = self.policy(s)
         if self.check:
             check_actions(a, s.shape[0], self.domain, "the policy")
-        s_next, _, term = self.domain.step(s, a.long(), self.generator, validate=False)
+        s_next, r, term = self.domain.step(s, a.long(), self.generator, validate=False)
+        if self.first:
+            self.first = False
+            check_outputs(self.domain, s.shape[0], s_next, r, term)
         self.observe(s, s_next, alive)
         lengths = lengths + alive.long()
         alive = alive & ~term

@@ -20,7 +20,8 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
-from torchdrcpi._engine_batch import OnBlocks
+from torchdrcpi._engine_batch import OnBlocks, Powers
+from torchdrcpi._limits import check_rows
 from torchdrcpi._profile import labelled
 from torchdrcpi.domains import Domain
 from torchdrcpi.episodes import Episodes, NoiseStreams, simulate
@@ -220,6 +221,7 @@ def _evaluate_blocks(
     )
     E, P = int(episodes), len(policies)
     paired = paired and domain.noise_std > 0
+    _check_size(domain, E * P * (2 if paired else 1))
     states, noise = _start(domain, generators, E, paired)
     if paired:  # the twins: the same states, the zero noise row
         policies = list(policies) * 2
@@ -266,12 +268,13 @@ def _check_arguments(
     if isinstance(policies, str | bytes) or not isinstance(policies, Sequence):
         raise TypeError(f"policies must be a sequence of policies, got {type(policies).__name__}")
     for j, p in enumerate(policies):
+        who = "policy" if len(policies) == 1 else f"policies[{j}]"
         if not callable(p):
-            who = "policy" if len(policies) == 1 else f"policies[{j}]"
             raise TypeError(
                 f"{who} must be a policy (a callable: states [N, d] -> action indices), "
                 f"got {type(p).__name__}"
             )
+        _check_policy_domain(p, who, domain)
     if isinstance(generators, str | bytes) or not isinstance(generators, Sequence):
         raise TypeError(
             f"generators must be a sequence of torch.Generator or None, "
@@ -284,6 +287,39 @@ def _check_arguments(
     if success_steps is None:
         return None
     return v.integer(success_steps, "success_steps", low=1, high=max_steps)
+
+
+def _check_policy_domain(policy: object, who: str, domain: Domain) -> None:
+    """Refuse a policy that carries another domain than ``domain`` (its name, state or
+    action count differ); the same domain with other parameters (no noise, other
+    physics) is fine, and a plain callable carries none."""
+    own = getattr(policy, "domain", None)
+    if not isinstance(own, Domain) or own is domain:
+        return
+    diffs = [
+        f"{what} {a!r} vs {b!r}"
+        for what, a, b in (
+            ("name", own.name, domain.name),
+            ("state variables", own.state_dim, domain.state_dim),
+            ("actions", own.n_actions, domain.n_actions),
+        )
+        if a != b
+    ]
+    if diffs:
+        raise ValueError(
+            f"{who} was built for domain {own.name!r}, not the given domain {domain.name!r} "
+            f"({', '.join(diffs)}): evaluate it on its own domain (policy.domain, or "
+            f"domains.make({own.name!r}, ...))"
+        )
+
+
+def _check_size(domain: Domain, rows: int) -> None:
+    """Refuse a batch of ``rows`` episodes that cannot fit in memory, before any work."""
+    # per episode, at once: a few copies of its state (start, next, kept), returns,
+    # lengths, flags, noise rows and their outputs
+    itemsize = torch.empty((), dtype=domain.dtype).element_size()
+    row_bytes = (8 * domain.state_dim + 8) * itemsize + 64
+    check_rows(rows, row_bytes, "the episodes' batch", domain.device, "episodes")
 
 
 def _start(
@@ -307,17 +343,15 @@ def _start(
     return states, NoiseStreams(streams, [E] * len(streams), rows, zero_row=paired)
 
 
-def _tails(gamma: float, max_steps: int) -> list[float]:
-    """``tail[t] = Σ_{s=t+1}^{max_steps-1} γ^s``: the most discounting left after step
+def _tails(gamma: float, max_steps: int) -> Callable[[int], float]:
+    """``tail(t) = Σ_{s=t+1}^{max_steps-1} γ^s``: the most discounting left after step
     ``t``, in closed form (γ^(max_steps) may underflow to 0, which is then truly
-    negligible)."""
+    negligible); the powers γ^(t+1) by repeated products, a chunk at a time as the steps
+    reach them (nothing sized by ``max_steps``)."""
     if gamma == 1.0:
-        return [float(max_steps - t - 1) for t in range(max_steps)]
-    g_end, tail, p = gamma**max_steps, [], gamma
-    for _ in range(max_steps):
-        tail.append(max(0.0, (p - g_end) / (1.0 - gamma)))
-        p *= gamma
-    return tail
+        return lambda t: float(max_steps - t - 1)
+    g_end, powers = gamma**max_steps, Powers(gamma, max_steps + 1)
+    return lambda t: max(0.0, (powers[t + 1] - g_end) / (1.0 - gamma))
 
 
 def _stop_rule(
@@ -359,8 +393,8 @@ def _stop_rule(
             low, high = success_range(j, a)
             bounds.append(
                 Bounds(
-                    (r + a * r_min * tail[t]) / E if a else r / E,
-                    (r + a * r_max * tail[t]) / E if a else r / E,
+                    (r + a * r_min * tail(t)) / E if a else r / E,
+                    (r + a * r_max * tail(t)) / E if a else r / E,
                     low,
                     high,
                 )

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi import _validate as v
+from torchdrcpi._limits import check_rows
 from torchdrcpi.episodes import simulate
 from torchdrcpi.policies.base import Policy, as_actor, check_states
 
@@ -102,6 +103,10 @@ class LookaheadPolicy(Policy):
 
     def _values(self, states: Tensor) -> Tensor:
         n, n_actions = states.shape[0], self.domain.n_actions
+        # one rollout per (state, action), all in one batch: refuse a batch that cannot fit
+        row_bytes = (8 * self.domain.state_dim + 8) * states.element_size() + 64
+        sizes = f"the states: each makes {n_actions} rollouts"
+        check_rows(n * n_actions, row_bytes, "the planner's rollouts", states.device, sizes)
         first = torch.arange(n_actions, device=states.device).repeat(n)
         with torch.no_grad():
             episodes = simulate(
