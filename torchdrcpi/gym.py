@@ -19,9 +19,9 @@ domain            gymnasium environment
 Anything else is refused with a ``ValueError`` that names the difference, and so is a
 wrapper that changes observations or actions (any ``ObservationWrapper`` or
 ``ActionWrapper``, frame stacking, action repeats, ...): only the wrappers of
-:data:`ALLOWED_WRAPPERS`, and reward wrappers, may sit between the policy and the
-environment. gymnasium is imported only when these functions are called (install it with
-the ``gym`` extra).
+:data:`ALLOWED_WRAPPERS`, and reward wrappers that override nothing but ``reward``, may
+sit between the policy and the environment. gymnasium is imported only when these
+functions are called (install it with the ``gym`` extra).
 """
 
 from __future__ import annotations
@@ -195,6 +195,36 @@ def _wrappers(env: Any) -> Iterator[Any]:
         e = e.env
 
 
+# What a reward wrapper may define of gymnasium.Wrapper's own attributes: the reward map,
+# its set-up and its description. Anything else it overrides (step, reset, the spaces,
+# attribute access) may change what the policy sees or does.
+_REWARD_WRAPPER_MAY_DEFINE = frozenset(
+    {"reward", "__init__", "__repr__", "__str__", "__dict__", "__weakref__", "__doc__"}
+)
+
+
+def _reward_wrapper_overrides(e: Any) -> list[str]:
+    """What a reward wrapper overrides beyond its reward: the gymnasium ``Wrapper``
+    methods and properties its own (non-gymnasium) classes define, and the methods or
+    spaces its instance sets."""
+    gymnasium = _gymnasium()
+    found = []
+    for cls in type(e).__mro__:
+        if cls is gymnasium.RewardWrapper:
+            break
+        if cls.__module__.startswith("gymnasium."):  # gymnasium's own reward wrappers
+            continue
+        for name, value in vars(cls).items():
+            behaves = callable(value) or hasattr(value, "__get__")
+            overrides = hasattr(gymnasium.Wrapper, name) and name not in _REWARD_WRAPPER_MAY_DEFINE
+            if behaves and overrides and name not in found:
+                found.append(name)
+    own = vars(e)
+    found += [n for n in ("step", "reset", "render", "close") if n in own and n not in found]
+    found += [n[1:] for n in ("_action_space", "_observation_space") if own.get(n) is not None]
+    return found
+
+
 def _check_wrappers(env: Any, env_id: str) -> None:
     """Refuse any wrapper that may change what the policy sees or does."""
     gymnasium = _gymnasium()
@@ -203,12 +233,22 @@ def _check_wrappers(env: Any, env_id: str) -> None:
         changes = isinstance(e, gymnasium.ObservationWrapper | gymnasium.ActionWrapper)
         # gymnasium's own bookkeeping wrappers by name (a subclass may override step)
         known = name in ALLOWED_WRAPPERS and type(e).__module__.startswith("gymnasium.")
-        if changes or not (known or isinstance(e, gymnasium.RewardWrapper)):
+        reward_only = isinstance(e, gymnasium.RewardWrapper)
+        if reward_only and not changes:
+            extra = _reward_wrapper_overrides(e)
+            if extra:
+                raise ValueError(
+                    f"environment {env_id!r} is wrapped in {name}, a reward wrapper that also "
+                    f"overrides {', '.join(extra)}, which may change its observations or "
+                    "actions: a reward wrapper may define only reward (and __init__); move "
+                    "the rest out of the wrapper"
+                )
+        if changes or not (known or reward_only):
             raise ValueError(
                 f"environment {env_id!r} is wrapped in {name}, which may change its "
                 "observations or actions: the policy must see the simulator's own state and "
                 f"act on it; allowed wrappers: {', '.join(ALLOWED_WRAPPERS)} and reward "
-                "wrappers"
+                "wrappers (that define only reward)"
             )
 
 
