@@ -14,6 +14,7 @@ from torch import Tensor
 
 import torchdrcpi._validate as v
 from torchdrcpi._io import atomic_write, check_output_path
+from torchdrcpi._limits import check_rows
 from torchdrcpi._progress import format_performance
 from torchdrcpi.domains import Domain
 
@@ -126,27 +127,31 @@ def _number(x: Any) -> Any:
     return x.item() if isinstance(x, Tensor) and x.ndim == 0 else x
 
 
-def check_dims(domain: Domain, dims: Any) -> tuple[int, int]:
+def check_dims(domain: Domain, dims: Any = None) -> tuple[int, int]:
     """Two different state dimensions of ``domain`` (negative ones count from the end).
 
     Parameters
     ----------
     domain : Domain
-    dims : (int, int)
+    dims : (int, int) or None
+        None: ``(0, 1)``, or ``(0, 0)`` for a domain of one variable (its map is a strip
+        over that variable, the only dimensions it has).
 
     Returns
     -------
     (int, int)
-        The dimensions as non-negative Python ints.
+        The dimensions as non-negative Python ints (equal only for a 1-D domain).
     """
     d = domain.state_dim
+    if dims is None:
+        return (0, 0) if d == 1 else (0, 1)
     try:
         i, j = (_number(k) for k in dims)
     except (TypeError, ValueError):
         raise ValueError(f"dims must be two state dimensions, got {dims!r}") from None
     # negative dimensions count from the end, as in indexing
     i, j = (v.integer(k, "dims", low=-d, high=d - 1) % d for k in (i, j))
-    if i == j:
+    if i == j and d > 1:
         raise ValueError(f"dims must be two different state dimensions, got {dims!r}")
     return i, j
 
@@ -155,7 +160,7 @@ def check_map(
     domain: Domain,
     fixed: Sequence[float] | None,
     resolution: int,
-    dims: tuple[int, int] = (0, 1),
+    dims: tuple[int, int] | None = None,
 ) -> tuple[list[float] | None, int, tuple[int, int]]:
     """The arguments of a policy map, checked before anything is drawn or evaluated.
 
@@ -165,9 +170,10 @@ def check_map(
     fixed : sequence of float or None
         One finite value per state variable, or None.
     resolution : int
-        At least 2 grid points per axis.
-    dims : (int, int)
-        Two different state dimensions (negative ones count from the end).
+        At least 2 grid points per axis, and a grid that fits in memory.
+    dims : (int, int) or None
+        Two different state dimensions (negative ones count from the end); None: the
+        default of :func:`check_dims`.
 
     Returns
     -------
@@ -176,6 +182,10 @@ def check_map(
     """
     d = domain.state_dim
     resolution = v.integer(_number(resolution), "resolution", low=2)
+    # the grid (float64 and the domain's dtype) and its actions, refused before any work
+    check_rows(
+        resolution**2, 16 * d + 16, "the policy map's grid", torch.device("cpu"), "resolution"
+    )
     i, j = check_dims(domain, dims)
     if fixed is not None:
         values = list(fixed.tolist() if isinstance(fixed, Tensor) else fixed)
@@ -193,7 +203,7 @@ def policy_map(
     domain: Domain,
     *,
     ax: Axes | None = None,
-    dims: tuple[int, int] = (0, 1),
+    dims: tuple[int, int] | None = None,
     fixed: Sequence[float] | None = None,
     resolution: int = 200,
     legend: bool = True,
@@ -206,8 +216,9 @@ def policy_map(
         Raw states ``[N, d]`` → action indices.
     domain : Domain
     ax : Axes, optional
-    dims : (int, int)
-        The two state dimensions on the x and y axes.
+    dims : (int, int), optional
+        The two state dimensions on the x and y axes; default ``(0, 1)``, or for a domain
+        of one variable ``(0, 0)``: a strip over that variable.
     fixed : sequence of float, optional
         Raw values of all ``d`` state variables; those of ``dims`` are ignored (default:
         the centre of the state box). Needed to slice a 4-D domain.
@@ -221,26 +232,28 @@ def policy_map(
     matplotlib.axes.Axes
         The axes drawn on.
     """
+    fixed, resolution, (i, j) = check_map(domain, fixed, resolution, dims)
     plt = pyplot()
     from matplotlib.colors import ListedColormap
 
-    fixed, resolution, (i, j) = check_map(domain, fixed, resolution, dims)
     if ax is None:
         _, ax = plt.subplots(figsize=(5, 4))
     lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
     base = (lo + hi) / 2 if fixed is None else torch.as_tensor(fixed, dtype=torch.float64)
+    strip = i == j  # a 1-D domain: one row of cells over its variable
     xs = torch.linspace(float(lo[i]), float(hi[i]), resolution, dtype=torch.float64)
-    ys = torch.linspace(float(lo[j]), float(hi[j]), resolution, dtype=torch.float64)
+    ys = torch.linspace(float(lo[j]), float(hi[j]), 1 if strip else resolution, dtype=torch.float64)
     gx, gy = torch.meshgrid(xs, ys, indexing="xy")
     grid = base.repeat(gx.numel(), 1)
-    grid[:, i], grid[:, j] = gx.reshape(-1), gy.reshape(-1)
+    grid[:, j], grid[:, i] = gy.reshape(-1), gx.reshape(-1)  # (x last: a strip's variable)
     with torch.no_grad():
         actions = policy(grid.to(device=domain.device, dtype=domain.dtype)).cpu()
     colors = action_colors(domain.n_actions)
+    y_extent = (0.0, 1.0) if strip else (float(lo[j]), float(hi[j]))
     ax.imshow(
-        actions.reshape(resolution, resolution).numpy(),
+        actions.reshape(len(ys), resolution).numpy(),
         origin="lower",
-        extent=(float(lo[i]), float(hi[i]), float(lo[j]), float(hi[j])),
+        extent=(float(lo[i]), float(hi[i]), *y_extent),
         aspect="auto",
         cmap=ListedColormap(colors),
         vmin=-0.5,
@@ -250,7 +263,10 @@ def policy_map(
     )
     names = domain.state_names
     ax.set_xlabel(names[i] if names else f"s[{i}]")
-    ax.set_ylabel(names[j] if names else f"s[{j}]")
+    if strip:
+        ax.set_yticks([])
+    else:
+        ax.set_ylabel(names[j] if names else f"s[{j}]")
     if legend:
         ax.legend(handles=action_handles(domain), loc="upper right", fontsize=7, framealpha=0.8)
     return ax
@@ -265,9 +281,13 @@ def overlay(
 ) -> None:
     """Support vectors (edge colour = their action's classifier) and probe states."""
     i, j = dims
+
+    def ys(x: Tensor) -> Tensor:  # a strip (1-D domain) draws its points across its middle
+        return torch.full_like(x[:, i], 0.5) if i == j else x[:, j]
+
     if probes is not None and len(probes):
         p = probes.detach().cpu().double()
-        ax.scatter(p[:, i], p[:, j], s=6, c="k", marker=".", label="probe states", zorder=3)
+        ax.scatter(p[:, i], ys(p), s=6, c="k", marker=".", label="probe states", zorder=3)
     classifier = getattr(policy, "classifier", None)
     if classifier is not None:
         colors = action_colors(domain.n_actions)
@@ -278,7 +298,7 @@ def overlay(
             sv = sv.detach().cpu().double()
             ax.scatter(
                 sv[:, i],
-                sv[:, j],
+                ys(sv),
                 s=28,
                 facecolors="none",
                 edgecolors=[colors[a]],

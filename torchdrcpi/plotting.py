@@ -114,7 +114,7 @@ def plot_iterations(
     """
     columns = v.positive_int(columns, "columns")
     max_panels = v.positive_int(max_panels, "max_panels")
-    fixed, resolution, _ = check_map(domain, fixed, resolution)
+    fixed, resolution, dims = check_map(domain, fixed, resolution)
     plt = start(path)
     accepted = [r for r in history if r.accepted]
     # The last iteration improved on nothing; its first directed attempt still shows where
@@ -145,7 +145,7 @@ def plot_iterations(
             resolution=resolution,
             legend=False,
         )
-        overlay(ax, domain, r.candidate, r.probe_states, (0, 1))
+        overlay(ax, domain, r.candidate, r.probe_states, dims)
         ax.set_title(
             f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
             f"SVs {sum(r.support_vectors)}\n{perf(r.evaluation, goal)}{note}",
@@ -154,7 +154,7 @@ def plot_iterations(
     for r in tail:
         ax = axes.flat[len(accepted)]
         policy_map(policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
-        overlay(ax, domain, policy, r.probe_states, (0, 1))
+        overlay(ax, domain, policy, r.probe_states, dims)
         ax.set_title(
             f"final policy and the next {len(r.probe_states)} directed probes (not improving)"
             f"\nfinal evaluation: {perf(evaluation, goal)}{note}",
@@ -354,6 +354,9 @@ def simulate_trajectories(
         One ``[T_e + 1, d]`` float64 CPU tensor per episode, the start state included; an
         episode ends at termination or after ``max_steps`` steps.
     """
+    episodes, max_steps, seed, noise = _check_trajectories(
+        episodes, max_steps, seed, noise, states is None
+    )
     g = torch.Generator(device=domain.device).manual_seed(int(seed))
     if states is None:
         s = domain.sample_initial(int(episodes), g)
@@ -385,6 +388,16 @@ def simulate_trajectories(
     return [torch.stack(r) for r in rows]
 
 
+def _check_trajectories(
+    episodes: int, max_steps: int, seed: int, noise: bool, from_d: bool
+) -> tuple[int, int, int, bool]:
+    """The trajectory arguments checked (``episodes`` only where the starts come from D)."""
+    if from_d:
+        episodes = v.positive_int(episodes, "episodes")
+    max_steps = v.non_negative_int(max_steps, "max_steps")  # 0: the start states alone
+    return episodes, max_steps, v.seed(seed), v.boolean(noise, "noise")
+
+
 def plot_trajectory(
     policy: Callable[[Tensor], Tensor],
     domain: Domain,
@@ -394,7 +407,7 @@ def plot_trajectory(
     max_steps: int = 500,
     seed: int = 0,
     noise: bool = True,
-    dims: tuple[int, int] = (0, 1),
+    dims: tuple[int, int] | None = None,
 ) -> Figure:
     """The policy acting: every state variable over time, and the phase portrait.
 
@@ -410,15 +423,16 @@ def plot_trajectory(
         Also write the figure there.
     episodes, max_steps, seed, noise
         As for :func:`simulate_trajectories`.
-    dims : (int, int)
-        The two state variables of the phase portrait.
+    dims : (int, int), optional
+        The two state variables of the phase portrait (default the first two).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    if domain.state_dim >= 2:  # the phase portrait's map: its dims, before any simulation
-        dims = check_dims(domain, dims)
+    episodes, max_steps, seed, noise = _check_trajectories(episodes, max_steps, seed, noise, True)
+    # the phase portrait's map: its dims, before any simulation (a 1-D domain has none)
+    ij = check_dims(domain, dims) if domain.state_dim >= 2 else (0, 0)
     plt = start(path)
     trajectories = simulate_trajectories(
         policy, domain, episodes=episodes, max_steps=max_steps, seed=seed, noise=noise
@@ -439,13 +453,13 @@ def plot_trajectory(
         ax.grid(alpha=0.3)
     if phase:
         ax = fig.add_subplot(grid[0, d])
-        policy_map(policy, domain, ax=ax, dims=dims, resolution=120, legend=True)
+        policy_map(policy, domain, ax=ax, dims=ij, resolution=120, legend=True)
         for e, traj in enumerate(trajectories):
-            xs, ys = traj[:, dims[0]].numpy(), traj[:, dims[1]].numpy()
+            xs, ys = traj[:, ij[0]].numpy(), traj[:, ij[1]].numpy()
             ax.plot(xs, ys, color=colors[e], linewidth=1.2)
             ax.plot(xs[:1], ys[:1], "o", color=colors[e], markersize=4)
             ax.plot(xs[-1:], ys[-1:], "x", color=colors[e], markersize=6)
-        note = slice_note(domain, None, dims)
+        note = slice_note(domain, None, ij)
         ax.set_title(f"phase portrait (o start, x end){note}", fontsize=8)
     lengths = ", ".join(str(len(t) - 1) for t in trajectories)
     fig.suptitle(
