@@ -16,8 +16,9 @@ from typing import Any
 import torch
 
 from torchdrcpi.domains.acrobot import Acrobot, AcrobotParams
-from torchdrcpi.domains.base import ContinuousDomain, Domain
+from torchdrcpi.domains.base import Domain
 from torchdrcpi.domains.cartpole import CartPole, CartPoleParams
+from torchdrcpi.domains.continuous import ContinuousDomain
 from torchdrcpi.domains.mountain_car import MountainCar, MountainCarParams
 from torchdrcpi.domains.pendulum import Pendulum, PendulumParams
 

@@ -7,8 +7,8 @@ All randomness comes from an explicit :class:`torch.Generator`.
 
 Writing your own domain
 -----------------------
-Subclass :class:`Domain` (or :class:`ContinuousDomain` for an ODE integrated with
-RK4), give it a frozen dataclass of parameters with at least ``noise_std`` and
+Subclass :class:`Domain` (or :class:`~torchdrcpi.domains.ContinuousDomain` for an ODE
+integrated with RK4), give it a frozen dataclass of parameters with at least ``noise_std`` and
 ``gamma``, set the spaces in ``__init__`` and implement :meth:`Domain._transition`
 on *noisy* control values. About thirty lines::
 
@@ -78,7 +78,6 @@ from torchdrcpi.domains._physics import (
 __all__ = [
     "MAX_PARAMETER",
     "MAX_SUBSTEPS",
-    "ContinuousDomain",
     "Domain",
     "check_common_params",
     "check_positive",
@@ -574,50 +573,3 @@ class Domain:
             The raw states, ``[N, d]``.
         """
         return self.state_low + 0.5 * (z + 1.0) * (self.state_high - self.state_low)
-
-
-class ContinuousDomain(Domain):
-    """A domain given by an ODE ``ds/dt = f(s, u)``, integrated with RK4.
-
-    Subclasses implement :meth:`_derivs` on tuples of state columns and, in
-    :meth:`_transition`, call :meth:`integrate` and then apply bounds, rewards and
-    termination. The parameters need ``dt`` and ``substeps``.
-    """
-
-    def _derivs(self, cols: tuple[Tensor, ...], u: Tensor) -> tuple[Tensor, ...]:
-        raise NotImplementedError
-
-    def derivatives(self, states: Tensor, controls: Tensor) -> Tensor:
-        """Continuous-time right-hand side ``ds/dt`` at ``states`` under ``controls``.
-
-        Parameters
-        ----------
-        states : Tensor
-            ``[N, d]`` states in the domain's dtype, on its device.
-        controls : Tensor
-            ``[N]`` control values.
-
-        Returns
-        -------
-        Tensor
-            ``[N, d]``.
-        """
-        return torch.stack(self._derivs(states.unbind(1), controls), dim=1)
-
-    def integrate(self, states: Tensor, controls: Tensor) -> tuple[Tensor, ...]:
-        """State columns after one control step ``dt`` (``substeps`` RK4 steps).
-
-        Parameters
-        ----------
-        states : Tensor
-            ``[N, d]`` states in the domain's dtype, on its device.
-        controls : Tensor
-            ``[N]`` control values, held over the step.
-
-        Returns
-        -------
-        tuple of Tensor
-            ``d`` columns ``[N]`` of the integrated state (before bounds and wrapping).
-        """
-        p = self.params
-        return rk4(self._derivs, states.unbind(1), controls, p.dt, p.substeps)

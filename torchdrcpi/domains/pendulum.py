@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torchdrcpi.domains.base import ContinuousDomain, check_common_params, check_positive
+from torchdrcpi.domains.base import check_common_params, check_positive
+from torchdrcpi.domains.continuous import ContinuousDomain
 
 __all__ = ["Pendulum", "PendulumParams"]
 
