@@ -29,7 +29,8 @@ VARIANTS: dict[str, dict] = {
     "defaults": {},
     "critic-m20": {"critic": True, "critic_steps": 20},
     "critic-m40": {"critic": True, "critic_steps": 40},
-    "critic-m20-H60": {"critic": True, "critic_steps": 20, "horizon": 60},
+    "critic-m60": {"critic": True, "critic_steps": 60},
+    "critic-m40-starts4000": {"critic": True, "critic_steps": 40, "critic_starts": 4000},
 }
 
 
