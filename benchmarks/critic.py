@@ -19,7 +19,7 @@ import json
 import os
 import time
 
-from gym_tasks import TARGETS, score  # the same yardstick as the DQN comparison
+from gym_tasks import TARGETS, fit_transitions, score  # the same yardstick as the DQN comparison
 
 import torchdrcpi
 import torchdrcpi.gym
@@ -41,14 +41,7 @@ def run(task: str, variant: str, seed: int) -> dict:
     t0 = time.perf_counter()
     r = torchdrcpi.fit(task, seed=seed, progress=False, **VARIANTS[variant])
     wall = time.perf_counter() - t0
-    transitions = (
-        r.simulation_steps
-        + r.evaluation_steps
-        + r.speculative.simulation_steps
-        + r.speculative.evaluation_steps
-        + r.other_runs.simulation_steps
-        + r.other_runs.evaluation_steps
-    )
+    transitions = fit_transitions(r)
     mean, std, success = score(torchdrcpi.gym.agent(r.policy, gym.make(task)), task)
     return {
         "task": task,

@@ -151,20 +151,26 @@ def score(act, gym_id: str, episodes: int = 100) -> tuple[float, float, float]:
     return float(t.mean()), float(t.std()), wins / episodes
 
 
+def fit_transitions(r) -> int:
+    """Every transition a fit simulated: rollouts, evaluations, batched attempts' extra
+    work and, with ``best_of > 1``, the runs not kept."""
+    return (
+        r.simulation_steps
+        + r.evaluation_steps
+        + r.speculative.simulation_steps
+        + r.speculative.evaluation_steps
+        + r.other_runs.simulation_steps
+        + r.other_runs.evaluation_steps
+    )
+
+
 def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
     import gymnasium as gym
 
     t0 = time.perf_counter()
     r = torchdrcpi.fit(gym_id, seed=seed, progress=False, **(QUICK_FIT if quick else {}))
     wall = time.perf_counter() - t0
-    transitions = (
-        r.simulation_steps
-        + r.evaluation_steps
-        + r.speculative.simulation_steps
-        + r.speculative.evaluation_steps
-        + r.other_runs.simulation_steps  # several runs (best_of > 1): the runs not kept
-        + r.other_runs.evaluation_steps
-    )
+    transitions = fit_transitions(r)
     act = torchdrcpi.gym.agent(r.policy, gym.make(gym_id))
     mean, std, success = score(act, gym_id)
     threshold = gym_ids.get(gym_id).reward_threshold

@@ -42,6 +42,10 @@ def _sets(items=TINY_SET):
     return [x for item in items for x in ("--set", item)]
 
 
+# a one-run table of the pendulum, the start of the table cases below
+_TABLE = ["table", "--domain", "pendulum", "--kernel", "rbf", "--runs", "1", "--quiet"]
+
+
 def _svm_policy(domain, seed=0, n=300):
     gen = torch.Generator().manual_seed(seed)
     z = domain.scale(domain.sample_uniform(n, gen))
@@ -189,19 +193,7 @@ CASES = [
         "outputs checked before work",
         "table --records missing folder",
         cli(
-            [
-                "table",
-                "--domain",
-                "pendulum",
-                "--kernel",
-                "rbf",
-                "--runs",
-                "1",
-                "--quiet",
-                "--records",
-                "{tmp}/no/such/r.jsonl",
-                *_sets(),
-            ],
+            [*_TABLE, "--records", "{tmp}/no/such/r.jsonl", *_sets()],
             "--records",
         ),
     ),
@@ -209,21 +201,7 @@ CASES = [
         "outputs checked before work",
         "table --json missing folder",
         cli(
-            [
-                "table",
-                "--domain",
-                "pendulum",
-                "--kernel",
-                "rbf",
-                "--runs",
-                "1",
-                "--quiet",
-                "--records",
-                "{tmp}/r.jsonl",
-                "--json",
-                "{tmp}/no/t.json",
-                *_sets(),
-            ],
+            [*_TABLE, "--records", "{tmp}/r.jsonl", "--json", "{tmp}/no/t.json", *_sets()],
             "--json",
         ),
     ),
@@ -231,21 +209,7 @@ CASES = [
         "outputs checked before work",
         "table --markdown missing folder",
         cli(
-            [
-                "table",
-                "--domain",
-                "pendulum",
-                "--kernel",
-                "rbf",
-                "--runs",
-                "1",
-                "--quiet",
-                "--records",
-                "{tmp}/r.jsonl",
-                "--markdown",
-                "{tmp}/no/t.md",
-                *_sets(),
-            ],
+            [*_TABLE, "--records", "{tmp}/r.jsonl", "--markdown", "{tmp}/no/t.md", *_sets()],
             "--markdown",
         ),
     ),
@@ -306,19 +270,7 @@ CASES = [
         "huge sizes and late failures",
         "table --set K=10**9",
         cli(
-            [
-                "table",
-                "--domain",
-                "pendulum",
-                "--kernel",
-                "rbf",
-                "--runs",
-                "1",
-                "--quiet",
-                "--records",
-                "{tmp}/r.jsonl",
-                *_sets([*TINY_SET, "K=1000000000"]),
-            ],
+            [*_TABLE, "--records", "{tmp}/r.jsonl", *_sets([*TINY_SET, "K=1000000000"])],
             "needs about",
         ),
     ),
@@ -532,17 +484,7 @@ CASES = [
         "odd arguments and records",
         "table --set algorithm=rcpi",
         cli(
-            [
-                "table",
-                "--domain",
-                "pendulum",
-                "--runs",
-                "1",
-                "--records",
-                "{tmp}/r.jsonl",
-                "--set",
-                "algorithm=rcpi",
-            ],
+            "table --domain pendulum --runs 1 --records {tmp}/r.jsonl --set algorithm=rcpi".split(),
             "algorithm",
         ),
     ),
