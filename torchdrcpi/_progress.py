@@ -18,6 +18,8 @@ import sys
 from collections.abc import Iterable, Mapping
 from typing import Any, TextIO
 
+from torchdrcpi import _validate
+
 __all__ = [
     "TYPICAL_RUN_SECONDS",
     "RunTimeEstimator",
@@ -397,13 +399,9 @@ def reporter(progress: Any, goal: bool = True, prefix: str = "") -> Any:
     callable
         Takes an :class:`~torchdrcpi.records.AttemptRecord`.
     """
+    _validate.progress(progress)  # the one check of what progress may be
     if progress is True:
         return record_printer(lambda r: prefix + format_record(r, goal))
     if progress is False or progress is None:
         return lambda r: None
-    if callable(progress):
-        return progress
-    raise TypeError(
-        "progress must be True, False, None or a callable taking an AttemptRecord, "
-        f"got {progress!r}"
-    )
+    return progress
