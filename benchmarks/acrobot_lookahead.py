@@ -26,7 +26,7 @@ reset distribution:
   for comparison, how often π's action is a best action at the other states' neighbours;
   and π's median decision margin (its best minus its second decision value) at both kinds.
 
-Run: ``python benchmarks/acrobot_lookahead.py [--seeds 100 101] [--starts 150]
+Run: ``python -m benchmarks.acrobot_lookahead [--seeds 100 101] [--starts 150]
 [--results DIR]`` (``--results``: reuse ``DIR/Acrobot-v1_<seed>.pt`` files and save new
 fits there). About 5 minutes per seed on a 2-core CPU, most of it the fit; needs gymnasium.
 """

@@ -4,7 +4,7 @@ The paper's literal recipe (relative dominance with ε = 0.2, return-based accep
 compared with the statistical dominance test and success-first acceptance, alone and
 together (the library's acrobot default), for RCPI and DRCPI, seed 0, RBF kernel.
 
-Run: ``python benchmarks/acrobot_recipe.py [--seeds 0 1] [--threads 1]``.
+Run: ``python -m benchmarks.acrobot_recipe [--seeds 0 1] [--threads 1]``.
 """
 
 from __future__ import annotations

@@ -7,8 +7,8 @@ a SHA-256 of its whole history (every record's numbers and tensors, the evaluati
 the work counts) and of its saved policy file. Two revisions behave the same when they
 print the same lines on the same machine::
 
-    python benchmarks/behaviour_fingerprint.py > before.txt   # on the old revision
-    python benchmarks/behaviour_fingerprint.py > after.txt    # on the new one
+    python -m benchmarks.behaviour_fingerprint > before.txt   # on the old revision
+    python -m benchmarks.behaviour_fingerprint > after.txt    # on the new one
     diff before.txt after.txt
 """
 

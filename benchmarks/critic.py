@@ -2,28 +2,25 @@
 
 For each task (a gymnasium id), seed and variant (the defaults, or the defaults with the
 critic and its settings), ``torchdrcpi.fit(id, seed=s, **variant)`` runs and its final
-policy is judged as ``benchmarks/gym_tasks.py`` judges it: the mean (± std) episode
+policy is judged as ``benchmarks.gym_tasks`` judges it: the mean (± std) episode
 reward over 100 episodes of gymnasium's own environment (reset seeds 0–99), and the
 transitions and wall time of the fit counted the same way. Rows go to a JSONL record,
 one per (task, variant, seed); a run with the same record skips the rows it holds, so a
 killed run resumes.
 
-Run: ``python benchmarks/critic.py --tasks Acrobot-v1 --seeds 100 101 --variants defaults
+Run: ``python -m benchmarks.critic --tasks Acrobot-v1 --seeds 100 101 --variants defaults
 critic-m20 [--records benchmarks/records/critic.jsonl]``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import time
-
-from gym_tasks import TARGETS, fit_transitions, score  # the same yardstick as the DQN comparison
 
 import torchdrcpi
 import torchdrcpi.gym
-from torchdrcpi._records_file import append_line, drop_torn_tail
+from benchmarks._common import RECORDS, append_row, commit, read_rows
+from benchmarks.gym_tasks import TARGETS, fit_transitions, score  # the DQN comparison's yardstick
 
 VARIANTS: dict[str, dict] = {
     "defaults": {},
@@ -56,7 +53,7 @@ def run(task: str, variant: str, seed: int) -> dict:
         "iterations": r.iterations,
         "attempts": r.attempts,
         "meets_target": mean >= TARGETS.get(task, float("-inf")),
-        "platform": r.platform,
+        "platform": {"commit": commit(), **r.platform},
     }
 
 
@@ -65,22 +62,16 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=["Acrobot-v1"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
     parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
-    parser.add_argument("--records", default="benchmarks/records/critic.jsonl")
+    parser.add_argument("--records", default=str(RECORDS / "critic.jsonl"))
     args = parser.parse_args()
-    os.makedirs(os.path.dirname(args.records) or ".", exist_ok=True)
-    done = set()
-    if os.path.exists(args.records):
-        drop_torn_tail(args.records)
-        with open(args.records) as f:
-            rows = [json.loads(line) for line in f if line.strip()]
-        done = {(r["task"], r["variant"], r["seed"]) for r in rows}
+    done = {(r["task"], r["variant"], r["seed"]) for r in read_rows(args.records)}
     for task in args.tasks:
         for seed in args.seeds:
             for variant in args.variants:
                 if (task, variant, seed) in done:
                     continue
                 row = run(task, variant, seed)
-                append_line(args.records, json.dumps(row) + "\n")
+                append_row(args.records, row)
                 print(
                     f"{task} {variant:16s} seed {seed:3d}: reward {row['mean_reward']:7.1f} "
                     f"± {row['std_reward']:5.1f}, {row['transitions']:>12,} transitions, "

@@ -8,7 +8,7 @@ steps on 20 episodes (reset seeds 0–19), and then scores the final model and t
 checkpoint on the benchmark's 100 episodes (reset seeds 0–99), so that the two readings
 of "what DQN reaches" can be told apart.
 
-Run: ``python benchmarks/dqn_checkpoints.py CartPole-v1 [--seed 0] [--every 25000]``.
+Run: ``python -m benchmarks.dqn_checkpoints CartPole-v1 [--seed 0] [--every 25000]``.
 Needs gymnasium and stable-baselines3 (benchmark-only dependencies).
 """
 
@@ -19,7 +19,8 @@ import copy
 import time
 
 import torch
-from gym_tasks import TASKS, ZOO, score  # benchmarks/ is the script's directory
+
+from benchmarks.gym_tasks import TASKS, ZOO, score
 
 
 def main(argv=None) -> None:

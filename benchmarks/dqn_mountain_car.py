@@ -10,7 +10,7 @@ evaluations and speculative work — and the success of its final policy on the 
 gymnasium episodes, without noise (``torchdrcpi.gym`` is not needed: the adapter below
 maps gymnasium's observation, which is already the domain's state order).
 
-Run: ``python benchmarks/dqn_mountain_car.py [--seeds 0 1 2] [--timesteps 120000]``
+Run: ``python -m benchmarks.dqn_mountain_car [--seeds 0 1 2] [--timesteps 120000]``
 (needs ``stable-baselines3``, a benchmark-only dependency).
 """
 
@@ -21,9 +21,9 @@ import time
 
 import numpy as np
 import torch
-from gym_tasks import ZOO as _GYM_ZOO
 
 import torchdrcpi
+from benchmarks.gym_tasks import ZOO as _GYM_ZOO
 
 # the RL Zoo's MountainCar-v0 settings, defined once in gym_tasks.py (benchmarks/ is the
 # script's directory)

@@ -9,7 +9,7 @@ The older revision is checked out side by side with ``git worktree`` (removed af
 With ``--busy`` every fit is repeated while one competing CPU-bound process
 (``yes > /dev/null``) runs, and the ratio busy / quiet is printed.
 
-Run: ``python benchmarks/fit_speed.py [--revision ac646b5] [--domains pendulum ...]
+Run: ``python -m benchmarks.fit_speed [--revision ac646b5] [--domains pendulum ...]
 [--busy] [--set NAME=VALUE ...]``.
 """
 

@@ -7,7 +7,7 @@ on the device, 4. one short fit per domain with ``device="cuda"``. Each part is
 skipped (with the reason) when it cannot run; a part that fails reports its error and
 the rest go on. Without CUDA it says so and exits 0: no GPU number is ever made up.
 
-    python benchmarks/gpu_check.py [--device cuda] [--sizes 200 2000 20000] [--budget 60]
+    python -m benchmarks.gpu_check [--device cuda] [--sizes 200 2000 20000] [--budget 60]
 """
 
 from __future__ import annotations
@@ -26,8 +26,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parents[1]  # the tests run from the repository root
 
 import torchdrcpi  # noqa: E402
 from torchdrcpi import domains  # noqa: E402

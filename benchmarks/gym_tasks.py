@@ -21,7 +21,7 @@ speculative work of batched attempts and, with ``best_of > 1``, the runs not kep
 counts measure different kinds of access to the environment; read them side by side, not
 as a ratio of sample efficiency.
 
-Run: ``python benchmarks/gym_tasks.py [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
+Run: ``python -m benchmarks.gym_tasks [--seeds 0 1 ...] [--dqn-seeds 0] [--tasks ...]``,
 ``--quick`` for a smoke test with tiny settings (seconds, not a result). Needs gymnasium
 and, for DQN, stable-baselines3 (a benchmark-only dependency; ``--no-dqn`` skips it,
 ``--no-torchdrcpi`` runs DQN alone). On a 2-core CPU the full run takes about 40 minutes
@@ -43,8 +43,7 @@ import torch
 
 import torchdrcpi
 import torchdrcpi.gym
-from torchdrcpi._platform import describe as describe_platform
-from torchdrcpi._records_file import append_line, drop_torn_tail
+from benchmarks._common import append_row, commit, platform_stamp, read_rows
 from torchdrcpi.domains import gym_ids
 
 TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
@@ -185,7 +184,7 @@ def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
         wall,
         mean >= threshold,
         mean >= TARGETS[gym_id],
-        r.platform,
+        {"commit": commit(), **r.platform},
     )
 
 
@@ -198,7 +197,7 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
     hp.pop("n_timesteps", None)
     if quick:
         hp["learning_starts"] = min(hp["learning_starts"], 500)
-    where = describe_platform("cpu")
+    where = platform_stamp("cpu")
     t0 = time.perf_counter()
     model = DQN("MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp)
     model.learn(total_timesteps=steps)
@@ -224,23 +223,16 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
 
 def load_records(path: str) -> dict[tuple[str, str, int], Row]:
     """The rows of a JSONL record, by (task, method, seed); {} if the file does not exist."""
-    import os
-
-    if not os.path.exists(path):
-        return {}
-    drop_torn_tail(path)  # a run killed while writing its last row runs that row again
     rows = {}
-    with open(path) as f:
-        for line in f:
-            if line.strip():
-                r = Row(**json.loads(line))
-                rows[(r.task, r.method, r.seed)] = r
+    for line in read_rows(path):  # a row a killed run left torn runs again
+        r = Row(**line)
+        rows[(r.task, r.method, r.seed)] = r
     return rows
 
 
 def append_record(path: str, row: Row) -> None:
     """Append one row as a JSON line, flushed to disk (a killed run keeps what it finished)."""
-    append_line(path, json.dumps(asdict(row)) + "\n")
+    append_row(path, asdict(row))
 
 
 def _ratio(wall: float, dqn: float) -> str:

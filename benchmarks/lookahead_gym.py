@@ -19,7 +19,7 @@ planner's with ``batch=100``: all episodes side by side).
 The planner is not a fitted policy: it needs the simulator at every step, as a model-based
 planner does, so it is not the same kind of agent as DQN's network or π.
 
-Run: ``python benchmarks/lookahead_gym.py [--tasks Acrobot-v1 ...] [--seeds 0 1 ...]
+Run: ``python -m benchmarks.lookahead_gym [--tasks Acrobot-v1 ...] [--seeds 0 1 ...]
 [--results DIR] [--records FILE]`` (``--records``: resumable JSONL, rows already there are
 not run again). Needs gymnasium. A fit takes 2–5 minutes on ``Acrobot-v1`` on a 2-core CPU,
 under a minute on the others; the planner's evaluation 20–40 s on ``Acrobot-v1``.
@@ -28,16 +28,15 @@ under a minute on the others; the planner's evaluation 20–40 s on ``Acrobot-v1
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
 import torch
-from gym_tasks import TARGETS, TASKS  # the RL Zoo's level per task (a sibling script)
 
 import torchdrcpi
 import torchdrcpi.gym
-from torchdrcpi._records_file import append_line, drop_torn_tail
+from benchmarks._common import append_row, read_rows
+from benchmarks.gym_tasks import TARGETS, TASKS  # the RL Zoo's level per task
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.policies import LookaheadPolicy
 
@@ -134,14 +133,8 @@ def main(argv=None) -> None:
     torch.set_num_threads(1)
     if args.results:
         os.makedirs(args.results, exist_ok=True)
-    done = {}
-    if args.records and os.path.exists(args.records):
-        drop_torn_tail(args.records)  # a row the last run died writing runs again
-        with open(args.records) as f:
-            for text in f:
-                if text.strip():
-                    r = json.loads(text)
-                    done[(r["task"], r["seed"])] = r
+    # a row the last run died writing runs again
+    done = {(r["task"], r["seed"]): r for r in (read_rows(args.records) if args.records else [])}
     rows = []
     print(HEADER, flush=True)
     for task in args.tasks:
@@ -150,7 +143,7 @@ def main(argv=None) -> None:
             if r is None:
                 r = run(task, seed, args.results)
                 if args.records:  # one whole, synced line per row
-                    append_line(args.records, json.dumps(r) + "\n")
+                    append_row(args.records, r)
             rows.append(r)
             print(line(r), flush=True)
     print()

@@ -10,8 +10,8 @@ mean simulation steps (rollout transitions).
 
 Run::
 
-    python benchmarks/robustness.py --domain mountain_car --seeds 0-29 --workers 2
-    python benchmarks/robustness.py --domain all --kernel all --algorithm all --seeds 0-29 \\
+    python -m benchmarks.robustness --domain mountain_car --seeds 0-29 --workers 2
+    python -m benchmarks.robustness --domain all --kernel all --algorithm all --seeds 0-29 \\
         --recipe library --recipe paper --records docs/results/robustness
 
 A full run (3 domains × 2 kernels × 2 algorithms × 30 seeds × 2 recipes) takes a few hours
@@ -27,22 +27,12 @@ import os
 import statistics
 import sys
 
+from benchmarks._common import RECORDS, parse_seeds
 from torchdrcpi import domains, experiments
 from torchdrcpi.cli import _parse_set
 from torchdrcpi.config import ALGORITHMS, KERNELS
 
 BUILTIN = ("pendulum", "mountain_car", "acrobot")
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``"0-29"``, ``"3,5,9"`` or ``"0-9,100-104"`` → a sorted list of seeds."""
-    seeds: set[int] = set()
-    for part in text.split(","):
-        lo, sep, hi = part.partition("-")
-        if not lo.isdigit() or (sep and not hi.isdigit()):
-            raise ValueError(f"--seeds expects e.g. 0-29 or 3,5,9, got {text!r}")
-        seeds.update(range(int(lo), int(hi) + 1) if sep else [int(lo)])
-    return sorted(seeds)
 
 
 def records_file(folder: str, recipe: str, params: dict) -> str:
@@ -109,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--executor", choices=experiments.EXECUTORS, default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address")
-    parser.add_argument("--records", default="robustness-records", help="records folder")
+    parser.add_argument("--records", default=str(RECORDS / "robustness"), help="records folder")
     parser.add_argument("--out", default=None, help="also write the tables (markdown) here")
     args = parser.parse_args(argv)
 

@@ -6,21 +6,18 @@ domain's physics (``dt = 0.05``, ``book_or_nips = "nips"``), 100 episodes of up 
 steps (the library's success criterion), and prints, per seed, the fit's own success with
 and without noise beside gymnasium's.
 
-Run: ``python benchmarks/robustness_gym.py [--seeds 100-104] [--domain mountain_car]``
+Run: ``python -m benchmarks.robustness_gym [--seeds 100-104] [--domain mountain_car]``
 (needs the ``gym`` extra). About 10–60 s per seed and domain on a 2-core CPU.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import warnings
 
 import torchdrcpi
+from benchmarks._common import parse_seeds
 from torchdrcpi import gym as tgym
-
-sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from robustness import parse_seeds
 
 
 def make_env(domain: str):

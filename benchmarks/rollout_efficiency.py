@@ -8,9 +8,9 @@ is also evaluated noise-free from 100 starts evenly spaced over D (x ∈ [−0.6
 
 Usage::
 
-    python benchmarks/rollout_efficiency.py --domains pendulum mountain_car acrobot \\
+    python -m benchmarks.rollout_efficiency --domains pendulum mountain_car acrobot \\
         --seeds 0-9 --variants paper adaptive --records docs/results/rollout_efficiency.jsonl
-    python benchmarks/rollout_efficiency.py --records docs/results/rollout_efficiency.jsonl \\
+    python -m benchmarks.rollout_efficiency --records docs/results/rollout_efficiency.jsonl \\
         --report
 
 "Simulation steps" are rollout transitions (the generative-model work), as in Table I.
@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
 import torch
 
 import torchdrcpi
+from benchmarks._common import RECORDS, append_row, parse_seeds, read_rows
 from torchdrcpi import domains
 
 VARIANTS = {
@@ -72,15 +72,8 @@ def run(domain: str, seed: int, variant: str, params: dict) -> dict:
     return rec
 
 
-def seeds_of(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
-
-
 def report(path: str) -> str:
-    recs = [json.loads(line) for line in open(path)]
+    recs = read_rows(path)
     rows: dict = {}
     for r in recs:
         rows.setdefault((r["domain"], r["variant"]), []).append(r)
@@ -119,26 +112,21 @@ def main(argv=None) -> None:
     p.add_argument("--domains", nargs="+", default=["pendulum", "mountain_car", "acrobot"])
     p.add_argument("--seeds", default="0-2")
     p.add_argument("--variants", nargs="+", default=["paper", "adaptive+crn"])
-    p.add_argument("--records", default="rollout_efficiency.jsonl")
+    p.add_argument("--records", default=str(RECORDS / "rollout_efficiency.jsonl"))
     p.add_argument("--report", action="store_true", help="print the table of the records")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     if a.report:
         print(report(a.records))
         return
-    done = set()
-    if os.path.exists(a.records):
-        for line in open(a.records):
-            r = json.loads(line)
-            done.add((r["domain"], r["seed"], r["variant"]))
+    done = {(r["domain"], r["seed"], r["variant"]) for r in read_rows(a.records)}
     for d in a.domains:
         for var in a.variants:
-            for s in seeds_of(a.seeds):
+            for s in parse_seeds(a.seeds):
                 if (d, s, var) in done:
                     continue
                 rec = run(d, s, var, VARIANTS[var])
-                with open(a.records, "a") as f:
-                    f.write(json.dumps(rec) + "\n")
+                append_row(a.records, rec)
                 print(
                     json.dumps({k: v for k, v in rec.items() if k != "probe_kinds"}),
                     file=sys.stderr,

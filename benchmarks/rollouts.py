@@ -8,7 +8,7 @@ step, timed on this machine), so the table says how close the whole step gets to
 Part 2 (``--full``) — wall time, iterations, attempts, rollouts, simulation steps, return
 and success of the paper-parameter runs (seed 0) per domain and algorithm.
 
-Run: ``python benchmarks/rollouts.py [--quick] [--full] [--threads N]``.
+Run: ``python -m benchmarks.rollouts [--quick] [--full] [--threads N]``.
 """
 
 from __future__ import annotations

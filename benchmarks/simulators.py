@@ -8,10 +8,10 @@ kinematics against the closed-form tip height the acrobot's step uses.
 
 Usage::
 
-    python benchmarks/simulators.py            # ~40 s
-    python benchmarks/simulators.py --quick    # ~15 s
-    python benchmarks/simulators.py --device cuda
-    python benchmarks/simulators.py --threads 0  # torch's default intra-op threads
+    python -m benchmarks.simulators            # ~40 s
+    python -m benchmarks.simulators --quick    # ~15 s
+    python -m benchmarks.simulators --device cuda
+    python -m benchmarks.simulators --threads 0  # torch's default intra-op threads
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ one (three KernelSVC fits), ours batched with the torch backend on ``--device``
 (default CPU), scikit-learn SVC three times, all in this run, best of ``--repeat``.
 Then decision_function throughput on 10^5 points. Everything on one CPU thread.
 
-    python benchmarks/svm.py [--repeat 3] [--quick] [--device cuda] [--sizes 200 2000]
+    python -m benchmarks.svm [--repeat 3] [--quick] [--device cuda] [--sizes 200 2000]
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ with N workers (and, with ``--ray``, as Ray tasks on a local Ray instance), prin
 run's wall time, the sweep's total and its runs per minute, and checks that the per-run
 results are identical whatever the executor and worker count.
 
-Run: ``python benchmarks/table.py [--domain mountain_car] [--runs 4] [--workers 2] [--ray]
+Run: ``python -m benchmarks.table [--domain mountain_car] [--runs 4] [--workers 2] [--ray]
 [--set NAME=VALUE ...]``.
 """
 
