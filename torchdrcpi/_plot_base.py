@@ -1,6 +1,7 @@
 """What every figure of :mod:`torchdrcpi.plotting` is drawn with: matplotlib on first use,
-the figure file (format from the extension, atomic write), action colours, the policy map
-with its support vectors and probe states, and the titles' performance and slice notes.
+the figure file (format from the extension, atomic write, the figure closed once written),
+action colours, the policy map with its support vectors, probe states, start region and
+goal, and the titles' performance and slice notes.
 """
 
 from __future__ import annotations
@@ -96,14 +97,23 @@ def start(path: str | os.PathLike | None):
 
 
 def finish(fig: Figure, path: str | os.PathLike | None) -> Figure:
-    """Write ``fig`` to ``path`` (when given) atomically, in the format of its extension."""
+    """Write ``fig`` to ``path`` (when given) atomically, in the format of its extension.
+
+    A written figure is closed: pyplot lets go of it (a loop of saved figures does not
+    pile up open ones, and matplotlib does not warn after 20), while the returned object
+    can still be saved again or shown with ``display(fig)``. Without ``path`` the figure
+    stays open, for ``plt.show()`` or a notebook.
+    """
     if path is not None:
         path, fmt = check_figure_path(path)
 
         def write(f):
             fig.savefig(f, format=fmt, dpi=110, bbox_inches="tight")
 
-        atomic_write(path, write, "figure file")
+        try:
+            atomic_write(path, write, "figure file")
+        finally:
+            pyplot().close(fig)
     return fig
 
 
@@ -127,6 +137,28 @@ def _number(x: Any) -> Any:
     return x.item() if isinstance(x, Tensor) and x.ndim == 0 else x
 
 
+def default_dims(domain: Domain) -> tuple[int, int]:
+    """The two state variables a policy map shows unless told otherwise.
+
+    The cart-pole's pole angle and angular velocity ``(θ, θ̇)``: at the centre of the box
+    the cart's ``(x, ẋ)`` slice shows little but the sign of θ = 0. Otherwise the first
+    two, or ``(0, 0)`` for a domain of one variable (a strip over it).
+
+    Parameters
+    ----------
+    domain : Domain
+
+    Returns
+    -------
+    (int, int)
+    """
+    from torchdrcpi.domains.cartpole import CartPole
+
+    if isinstance(domain, CartPole):
+        return (2, 3)
+    return (0, 0) if domain.state_dim == 1 else (0, 1)
+
+
 def check_dims(domain: Domain, dims: Any = None) -> tuple[int, int]:
     """Two different state dimensions of ``domain`` (negative ones count from the end).
 
@@ -134,8 +166,9 @@ def check_dims(domain: Domain, dims: Any = None) -> tuple[int, int]:
     ----------
     domain : Domain
     dims : (int, int) or None
-        None: ``(0, 1)``, or ``(0, 0)`` for a domain of one variable (its map is a strip
-        over that variable, the only dimensions it has).
+        None: :func:`default_dims` (``(θ, θ̇)`` for the cart-pole, the first two variables
+        otherwise, ``(0, 0)`` for a domain of one variable: its map is a strip over that
+        variable, the only dimension it has).
 
     Returns
     -------
@@ -144,7 +177,7 @@ def check_dims(domain: Domain, dims: Any = None) -> tuple[int, int]:
     """
     d = domain.state_dim
     if dims is None:
-        return (0, 0) if d == 1 else (0, 1)
+        return default_dims(domain)
     try:
         i, j = (_number(k) for k in dims)
     except (TypeError, ValueError):
@@ -207,6 +240,7 @@ def policy_map(
     fixed: Sequence[float] | None = None,
     resolution: int = 200,
     legend: bool = True,
+    marks: bool = True,
 ) -> Axes:
     """Draw the action the policy takes on a grid over two state dimensions.
 
@@ -217,15 +251,19 @@ def policy_map(
     domain : Domain
     ax : Axes, optional
     dims : (int, int), optional
-        The two state dimensions on the x and y axes; default ``(0, 1)``, or for a domain
-        of one variable ``(0, 0)``: a strip over that variable.
+        The two state dimensions on the x and y axes; default :func:`default_dims`
+        (``(θ, θ̇)`` for the cart-pole, the first two otherwise, or for a domain of one
+        variable ``(0, 0)``: a strip over that variable).
     fixed : sequence of float, optional
         Raw values of all ``d`` state variables; those of ``dims`` are ignored (default:
         the centre of the state box). Needed to slice a 4-D domain.
     resolution : int
         Grid points per axis.
     legend : bool
-        Add a legend with the action names.
+        Add a legend: the action names, and the marks drawn.
+    marks : bool
+        Draw the start region (the box of D, dashed, where the domain sets one) and the
+        mountain car's goal ``x >= goal`` (a green line), see :func:`landmarks`.
 
     Returns
     -------
@@ -267,8 +305,17 @@ def policy_map(
         ax.set_yticks([])
     else:
         ax.set_ylabel(names[j] if names else f"s[{j}]")
+    drawn = landmarks(ax, domain, (i, j)) if marks else set()
     if legend:
-        ax.legend(handles=action_handles(domain), loc="upper right", fontsize=7, framealpha=0.8)
+        handles, labels = legend_handles(domain, drawn)
+        ax.legend(
+            handles,
+            labels,
+            loc="upper right",
+            fontsize=7,
+            framealpha=0.8,
+            handler_map=tuple_handler(),
+        )
     return ax
 
 
@@ -278,9 +325,16 @@ def overlay(
     policy: Any,
     probes: Tensor | None,
     dims: tuple[int, int],
-) -> None:
-    """Support vectors (edge colour = their action's classifier) and probe states."""
+) -> set[str]:
+    """Support vectors (edge colour = their action's classifier) and probe states.
+
+    Returns
+    -------
+    set of str
+        What was drawn, for the legend: ``"probes"`` and/or ``"support vectors"``.
+    """
     i, j = dims
+    drawn: set[str] = set()
 
     def ys(x: Tensor) -> Tensor:  # a strip (1-D domain) draws its points across its middle
         return torch.full_like(x[:, i], 0.5) if i == j else x[:, j]
@@ -288,6 +342,7 @@ def overlay(
     if probes is not None and len(probes):
         p = probes.detach().cpu().double()
         ax.scatter(p[:, i], ys(p), s=6, c="k", marker=".", label="probe states", zorder=3)
+        drawn.add("probes")
     classifier = getattr(policy, "classifier", None)
     if classifier is not None:
         colors = action_colors(domain.n_actions)
@@ -305,6 +360,101 @@ def overlay(
                 linewidths=1.2,
                 zorder=4,
             )
+            drawn.add("support vectors")
+    return drawn
+
+
+def _mountain_goal(domain: Domain) -> float | None:
+    """The mountain car's goal position (``x >= goal`` ends an episode), else None."""
+    from torchdrcpi.domains.mountain_car import MountainCar
+
+    return float(domain.params.goal) if isinstance(domain, MountainCar) else None
+
+
+def landmarks(ax: Axes, domain: Domain, dims: tuple[int, int]) -> set[str]:
+    """The start region (the box of D, where the domain sets one) and the mountain car's
+    goal, on a policy map over ``dims``.
+
+    Returns
+    -------
+    set of str
+        What was drawn, for the legend: ``"start"`` and/or ``"goal"``.
+    """
+    from matplotlib.patches import Rectangle
+
+    i, j = dims
+    drawn: set[str] = set()
+    if domain.initial_low is not None and domain.initial_high is not None and i != j:
+        lo, hi = domain.initial_low.cpu().double(), domain.initial_high.cpu().double()
+        # a box of zero height (the car starts at rest) is drawn as its line
+        ax.add_patch(
+            Rectangle(
+                (float(lo[i]), float(lo[j])),
+                float(hi[i] - lo[i]),
+                float(hi[j] - lo[j]),
+                fill=False,
+                edgecolor="k",
+                linestyle="--",
+                linewidth=1.6,
+                zorder=5,
+            )
+        )
+        drawn.add("start")
+    goal = _mountain_goal(domain)
+    if goal is not None and 0 in (i, j):
+        # the map ends at the goal (the probe box is [x_min, goal]): a band beyond it
+        get, set_, span = (
+            (ax.get_xlim, ax.set_xlim, ax.axvspan)
+            if i == 0
+            else (ax.get_ylim, ax.set_ylim, ax.axhspan)
+        )
+        low, high = get()
+        beyond = goal + 0.04 * (high - low)
+        span(goal, beyond, color="tab:green", alpha=0.8, linewidth=0, zorder=5)
+        set_(low, max(high, beyond))
+        drawn.add("goal")
+    return drawn
+
+
+def legend_handles(domain: Domain, drawn: set[str]) -> tuple[list, list[str]]:
+    """Legend entries for the actions and what :func:`overlay` / :func:`landmarks` drew.
+
+    Returns
+    -------
+    handles, labels : list, list of str
+        For ``legend(handles, labels, handler_map=tuple_handler())``: support vectors are one
+        entry of circles in the action colours they are drawn in.
+    """
+    from matplotlib.patches import Patch
+
+    plt = pyplot()
+    handles: list = action_handles(domain)
+    labels = [h.get_label() for h in handles]
+    if "probes" in drawn:
+        handles.append(plt.Line2D([], [], marker=".", color="k", linestyle=""))
+        labels.append("probe states")
+    if "support vectors" in drawn:
+        circles = tuple(
+            plt.Line2D([], [], marker="o", markerfacecolor="none", markeredgecolor=c, linestyle="")
+            for c in action_colors(domain.n_actions)
+        )
+        handles.append(circles)
+        labels.append("support vectors (in their action's colour)")
+    if "start" in drawn:
+        handles.append(plt.Line2D([], [], color="k", linestyle="--"))
+        labels.append("start states")
+    goal = _mountain_goal(domain)
+    if "goal" in drawn and goal is not None:
+        handles.append(Patch(color="tab:green", alpha=0.8))
+        labels.append(f"goal (x ≥ {goal:g})")
+    return handles, labels
+
+
+def tuple_handler() -> dict:
+    """The ``handler_map`` that draws a tuple of handles side by side (support vectors)."""
+    from matplotlib.legend_handler import HandlerTuple
+
+    return {tuple: HandlerTuple(ndivide=None)}
 
 
 def perf(evaluation, goal: bool = True) -> str:
@@ -315,12 +465,15 @@ def perf(evaluation, goal: bool = True) -> str:
     return format_performance(e.success_rate, e.mean_steps, e.mean_return, goal)
 
 
-def slice_note(domain: Domain, fixed: Sequence[float] | None, dims=(0, 1)) -> str:
-    """``"; slice ψ = 0.00, ψ̇ = 0.00"`` for a domain of more than two variables."""
+def slice_note(domain: Domain, fixed: Sequence[float] | None, dims=None) -> str:
+    """``"\nat ψ = 0.00, ψ̇ = 0.00"`` (a line of its own) for a domain of more than two
+    variables: the values of the variables the map does not show (``dims``, default
+    :func:`default_dims`)."""
     if domain.state_dim <= 2:
         return ""
+    dims = default_dims(domain) if dims is None else dims
     lo, hi = domain.state_low.cpu().double(), domain.state_high.cpu().double()
     base = ((lo + hi) / 2).tolist() if fixed is None else [float(v) for v in fixed]
     names = domain.state_names or [f"s[{k}]" for k in range(domain.state_dim)]
     parts = [f"{names[k]} = {base[k]:.2f}" for k in range(domain.state_dim) if k not in dims]
-    return "; slice " + ", ".join(parts)
+    return "\nat " + ", ".join(parts)

@@ -1,9 +1,12 @@
 """Figures: policy maps with support vectors and probe states (the paper's Figures 1–2),
 policy slices for the 4-D acrobot, a run's learning curve, trajectories of a policy acting,
-and learning curves from a Table I sweep.
+the acrobot's arm swinging up, and learning curves from a Table I sweep.
 
 Every figure function returns its :class:`matplotlib.figure.Figure` and, given ``path``,
-writes it. The format follows the extension of ``path`` (``.png``, ``.pdf``, ``.svg``, ...;
+writes it and closes it: pyplot lets go of a written figure (saving many in a loop does
+not pile up open ones), while the returned object can still be saved again or shown with
+``display(fig)``. Without ``path`` the figure stays open, for ``plt.show()`` or a notebook.
+The format follows the extension of ``path`` (``.png``, ``.pdf``, ``.svg``, ...;
 :func:`check_figure_path` lists them) and is checked before anything is drawn. The write is
 atomic, as for policies: a full disk or a failing write leaves the previous file intact.
 A run's figures take its parts (the attempt records, the final policy, the domain), not the
@@ -24,17 +27,19 @@ from torch import Tensor
 import torchdrcpi._validate as v
 from torchdrcpi._plot_base import (
     _number,
-    action_handles,
     check_dims,
     check_figure_path,
     check_map,
     figure_formats,
     finish,
+    landmarks,
+    legend_handles,
     overlay,
     perf,
     policy_map,
     slice_note,
     start,
+    tuple_handler,
 )
 from torchdrcpi.domains import Domain
 from torchdrcpi.episodes import follow
@@ -48,6 +53,7 @@ if TYPE_CHECKING:
 __all__ = [
     "check_figure_path",
     "figure_formats",
+    "plot_acrobot_swing",
     "plot_iterations",
     "plot_learning_curve",
     "plot_learning_curves",
@@ -56,6 +62,21 @@ __all__ = [
     "policy_map",
     "simulate_trajectories",
 ]
+
+
+# The probe kinds of AttemptRecord.probe_kind, in the titles' words.
+_PROBE_WORDS = {
+    "uniform": "probes drawn uniformly",
+    "directed": "probes at the action boundaries",
+    "uniform-fallback": "uniform probes (no boundary found)",
+    "uniform-recovery": "uniform probes (recovery attempt)",
+    "uniform-restart": "uniform probes (restarted iteration)",
+}
+
+
+def _probe_words(record: AttemptRecord) -> str:
+    """``"200 probes at the action boundaries"``: how many probes and of which kind."""
+    return f"{len(record.probe_states)} {_PROBE_WORDS.get(record.probe_kind, record.probe_kind)}"
 
 
 def plot_iterations(
@@ -70,16 +91,19 @@ def plot_iterations(
     fixed: Sequence[float] | None = None,
     resolution: int = 150,
     columns: int = 4,
+    dims: tuple[int, int] | None = None,
 ) -> Figure:
     """Figures 1–2: per iteration, the policy map, its support vectors and the probe states
     that trained it (uniform at iteration 1, directed later for DRCPI).
 
-    Each panel's title gives the iteration, the kind and number of probes, the support
+    Each panel's title gives the iteration, the number and kind of probes, the support
     vectors, and the policy's return and success (its acceptance evaluation; the final
-    panel, the final evaluation). For a domain with more than two state variables the maps
-    are slices over the first two at ``fixed`` (default: the centre of the box, e.g.
-    ψ = ψ̇ = 0 for the acrobot), the titles say which slice, and the probe states are
-    projected on them. :meth:`torchdrcpi.FitResult.plot` draws it for a fitted run.
+    panel, the final evaluation). The start region (the box of D) is dashed and the
+    mountain car's goal is a green line. For a domain with more than two state variables
+    the maps are slices over two of them (``dims``: default θ, θ̇ for the cart-pole, the
+    first two otherwise) at ``fixed`` (default: the centre of the box, e.g. ψ = ψ̇ = 0 for
+    the acrobot), the titles say which slice, and the probe states are projected on them.
+    :meth:`torchdrcpi.FitResult.plot` draws it for a fitted run.
 
     Parameters
     ----------
@@ -92,7 +116,7 @@ def plot_iterations(
     domain : Domain
         The simulator the run learned on.
     path : path-like, optional
-        Also write the figure there.
+        Also write the figure there (and close it, see the module's note).
     evaluation : Evaluation, optional
         The final policy's evaluation, quoted in the final panel's title.
     label : str, optional
@@ -107,6 +131,8 @@ def plot_iterations(
         Grid points per axis of each map.
     columns : int
         Panels per row at most (1 puts one per row: legible on a narrow page).
+    dims : (int, int), optional
+        The two state variables of the maps (default as said above).
 
     Returns
     -------
@@ -114,7 +140,7 @@ def plot_iterations(
     """
     columns = v.positive_int(columns, "columns")
     max_panels = v.positive_int(max_panels, "max_panels")
-    fixed, resolution, dims = check_map(domain, fixed, resolution)
+    fixed, resolution, dims = check_map(domain, fixed, resolution, dims)
     plt = start(path)
     accepted = [r for r in history if r.accepted]
     # The last iteration improved on nothing; its first directed attempt still shows where
@@ -122,51 +148,64 @@ def plot_iterations(
     last = [r for r in history if r.iteration == len(accepted) + 1]
     tail = [last[0]] if last and last[0].probe_kind == "directed" and not last[0].accepted else []
     accepted = accepted[:max_panels]
-    note = slice_note(domain, fixed)
+    note = slice_note(domain, fixed, dims)
     goal = domain.termination_is_success
     panels = max(1, len(accepted) + len(tail))
     cols = min(panels, columns)
     rows = math.ceil(panels / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.9 * rows), squeeze=False)
     for ax in axes.flat[panels:]:
         ax.axis("off")
-    if not accepted:
-        policy_map(policy, domain, ax=axes[0, 0], fixed=fixed, resolution=resolution)
-        axes[0, 0].set_title(
-            f"initial policy (no attempt improved)\n{perf(evaluation, goal)}{note}", fontsize=8
-        )
-    for ax, r in zip(axes.flat, accepted, strict=False):
-        # an accepted attempt keeps its candidate (typed optional for the others)
+    drawn: set[str] = set()
+
+    def draw(ax, pi, probes, title: str) -> None:
         policy_map(
-            cast("Callable[[Tensor], Tensor]", r.candidate),
+            pi,
             domain,
             ax=ax,
+            dims=dims,
             fixed=fixed,
             resolution=resolution,
             legend=False,
+            marks=False,
         )
-        overlay(ax, domain, r.candidate, r.probe_states, dims)
-        ax.set_title(
-            f"iteration {r.iteration}: {r.probe_kind} probes ({len(r.probe_states)}), "
-            f"SVs {sum(r.support_vectors)}\n{perf(r.evaluation, goal)}{note}",
-            fontsize=8,
+        drawn.update(overlay(ax, domain, pi, probes, dims), landmarks(ax, domain, dims))
+        ax.set_title(title, fontsize=8)
+
+    if not accepted:
+        draw(
+            axes[0, 0],
+            policy,
+            None,
+            f"initial policy (no attempt improved)\n{perf(evaluation, goal)}{note}",
+        )
+    for ax, r in zip(axes.flat, accepted, strict=False):
+        # an accepted attempt keeps its candidate (typed optional for the others)
+        candidate = cast("Callable[[Tensor], Tensor]", r.candidate)
+        draw(
+            ax,
+            candidate,
+            r.probe_states,
+            f"iteration {r.iteration}: {sum(r.support_vectors)} support vectors,\n"
+            f"learned from {_probe_words(r)}\n{perf(r.evaluation, goal)}{note}",
         )
     for r in tail:
-        ax = axes.flat[len(accepted)]
-        policy_map(policy, domain, ax=ax, fixed=fixed, resolution=resolution, legend=False)
-        overlay(ax, domain, policy, r.probe_states, dims)
-        ax.set_title(
-            f"final policy and the next {len(r.probe_states)} directed probes (not improving)"
-            f"\nfinal evaluation: {perf(evaluation, goal)}{note}",
-            fontsize=8,
+        draw(
+            axes.flat[len(accepted)],
+            policy,
+            r.probe_states,
+            f"final policy, with the next attempt's\n{_probe_words(r)} "
+            f"(no better policy)\nfinal evaluation: {perf(evaluation, goal)}{note}",
         )
-    handles = action_handles(domain)
-    handles.append(plt.Line2D([], [], marker=".", color="k", linestyle="", label="probe states"))
-    sv = {"marker": "o", "color": "gray", "markerfacecolor": "none", "linestyle": ""}
-    handles.append(plt.Line2D([], [], label="support vectors", **sv))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
+    handles, labels = legend_handles(domain, drawn)
+    ncol = min(len(handles), 4 if cols > 1 else 2)
+    fig.legend(
+        handles, labels, loc="lower center", ncol=ncol, fontsize=8, handler_map=tuple_handler()
+    )
     fig.suptitle(domain.name if label is None else label)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    # room in inches for the legend's rows below the panels (tight_layout leaves the title's)
+    legend_height = 0.22 * math.ceil(len(handles) / ncol) + 0.1
+    fig.tight_layout(rect=(0, legend_height / (3.9 * rows), 1, 1))
     return finish(fig, path)
 
 
@@ -468,6 +507,77 @@ def plot_trajectory(
     )
     fig.tight_layout()
     return finish(fig, path)
+
+
+def plot_acrobot_swing(
+    policy: Callable[[Tensor], Tensor],
+    domain: Domain,
+    path: str | os.PathLike | None = None,
+    *,
+    frames: int = 8,
+    columns: int = 4,
+    max_steps: int = 1000,
+    seed: int = 0,
+    noise: bool = True,
+    state: Sequence[float] | Tensor | None = None,
+    gif: str | os.PathLike | None = None,
+    gif_every: int = 2,
+) -> Figure:
+    """The acrobot's arm swinging up under ``policy``: one episode from D as a strip of frames.
+
+    Each frame draws the two links (pivot at the origin, θ = ψ = 0 hanging down), the
+    tip's path so far and the goal height (the tip above it ends the episode); the link
+    positions come from the pytorch-kinematics chain of the domain
+    (:meth:`torchdrcpi.domains.Acrobot.kinematics`). ``gif`` also writes every step as an
+    animation (a GIF, by pillow). :meth:`torchdrcpi.FitResult.plot_arm` draws it
+    for a fitted run; ``torchdrcpi fit acrobot --plot-arm FILE`` from the command line.
+
+    Parameters
+    ----------
+    policy : callable
+        Raw states ``[N, 4]`` → action indices.
+    domain : Domain
+        The acrobot (``torchdrcpi.domains.make("acrobot")``, or a result's domain).
+    path : path-like, optional
+        Also write the strip there (and close it, see the module's note).
+    frames : int
+        Frames in the strip, spread evenly over the episode (its first and last state
+        included).
+    columns : int
+        Frames per row at most.
+    max_steps, seed, noise
+        As for :func:`simulate_trajectories` (one episode).
+    state : sequence of 4 floats or Tensor, optional
+        Start from this state ``(θ, θ̇, ψ, ψ̇)`` instead of a draw from D (e.g.
+        ``(math.pi / 2, 0, 0, 0)``: the arm held out horizontally).
+    gif : path-like, optional
+        Also write the animation there, a ``.gif`` file (needs pillow, which matplotlib
+        installs).
+    gif_every : int
+        Draw every this many steps in the animation (1: every step; the animation always
+        runs at the simulator's pace, 2: 1 / (2 dt) = 10 frames per second).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The strip.
+    """
+    from torchdrcpi._acrobot_figure import plot_swing
+
+    max_steps, seed, noise = _check_trajectories(1, max_steps, seed, noise, True)[1:]
+    return plot_swing(
+        policy,
+        domain,
+        path,
+        state=state,
+        frames=frames,
+        columns=columns,
+        max_steps=max_steps,
+        seed=seed,
+        noise=noise,
+        gif=gif,
+        gif_every=gif_every,
+    )
 
 
 def _curve_on_grid(points: list[list[float]], grid, column: int):

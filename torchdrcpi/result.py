@@ -275,6 +275,16 @@ class FitResult:
 
         return plot_trajectory(self.policy, self.domain, path, **kwargs)
 
+    @_figure(
+        "plot_acrobot_swing",
+        "The acrobot's arm swinging up under the learned policy: a strip of frames.",
+        " (``frames``, ``max_steps``, ``seed``, ``noise``, ``gif`` for an animation)",
+    )
+    def plot_arm(self, path=None, **kwargs):
+        from torchdrcpi.plotting import plot_acrobot_swing
+
+        return plot_acrobot_swing(self.policy, self.domain, path, **kwargs)
+
     def save(self, path: str | os.PathLike) -> None:
         """Write the whole result (policy, history, config, evaluations) to ``path``.
 

@@ -85,6 +85,12 @@ def add_parser(sub, names: list[str]) -> None:
         metavar="FILE.png",
         help="draw the policy map per iteration, Figures 1-2 (default: no figure)",
     )
+    p_fit.add_argument(
+        "--plot-arm",
+        metavar="FILE.png|FILE.gif",
+        help="acrobot only: draw the arm swinging up under the learned policy, a strip of "
+        "frames (FILE.png, .pdf, ...) or an animation (FILE.gif) (default: none)",
+    )
     add_set_option(
         p_fit,
         "override a parameter (e.g. --set K=20 --set dominance=statistical); "
@@ -145,6 +151,8 @@ def run(args: argparse.Namespace) -> int:
         from torchdrcpi.plotting import check_figure_path
 
         check_figure_path(args.plot, "--plot")
+    if args.plot_arm is not None:
+        _check_plot_arm(args.plot_arm, name)
     if args.gym_evaluate:
         _check_gym_evaluate(args, task)
     dtype = v.dtype(args.dtype)
@@ -189,7 +197,34 @@ def _write_outputs(args: argparse.Namespace, result) -> int:
         except Exception as exc:  # matplotlib raises many types (missing extra, bad format)
             output_failed("the figure to", args.plot, exc)
             status = 2
+    if args.plot_arm:
+        gif = args.plot_arm.lower().endswith(".gif")
+        try:  # a .gif is the animation, any other figure format the strip of frames
+            if gif:
+                result.plot_arm(gif=args.plot_arm)
+            else:
+                result.plot_arm(args.plot_arm)
+            print(f"{'animation' if gif else 'figure'} of the arm written to {args.plot_arm}")
+        except Exception as exc:  # as for --plot
+            output_failed("the arm's figure to", args.plot_arm, exc)
+            status = 2
     return status
+
+
+def _check_plot_arm(path: str, domain: str) -> None:
+    """``--plot-arm``: the acrobot (by name or gymnasium id), and a file it can write."""
+    from torchdrcpi._acrobot_figure import check_gif_path
+    from torchdrcpi.plotting import check_figure_path
+
+    if domain != "acrobot":
+        raise ValueError(
+            f"--plot-arm draws the acrobot's arm; {domain!r} is not the acrobot "
+            "(use acrobot or Acrobot-v1, or --plot for the policy map)"
+        )
+    if path.lower().endswith(".gif"):
+        check_gif_path(path, "--plot-arm")
+    else:
+        check_figure_path(path, "--plot-arm")
 
 
 def _check_gym_evaluate(args: argparse.Namespace, task) -> None:
