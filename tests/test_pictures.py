@@ -48,7 +48,7 @@ def test_panel_titles_give_return_and_success(pendulum):
     for i, (title, r) in enumerate(zip(titles[:-1], accepted, strict=True)):
         assert title.startswith(f"iteration {i + 1}:")
         assert f"success {100 * r.evaluation.success_rate:.0f}%" in title
-        assert "return" in title and "slice" not in title
+        assert "return" in title and "\nat " not in title
     final = pendulum.evaluation.success_rate
     assert titles[-1].startswith("final policy") and f"success {100 * final:.0f}%" in titles[-1]
 
@@ -56,10 +56,12 @@ def test_panel_titles_give_return_and_success(pendulum):
 def test_acrobot_panels_say_which_slice():
     ac = domains.make("acrobot")
     note = _plot_base.slice_note(ac, None)
-    assert note == "; slice psi = 0.00, psi_dot = 0.00"
+    assert note == "\nat psi = 0.00, psi_dot = 0.00"
+    # the cart-pole's maps are over the pole (theta, theta_dot), at the cart's centre
+    assert _plot_base.slice_note(domains.make("cartpole"), None) == "\nat x = 0.00, x_dot = 0.00"
     pi = torchdrcpi.RandomGridPolicy(ac, seed=0, resolution=3)
     fig = plotting.plot_trajectory(pi, ac, episodes=2, max_steps=30)
-    assert "slice psi = 0.00, psi_dot = 0.00" in fig.axes[-1].get_title()
+    assert "\nat psi = 0.00, psi_dot = 0.00" in fig.axes[-1].get_title()
     fig = plotting.plot_policy_slices(pi, ac, ((1.0, 2.0),))
     assert fig.axes[0].get_title() == "psi = 1.00, psi_dot = 2.00"
 

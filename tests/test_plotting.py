@@ -38,7 +38,7 @@ def test_iterations_figure(mc_result, tmp_path):
     last = [r for r in mc_result.history if r.iteration == mc_result.iterations + 1]
     assert last and last[0].probe_kind == "directed" and not last[0].accepted
     assert len(used) == mc_result.iterations + 1
-    assert "directed probes" in used[-1].get_title()
+    assert "probes at the action boundaries\n(no better policy found)" in used[-1].get_title()
     assert used[0].get_title().startswith("iteration 1:")
     assert all(len(ax.collections) >= 1 for ax in used)
 

@@ -194,8 +194,8 @@ def plot_iterations(
             axes.flat[len(accepted)],
             policy,
             r.probe_states,
-            f"final policy, with the next attempt's\n{_probe_words(r)} "
-            f"(no better policy)\nfinal evaluation: {perf(evaluation, goal)}{note}",
+            f"final policy, on fresh episodes:\n{perf(evaluation, goal)}\n"
+            f"the next attempt's {_probe_words(r)}\n(no better policy found){note}",
         )
     handles, labels = legend_handles(domain, drawn)
     ncol = min(len(handles), 4 if cols > 1 else 2)
