@@ -104,7 +104,7 @@ python_display_short_literal_types = True
 html_theme = "pydata_sphinx_theme"
 html_title = f"torchdrcpi {release}"
 html_static_path = ["_static"]
-html_css_files = ["custom.css"]  # tables and code scroll instead of being cut off
+html_css_files = ["custom.css"]  # full-width content; tables and code scroll, never cut
 templates_path = ["_templates"]
 html_favicon = "_static/favicon.png"
 html_context = {"default_mode": "light"}
@@ -112,10 +112,16 @@ html_theme_options = {
     "navigation_with_keys": False,
     "show_toc_level": 2,
     "navbar_align": "left",
+    # the navbar as a user goes: getting started, tutorials, user guide, gymnasium, API,
+    # results; the changelog and citing under "More"
+    "header_links_before_dropdown": 6,
+    # the page's own contents go in the left sidebar, under the site's: the article
+    # takes the rest of the width (wide tables, install lines)
+    "secondary_sidebar_items": [],
     # no external icons, fonts or analytics: the site works offline
 }
 # The whole site's navigation on every page (docs/_templates/sidebar-site-nav.html): the
 # theme's section navigation is empty on top-level pages without sub-pages.
-html_sidebars = {"**": ["sidebar-site-nav"]}
+html_sidebars = {"**": ["sidebar-site-nav", "page-toc"]}
 html_show_sourcelink = False
 suppress_warnings = ["mystnb.unknown_mime_type"]

@@ -26,6 +26,8 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 LINK_COLORS = ("tab:blue", "tab:orange")
+#: Steps of the tip's path drawn behind the arm (2 s at dt = 0.05).
+TRAIL = 40
 
 
 def check_acrobot(domain: Domain) -> None:
@@ -88,7 +90,9 @@ def draw_arm(ax: Axes, domain: Domain, points: Tensor, trail: Tensor) -> list:
     p = domain.params  # type: ignore[attr-defined]
     reach = 1.1 * (p.l1 + p.l2)
     ax.axhline(p.l1, color="tab:green", linestyle="--", linewidth=1.2, label="goal height")
-    (path,) = ax.plot(trail[:, 0], trail[:, 1], color="0.6", linewidth=0.8, label="tip's path")
+    (path,) = ax.plot(
+        trail[:, 0], trail[:, 1], color="0.6", linewidth=0.8, label=f"tip's last {TRAIL} steps"
+    )
     links = [
         ax.plot(
             points[k : k + 2, 0],
@@ -166,7 +170,7 @@ def plot_swing(
     for ax in axes.flat[len(steps) :]:
         ax.axis("off")
     for ax, t in zip(axes.flat, steps, strict=False):
-        draw_arm(ax, domain, points[t], points[: t + 1, 2])
+        draw_arm(ax, domain, points[t], points[max(0, t - TRAIL) : t + 1, 2])
         end = " (goal)" if t == last and reached else ""
         ax.set_title(f"step {t} ({t * dt:.1f} s){end}", fontsize=8)
     handles, labels = axes.flat[0].get_legend_handles_labels()
@@ -203,7 +207,7 @@ def _write_gif(
     images = []
     try:
         for t in steps:  # the artists moved, not redrawn
-            trail = points[max(0, t - 40) : t + 1, 2]
+            trail = points[max(0, t - TRAIL) : t + 1, 2]
             path_line.set_data(trail[:, 0], trail[:, 1])
             link1.set_data(points[t, :2, 0], points[t, :2, 1])
             link2.set_data(points[t, 1:, 0], points[t, 1:, 1])

@@ -516,7 +516,7 @@ def plot_acrobot_swing(
     *,
     frames: int = 8,
     columns: int = 4,
-    max_steps: int = 1000,
+    max_steps: int = 3000,
     seed: int = 0,
     noise: bool = True,
     state: Sequence[float] | Tensor | None = None,
