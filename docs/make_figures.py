@@ -1,4 +1,5 @@
-"""Regenerate the figures of docs/results.md (Figures 1–2, acrobot slices, learning curves).
+"""Regenerate the figures of docs/results.md (Figures 1–2, acrobot slices, learning curves)
+and the acrobot page's arm swinging up (docs/_static/acrobot_swing.png).
 
 Run: ``python docs/make_figures.py [--records docs/results/runs.jsonl]`` (a few minutes).
 """
@@ -16,6 +17,7 @@ import torchdrcpi
 from torchdrcpi import experiments, plotting
 
 OUT = Path(__file__).with_name("results")
+STATIC = Path(__file__).with_name("_static")
 # Two panels per row: each map and its title stay legible at the docs' page width.
 COLUMNS = 2
 
@@ -35,6 +37,9 @@ def main() -> None:
         r.policy, r.domain, path=OUT / "acrobot_drcpi_slices.png", probes=r.history[-1].probe_states
     )
     r.plot(OUT / "acrobot_drcpi_iterations.png", columns=COLUMNS)
+    # reset seed 1: the shortest of this policy's episodes from seeds 0-5 (1018 steps),
+    # so that eight frames show the whole swing-up
+    r.plot_arm(STATIC / "acrobot_swing.png", seed=1)
     records = experiments.read_records(args.records)
     for domain in ("pendulum", "mountain_car", "acrobot"):
         if any(x["domain"] == domain and x.get("status") == "ok" for x in records):
