@@ -3,6 +3,7 @@ public name, docs that stand on their own, and the built site in a headless brow
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import inspect
 import os
@@ -230,9 +231,10 @@ def _chromium() -> str | None:
     return None
 
 
-@pytest.mark.slow
-def test_site_in_a_headless_browser(built_site):
-    """Index, API anchor, a tutorial's images, search, console errors, internal links."""
+@contextlib.contextmanager
+def _served(built_site):
+    """The built site on a local HTTP server, and playwright's sync API with the system
+    Chromium (the test skips where either is missing; nothing is downloaded)."""
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
     chromium = _chromium()
     if chromium is None:
@@ -249,83 +251,139 @@ def test_site_in_a_headless_browser(built_site):
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
-    base = f"http://127.0.0.1:{server.server_address[1]}"
-    errors: list[str] = []
     try:
         with sync_api.sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-            page = browser.new_page()
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.on(
-                "response",
-                lambda r: errors.append(f"HTTP {r.status} {r.url}") if r.status >= 400 else None,
-            )
-
-            page.goto(f"{base}/index.html")
-            assert "torchdrcpi" in page.title()
-            page.goto(f"{base}/api/torchdrcpi.html")
-            assert page.locator('[id="torchdrcpi.fit"]').count() == 1
-
-            page.goto(f"{base}/tutorials/quickstart.html")
-            page.wait_for_load_state("load")
-            images = page.locator("img")
-            assert images.count() >= 1
-            widths = page.eval_on_selector_all(
-                "img", "els => els.map(e => e.complete ? e.naturalWidth : 0)"
-            )
-            assert widths and all(w > 0 for w in widths), widths
-
-            page.goto(f"{base}/search.html?q=fit")
-            page.wait_for_selector("#search-results li", timeout=30_000)
-            assert page.locator("#search-results li").count() >= 1
-
-            # every internal link of every page resolves
-            broken = []
-            pages = [
-                p
-                for p in sorted(built_site.rglob("*.html"))
-                if not p.relative_to(built_site).parts[0].startswith("_")  # theme templates
-            ]
-            assert len(pages) > 20
-            for html in pages:
-                rel = html.relative_to(built_site).as_posix()
-                page.goto(f"{base}/{rel}")
-                hrefs = page.eval_on_selector_all("a[href]", "els => els.map(e => e.href)")
-                for href in set(hrefs):
-                    if not href.startswith(base):
-                        continue
-                    target = href.split("#")[0].split("?")[0][len(base) + 1 :] or "index.html"
-                    path = built_site / target
-                    if path.is_dir():
-                        path = path / "index.html"
-                    if not path.exists():
-                        broken.append(f"{rel} -> {href}")
-            assert not broken, broken
-
-            # every top-level page has a sidebar with links; no table or code block is
-            # wider than its column (they scroll inside it instead of being cut off)
-            index = (built_site / "index.html").read_text()
-            top = sorted(
-                set(re.findall(r'class="reference internal" href="([a-z_]+\.html)"', index))
-            )
-            assert {"getting_started.html", "results.html"} <= set(top), top
-            empty, overflowing = [], []
-            for rel in top:
-                page.goto(f"{base}/{rel}")
-                links = page.locator(".bd-sidebar-primary nav.bd-links a").count()
-                if links == 0:
-                    empty.append(rel)
-            for html in pages:
-                rel = html.relative_to(built_site).as_posix()
-                page.goto(f"{base}/{rel}")
-                wide = page.evaluate(OVERFLOW_JS)
-                overflowing += [f"{rel}: {w}" for w in wide]
-            assert not empty, f"pages with an empty sidebar: {empty}"
-            assert not overflowing, overflowing
-            browser.close()
+            try:
+                yield browser, f"http://127.0.0.1:{server.server_address[1]}"
+            finally:
+                browser.close()
     finally:
         server.shutdown()
+
+
+# The article column's width, and the right edge of the last header cell of the first
+# table with a header cell of the given text (typographic apostrophes read as '), the
+# heights of that cell and of a body cell (None: no such table).
+WIDTHS_JS = """(header) => {
+  const article = document.querySelector('.bd-article-container');
+  const table = [...document.querySelectorAll('.bd-article table')]
+    .find(t => [...t.querySelectorAll('th')].some(
+      th => th.textContent.trim().replace(/\u2019/g, "'") === header));
+  const last = table ? [...table.querySelectorAll('thead th')].pop() : null;
+  return {
+    article: article ? article.getBoundingClientRect().width : 0,
+    lastRight: last ? last.getBoundingClientRect().right : null,
+    lastHeight: last ? last.getBoundingClientRect().height : null,
+    cellHeight: table ? table.querySelector('tbody td').getBoundingClientRect().height : null,
+  };
+}"""
+
+
+@pytest.mark.slow
+def test_wide_pages_use_the_width_of_a_wide_window(built_site, tmp_path):
+    """At 1400 px the article is over 1000 px wide and the wide tables' last columns are
+    on screen, each row on one line; the navbar follows a reader's way through the docs."""
+    with _served(built_site) as (browser, base):
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        for rel, header in (("results.html", "Time (s)"), ("gymnasium.html", "wall time / DQN's")):
+            page.goto(f"{base}/{rel}")
+            page.wait_for_load_state("load")
+            page.screenshot(path=str(tmp_path / rel.replace(".html", ".png")), full_page=False)
+            got = page.evaluate(WIDTHS_JS, header)
+            assert got["article"] > 1000, f"{rel}: the article is {got['article']:.0f} px wide"
+            assert got["lastRight"] is not None, f"{rel}: no table with a {header!r} column"
+            assert got["lastRight"] <= 1400, f"{rel}: {header!r} ends at {got['lastRight']} px"
+            # a number or a name does not wrap: a body row is one line high
+            assert got["cellHeight"] < 2 * 24, f"{rel}: a row of {got['cellHeight']} px"
+        page.goto(f"{base}/index.html")
+        navbar = page.eval_on_selector_all(
+            ".bd-header .bd-navbar-elements .nav-link",
+            "els => els.map(e => e.textContent.trim()).filter(t => t)",
+        )
+        assert navbar[:6] == [
+            "Getting started",
+            "Tutorials",
+            "User guide",
+            "gymnasium",
+            "API reference",
+            "Results",
+        ], navbar
+        assert "The acrobot: why its defaults differ from the paper" not in navbar[:6]
+
+
+@pytest.mark.slow
+def test_site_in_a_headless_browser(built_site):
+    """Index, API anchor, a tutorial's images, search, console errors, internal links."""
+    errors: list[str] = []
+    with _served(built_site) as (browser, base):
+        page = browser.new_page()
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on(
+            "response",
+            lambda r: errors.append(f"HTTP {r.status} {r.url}") if r.status >= 400 else None,
+        )
+
+        page.goto(f"{base}/index.html")
+        assert "torchdrcpi" in page.title()
+        page.goto(f"{base}/api/torchdrcpi.html")
+        assert page.locator('[id="torchdrcpi.fit"]').count() == 1
+
+        page.goto(f"{base}/tutorials/quickstart.html")
+        page.wait_for_load_state("load")
+        images = page.locator("img")
+        assert images.count() >= 1
+        widths = page.eval_on_selector_all(
+            "img", "els => els.map(e => e.complete ? e.naturalWidth : 0)"
+        )
+        assert widths and all(w > 0 for w in widths), widths
+
+        page.goto(f"{base}/search.html?q=fit")
+        page.wait_for_selector("#search-results li", timeout=30_000)
+        assert page.locator("#search-results li").count() >= 1
+
+        # every internal link of every page resolves
+        broken = []
+        pages = [
+            p
+            for p in sorted(built_site.rglob("*.html"))
+            if not p.relative_to(built_site).parts[0].startswith("_")  # theme templates
+        ]
+        assert len(pages) > 20
+        for html in pages:
+            rel = html.relative_to(built_site).as_posix()
+            page.goto(f"{base}/{rel}")
+            hrefs = page.eval_on_selector_all("a[href]", "els => els.map(e => e.href)")
+            for href in set(hrefs):
+                if not href.startswith(base):
+                    continue
+                target = href.split("#")[0].split("?")[0][len(base) + 1 :] or "index.html"
+                path = built_site / target
+                if path.is_dir():
+                    path = path / "index.html"
+                if not path.exists():
+                    broken.append(f"{rel} -> {href}")
+        assert not broken, broken
+
+        # every top-level page has a sidebar with links; no table or code block is
+        # wider than its column (they scroll inside it instead of being cut off)
+        index = (built_site / "index.html").read_text()
+        top = sorted(set(re.findall(r'class="reference internal" href="([a-z_]+\.html)"', index)))
+        assert {"getting_started.html", "results.html"} <= set(top), top
+        empty, overflowing = [], []
+        for rel in top:
+            page.goto(f"{base}/{rel}")
+            links = page.locator(".bd-sidebar-primary nav.bd-links a").count()
+            if links == 0:
+                empty.append(rel)
+        for html in pages:
+            rel = html.relative_to(built_site).as_posix()
+            page.goto(f"{base}/{rel}")
+            wide = page.evaluate(OVERFLOW_JS)
+            overflowing += [f"{rel}: {w}" for w in wide]
+        assert not empty, f"pages with an empty sidebar: {empty}"
+        assert not overflowing, overflowing
     assert not errors, errors
 
 
