@@ -20,6 +20,7 @@ import torchdrcpi._validate as v
 from torchdrcpi._io import atomic_write, check_output_path
 from torchdrcpi._plot_base import finish, start
 from torchdrcpi.domains import Domain
+from torchdrcpi.domains.acrobot import Acrobot
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -30,15 +31,14 @@ LINK_COLORS = ("tab:blue", "tab:orange")
 TRAIL = 40
 
 
-def check_acrobot(domain: Domain) -> None:
-    """Raise unless ``domain`` is the acrobot (the one domain with an arm to draw)."""
-    from torchdrcpi.domains.acrobot import Acrobot
-
+def check_acrobot(domain: Domain) -> Acrobot:
+    """``domain`` as the acrobot (the one domain with an arm to draw), or a ValueError."""
     if not isinstance(domain, Acrobot):
         raise ValueError(
             f"the arm figure draws the acrobot's two links; {domain.name!r} is not the "
             "acrobot (torchdrcpi.domains.make('acrobot') or the gymnasium id 'Acrobot-v1')"
         )
+    return domain
 
 
 def check_gif_path(path: str | os.PathLike, what: str = "gif") -> str:
@@ -71,15 +71,15 @@ def frame_steps(last: int, frames: int) -> list[int]:
     return sorted({round(k * last / (frames - 1)) for k in range(frames)})
 
 
-def arm_points(domain: Domain, states: Tensor) -> Tensor:
+def arm_points(domain: Acrobot, states: Tensor) -> Tensor:
     """``[N, 3, 2]``: pivot, elbow and tip of the arm for each state, from the kinematics."""
     s = states.to(device=domain.device, dtype=domain.dtype)
-    elbow, tip = domain.kinematics(s)  # type: ignore[attr-defined]
+    elbow, tip = domain.kinematics(s)
     pivot = torch.zeros_like(elbow)
     return torch.stack((pivot, elbow, tip), dim=1).detach().cpu().double()
 
 
-def draw_arm(ax: Axes, domain: Domain, points: Tensor, trail: Tensor) -> list:
+def draw_arm(ax: Axes, domain: Acrobot, points: Tensor, trail: Tensor) -> list:
     """One frame: the goal height, the tip's path so far, the two links and the joints.
 
     Returns
@@ -87,7 +87,7 @@ def draw_arm(ax: Axes, domain: Domain, points: Tensor, trail: Tensor) -> list:
     list of Line2D
         The tip's path, link 1, link 2 and the joints: what a next frame moves.
     """
-    p = domain.params  # type: ignore[attr-defined]
+    p = domain.params
     reach = 1.1 * (p.l1 + p.l2)
     ax.axhline(p.l1, color="tab:green", linestyle="--", linewidth=1.2, label="goal height")
     (path,) = ax.plot(
@@ -114,9 +114,9 @@ def draw_arm(ax: Axes, domain: Domain, points: Tensor, trail: Tensor) -> list:
     return [path, *links, joints]
 
 
-def _reached(domain: Domain, trajectory: Tensor) -> bool:
+def _reached(domain: Acrobot, trajectory: Tensor) -> bool:
     """Whether the episode's last state is the goal (the tip above the goal height)."""
-    return bool(domain.is_goal(trajectory[-1:].to(domain.device, domain.dtype))[0])  # type: ignore[attr-defined]
+    return bool(domain.is_goal(trajectory[-1:].to(domain.device, domain.dtype))[0])
 
 
 def plot_swing(
@@ -136,7 +136,7 @@ def plot_swing(
     """The body of :func:`torchdrcpi.plotting.plot_acrobot_swing` (arguments as there)."""
     from torchdrcpi.plotting import simulate_trajectories
 
-    check_acrobot(domain)
+    domain = check_acrobot(domain)
     frames = v.positive_int(frames, "frames")
     columns = v.positive_int(columns, "columns")
     gif_every = v.positive_int(gif_every, "gif_every")
@@ -149,7 +149,7 @@ def plot_swing(
     points = arm_points(domain, trajectory)
     last = len(trajectory) - 1
     reached = _reached(domain, trajectory)
-    dt = domain.params.dt  # type: ignore[attr-defined]
+    dt = domain.params.dt
     steps = frame_steps(last, frames)
     cols = min(columns, len(steps))
     rows = math.ceil(len(steps) / cols)
@@ -188,7 +188,7 @@ def plot_swing(
 
 
 def _write_gif(
-    domain: Domain, points: Tensor, path: str, every: int, reached: bool, dt: float
+    domain: Acrobot, points: Tensor, path: str, every: int, reached: bool, dt: float
 ) -> None:
     """Every ``every``-th state as one GIF frame at the simulator's pace, the last one held
     for a second; written atomically.
