@@ -2,6 +2,7 @@
 cart-pole's maps show the pole, and legends name what is drawn (the mountain car's goal and
 start region, support vectors in the action colours they are drawn in)."""
 
+import functools
 import itertools
 
 import matplotlib
@@ -16,9 +17,14 @@ import torchdrcpi
 FAST = {"K": 6, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 5, "max_iterations": 3}
 
 
-@pytest.fixture(scope="module", params=["cartpole", "mountain_car"])
+@functools.cache
+def _fit(domain):
+    return torchdrcpi.fit(domain, seed=0, progress=False, **FAST)
+
+
+@pytest.fixture(params=["cartpole", "mountain_car"])
 def fitted(request):
-    return torchdrcpi.fit(request.param, seed=0, progress=False, **FAST)
+    return _fit(request.param)
 
 
 def _boxes(fig):
@@ -56,9 +62,8 @@ def test_cartpole_maps_show_the_pole():
     plt.close("all")
 
 
-def test_mountain_car_legend_names_what_is_drawn(fitted):
-    if fitted.domain.name != "mountain_car":
-        pytest.skip("the mountain car's marks")
+def test_mountain_car_legend_names_what_is_drawn():
+    fitted = _fit("mountain_car")
     fig = fitted.plot()
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert labels[:3] == ["left", "none", "right"]
