@@ -29,7 +29,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,7 @@ import torch
 from torchdrcpi import _validate as v
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.threads import thread_policy
 
 __all__ = [
     "ALLOWED_WRAPPERS",
@@ -355,6 +356,11 @@ class GymAgent:
         self.domain = _domain_of(policy)
         self.to_state = to_state
         self.env_id = env_id
+        # The policy's NumPy actor, built once (SVM and grid policies): a call then costs
+        # about what an environment step does, not torch's per-call overhead. None: the
+        # policy acts through torch (a planner, a user's subclass).
+        numpy_actor = getattr(policy, "_numpy_actor", None)
+        self._numpy = numpy_actor() if callable(numpy_actor) else None
 
     def __call__(self, observation: Any) -> int:
         """The gymnasium action (a ``Discrete`` index) for one observation.
@@ -368,7 +374,35 @@ class GymAgent:
         -------
         int
         """
-        return self.policy.act(self.to_state(observation))
+        state = self.to_state(observation)
+        if self._numpy is None:
+            return self.policy.act(state)
+        if not np.isfinite(state).all():
+            raise ValueError(f"the observation contains NaN or infinite values: {observation!r}")
+        return self._numpy.one(state)
+
+    def actions(self, states: np.ndarray) -> list[int]:
+        """The actions in domain states ``[n, d]`` (:attr:`to_state` of observations), in
+        one call of the policy.
+
+        Parameters
+        ----------
+        states : numpy.ndarray
+            float64 ``[n, d]``, finite.
+
+        Returns
+        -------
+        list of int
+        """
+        if not np.isfinite(states).all():
+            raise ValueError("the observations contain NaN or infinite values")
+        if self._numpy is not None:
+            return self._numpy(states).tolist()
+        domain = self.domain
+        with torch.no_grad():
+            return self.policy(
+                torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
+            ).tolist()
 
     def __repr__(self) -> str:
         return (
@@ -422,12 +456,33 @@ class GymEvaluation(Evaluation):
         mean and standard deviation (``ddof=0``), as stable-baselines3's
         ``evaluate_policy`` reports them and gymnasium's ``reward_threshold`` is read.
     episode_rewards : tuple of float
-        Each episode's reward, in order.
+        Each episode's reward, in order (left out of ``repr``; the field keeps them all).
+    env_id : str
+        The environment's id (``"CartPole-v1"``).
+
+    ``mean, std = evaluate(...)`` unpacks :attr:`mean_reward` and :attr:`std_reward`, as
+    stable-baselines3's ``evaluate_policy`` returns them; ``repr`` is one line.
     """
 
     mean_reward: float
     std_reward: float
-    episode_rewards: tuple[float, ...]
+    episode_rewards: tuple[float, ...] = field(repr=False)
+    env_id: str = ""
+
+    def __iter__(self) -> Iterator[float]:
+        """Yield :attr:`mean_reward`, then :attr:`std_reward` (``mean, std = ...``)."""
+        yield self.mean_reward
+        yield self.std_reward
+
+    def __repr__(self) -> str:
+        where = f"{self.env_id}: " if self.env_id else ""
+        return (
+            f"GymEvaluation({where}reward {self.mean_reward:.6g} ± {self.std_reward:.6g} over "
+            f"{self.episodes} episodes, success {self.success_rate:.0%}, "
+            f"{self.mean_steps:.6g} steps per episode)"
+        )
+
+    __str__ = __repr__
 
 
 # wrappers that record or show the episodes they see: with batch > 1 most episodes run in
@@ -473,11 +528,10 @@ def _run_group(
     discount = 1.0
     while obs:
         live = list(obs)
-        states = np.stack([act.to_state(obs[k]) for k in live])
-        with torch.no_grad():
-            actions = act.policy(
-                torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
-            ).tolist()
+        if len(live) == 1:  # one episode: the agent's own single-observation call
+            actions = [act(obs[live[0]])]
+        else:
+            actions = act.actions(np.stack([act.to_state(obs[k]) for k in live]))
         for k, a in zip(live, actions, strict=True):
             obs[k], reward, terminated, truncated, _ = envs[k - first].step(int(a))
             total[k] += discount * float(reward)
@@ -578,12 +632,18 @@ def evaluate(
     batch = min(batch, episodes)
     envs = [env] + [copy.deepcopy(env) for _ in range(batch - 1)]
     returns, rewards, lengths, successes = [], [], [], []
-    for first in range(0, episodes, batch):
-        group = _run_group(act, envs, range(first, min(first + batch, episodes)), seed, max_steps)
-        returns += group.returns
-        rewards += group.rewards
-        lengths += group.lengths
-        successes += group.successes
+    # One torch thread for a policy that acts through torch: the states of a few dozen
+    # episodes are far too few to share, and on a busy CPU the threads' hand-offs made
+    # batch=20 1.6x slower than one episode at a time (benchmarks/agent_speed.py).
+    with thread_policy(act.domain.device):
+        for first in range(0, episodes, batch):
+            group = _run_group(
+                act, envs, range(first, min(first + batch, episodes)), seed, max_steps
+            )
+            returns += group.returns
+            rewards += group.rewards
+            lengths += group.lengths
+            successes += group.successes
     r = np.asarray(returns, dtype=np.float64)
     episode_rewards = np.asarray(rewards, dtype=np.float64)
     return GymEvaluation(
@@ -596,4 +656,5 @@ def evaluate(
         mean_reward=float(episode_rewards.mean()),
         std_reward=float(episode_rewards.std()),
         episode_rewards=tuple(float(x) for x in rewards),
+        env_id=act.env_id,
     )

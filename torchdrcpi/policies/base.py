@@ -9,12 +9,15 @@ from __future__ import annotations
 import abc
 import os
 from collections.abc import Callable, Hashable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
 
 from torchdrcpi.domains import Domain
+
+if TYPE_CHECKING:
+    from torchdrcpi.policies._numpy import NumpyActor
 
 __all__ = ["Policy", "as_actor"]
 
@@ -106,6 +109,11 @@ class Policy(abc.ABC):
     def _actor(self) -> Callable[[Tensor], Tensor]:
         """The fast path: actions without the per-call checks (default: the policy itself)."""
         return self
+
+    def _numpy_actor(self) -> NumpyActor | None:
+        """The single-observation path: NumPy states ``[n, d]`` → actions ``[n]`` without
+        torch (:mod:`torchdrcpi.policies._numpy`), or None where the policy has none."""
+        return None
 
     def _batch_key(self) -> Hashable | None:
         """Policies with the same non-None key can act through one :meth:`_batched_actor`."""

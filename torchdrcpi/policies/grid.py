@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -14,6 +14,9 @@ from torchdrcpi._limits import check_memory
 from torchdrcpi.domains import Domain
 from torchdrcpi.policies import _format
 from torchdrcpi.policies.base import Policy, check_states
+
+if TYPE_CHECKING:
+    from torchdrcpi.policies._numpy import NumpyActor
 
 __all__ = ["RandomGridPolicy"]
 
@@ -110,6 +113,16 @@ class RandomGridPolicy(Policy):
         z = self.domain.scale(states)
         cells = ((z + 1.0) * (0.5 * self.resolution)).long().clamp_(0, self.resolution - 1)
         return self.table[(cells * self._strides).sum(dim=1)]
+
+    def _numpy_actor(self) -> NumpyActor | None:
+        """The NumPy actor (:func:`torchdrcpi.policies._numpy.grid_actor`); None for a
+        subclass that acts otherwise (its own ``__call__`` or ``_act``)."""
+        cls = type(self)
+        if cls.__call__ is not RandomGridPolicy.__call__ or cls._act is not RandomGridPolicy._act:
+            return None
+        from torchdrcpi.policies._numpy import grid_actor
+
+        return grid_actor(self)
 
     def _actor(self) -> Callable[[Tensor], Tensor]:
         def act(states: Tensor) -> Tensor:

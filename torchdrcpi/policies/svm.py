@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Hashable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -15,6 +15,9 @@ from torchdrcpi.policies import _format
 from torchdrcpi.policies.base import Policy, check_states
 from torchdrcpi.policies.batch import KernelActor, kernel_key
 from torchdrcpi.svm import OneVsRestSVC
+
+if TYPE_CHECKING:
+    from torchdrcpi.policies._numpy import NumpyActor
 
 __all__ = ["SVMPolicy"]
 
@@ -88,6 +91,15 @@ class SVMPolicy(Policy):
         if self._kernel_actor is None:
             self._kernel_actor = KernelActor([self])
         return self._kernel_actor
+
+    def _numpy_actor(self) -> NumpyActor | None:
+        """The NumPy actor (:func:`torchdrcpi.policies._numpy.kernel_actor`); None for a
+        subclass that acts otherwise (its own ``__call__``)."""
+        if type(self).__call__ is not SVMPolicy.__call__:
+            return None
+        from torchdrcpi.policies._numpy import kernel_actor
+
+        return kernel_actor(self)
 
     def _batch_key(self) -> Hashable:
         return kernel_key(self)
