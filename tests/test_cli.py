@@ -154,9 +154,9 @@ def test_gym_evaluate_is_refused_before_the_fit(capsys, monkeypatch):
         importlib.util, "find_spec", lambda name, *a: None if name == "gymnasium" else real(name)
     )
     assert main(["fit", "CartPole-v1", "--gym-evaluate"]) == 2
-    assert 'needs gymnasium: install the gym extra: python -m pip install "torchdrcpi[gym]"' in (
-        capsys.readouterr().err
-    )
+    err = capsys.readouterr().err
+    assert "needs gymnasium: install the gym extra: python -m pip install" in err
+    assert 'python -m pip install "torchdrcpi[gym]"' in err  # the release's command too
 
 
 def test_domain_param_errors_name_the_option_and_the_domain_s_names(capsys):

@@ -21,6 +21,7 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import TYPE_CHECKING, Any
 
+from torchdrcpi._install import install_hint
 from torchdrcpi._records_file import Job, failed_record
 
 if TYPE_CHECKING:
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
     Run = Callable[[Job, dict[str, Any]], dict[str, Any]]
 
 EXECUTORS = ("local", "ray")
-RAY_INSTALL_HINT = 'pip install "torchdrcpi[ray]" (from a checkout: pip install -e ".[ray]")'
+RAY_INSTALL_HINT = install_hint("ray")
 
 
 def check_executor(executor: str, address: str | None, workers: int = 1) -> None:

@@ -250,11 +250,49 @@ class _Check:
         )
 
 
+def _foreign(shown: str, payload: Any) -> ValueError:
+    """The error for a readable file that is not a result file: what it is, if it tells."""
+    from torchdrcpi.policies._format import POLICY_FORMAT
+
+    if isinstance(payload, dict) and payload.get("format") == POLICY_FORMAT:
+        return ValueError(
+            f"{shown!r} is not a torchdrcpi result file: it is a torchdrcpi policy file; "
+            "read it with torchdrcpi.load_policy"
+        )
+    what = "a dict" if isinstance(payload, dict) else f"a {type(payload).__name__}"
+    return ValueError(
+        f"{shown!r} is not a torchdrcpi result file (it holds {what}); a result file is "
+        "what FitResult.save writes"
+    )
+
+
+def _load(path: str | os.PathLike) -> tuple[str, Any]:
+    """``load_payload`` of a result file, torch's failure told in the library's words (no
+    advice to load it with ``weights_only=False``, which would run the file's code)."""
+    try:
+        return load_payload(path, "result file", "result")
+    except ValueError as exc:
+        cause = exc.__cause__
+        if cause is None:  # a directory, a FIFO, ...: load_payload's own words
+            raise
+        shown = os.fsdecode(os.fspath(path))
+        why = (
+            "it holds Python objects other than tensors and plain data (torch.save of a "
+            "model or an arbitrary pickle)"
+            if "weights_only" in str(cause)
+            else "torch.load cannot read it (not a torch file, or truncated)"
+        )
+        raise ValueError(
+            f"{shown!r} is not a readable torchdrcpi result file: {why}; a result file is "
+            "what FitResult.save writes"
+        ) from None
+
+
 def _read(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
     check_path_argument(path)
-    shown, payload = load_payload(path, "result file", "result")
+    shown, payload = _load(path)
     if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
-        raise ValueError(f"{shown!r} is not a torchdrcpi result file")
+        raise _foreign(shown, payload)
     check_format_version(payload.get("version"), RESULT_FORMAT_VERSION, repr(shown), "result")
     c = _Check(shown)
     meta_json = c.get(payload, "meta", "meta", str)

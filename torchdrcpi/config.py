@@ -114,7 +114,10 @@ class Config:
     )
     epsilon: float = _field(
         DEFAULT_EPSILON,
-        meaning="ε of the relative dominance rule.",
+        meaning=(
+            "ε of the relative dominance rule: an action is dominated when its Q̂ is more "
+            "than ε·|Q̂*| below the best one's; a fraction, in [0, 1]."
+        ),
     )
     dominance: str = _field(
         "relative",
@@ -237,7 +240,10 @@ class Config:
     )
     tie_resolution: float = _field(
         0.01,
-        meaning="Adaptive allocation counts gaps below ``tie_resolution·|Q*|`` as ties.",
+        meaning=(
+            "Adaptive allocation counts gaps below ``tie_resolution·|Q*|`` as ties; a "
+            "fraction, in [0, 1]."
+        ),
     )
     recovery_attempts: int = _field(
         0,
@@ -446,7 +452,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "attempts": v.positive_int,
     "n_rollouts": v.positive_int,
     "horizon": v.positive_int,
-    "epsilon": _NON_NEGATIVE,
+    "epsilon": v.probability,  # a fraction of |Q*|
     "dominance": _choice(DOMINANCE_RULES),
     "dominance_z": _NON_NEGATIVE,
     "acceptance": _choice(ACCEPTANCE_RULES),
@@ -467,7 +473,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "crn": v.boolean,
     "round_size": v.positive_int,
     "confidence_delta": partial(v.probability, open_ends=True),
-    "tie_resolution": _NON_NEGATIVE,
+    "tie_resolution": v.probability,  # a fraction of |Q*|
     "recovery_attempts": v.non_negative_int,
     "restarts": partial(v.non_negative_int, high=None),
     "restart_below": v.probability,

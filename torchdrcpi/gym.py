@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from torchdrcpi import _validate as v
+from torchdrcpi._install import install_hint
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.threads import thread_policy
@@ -64,7 +65,7 @@ ALLOWED_WRAPPERS = (
     "NormalizeReward",
 )
 
-GYM_INSTALL_HINT = 'install the gym extra: python -m pip install "torchdrcpi[gym]"'
+GYM_INSTALL_HINT = f"install the gym extra: {install_hint('gym')}"
 
 
 def _gymnasium():
@@ -260,13 +261,19 @@ def _env_id(env: Any) -> str:
 
 def _match(env: Any, domain: Domain) -> Callable[[np.ndarray], np.ndarray]:
     """The observation → state map for ``env``, or ``ValueError`` naming the difference."""
-    _gymnasium()
     from gymnasium.envs.classic_control.acrobot import AcrobotEnv
     from gymnasium.envs.classic_control.cartpole import CartPoleEnv
     from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 
     base = getattr(env, "unwrapped", env)
     env_id = _env_id(env)
+    gymnasium = _gymnasium()
+    if isinstance(env, gymnasium.vector.VectorEnv) or isinstance(base, gymnasium.vector.VectorEnv):
+        raise ValueError(
+            f"environment {env_id!r} is a vector environment ({type(env).__name__}): "
+            "vector environments are not supported; pass a single environment made with "
+            f"gymnasium.make({env_id!r}) (evaluate(..., batch=n) runs n episodes side by side)"
+        )
     supported = {MountainCarEnv: "mountain_car", AcrobotEnv: "acrobot", CartPoleEnv: "cartpole"}
     env_domain = next((name for cls, name in supported.items() if isinstance(base, cls)), None)
     if env_domain is None:

@@ -21,7 +21,8 @@ A user's domain class brings its own ``paper_settings`` and ``recommended_settin
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import difflib
+from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from torchdrcpi import _validate as v
@@ -40,9 +41,11 @@ __all__ = [
     "PAPER_ALIASES",
     "RECIPES",
     "RECOMMENDED",
+    "did_you_mean",
     "domain_defaults",
     "field_name",
     "resolve_config",
+    "unknown_domain_message",
     "with_task_settings",
 ]
 
@@ -166,6 +169,59 @@ def _check_registry() -> None:
 _check_registry()
 
 
+def did_you_mean(name: object, candidates: Iterable[str]) -> str:
+    """``"; did you mean 'K'?"`` for the candidates closest to ``name``, or ``""``.
+
+    A candidate equal to ``name`` but for case comes first (``k`` → ``K``), then the
+    closest spellings (:func:`difflib.get_close_matches`, case ignored).
+
+    Parameters
+    ----------
+    name : object
+        What the user gave (anything but a string gets no suggestion).
+    candidates : iterable of str
+        The names allowed.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(name, str):
+        return ""
+    options = list(dict.fromkeys(candidates))
+    lower = {c.lower(): c for c in reversed(options)}
+    found = [c for c in options if c.lower() == name.lower() and c != name]
+    found += [
+        lower[m] for m in difflib.get_close_matches(name.lower(), list(lower), n=3, cutoff=0.6)
+    ]
+    found = list(dict.fromkeys(found))[:3]
+    if not found:
+        return ""
+    return "; did you mean " + " or ".join(repr(f) for f in found) + "?"
+
+
+def unknown_domain_message(name: object) -> str:
+    """What an unknown domain name is told: the domains and the gymnasium ids accepted,
+    and the closest of them.
+
+    Parameters
+    ----------
+    name : object
+        The name given.
+
+    Returns
+    -------
+    str
+    """
+    from torchdrcpi.domains import gym_ids  # it imports this module
+
+    names, ids = domains.available(), gym_ids.ids()
+    return (
+        f"unknown domain {name!r}{did_you_mean(name, names + ids)} "
+        f"(domains: {', '.join(names)}; gymnasium ids: {', '.join(ids)})"
+    )
+
+
 def field_name(key: str) -> str:
     """The ``Config`` field a setting's key names: the field of a paper letter, else the key.
 
@@ -263,8 +319,11 @@ def resolve_config(
     for key, value in params.items():
         name = field_name(key)
         if name not in fields:
-            allowed = ", ".join(sorted(fields | set(PAPER_ALIASES) | {"recipe"}))
-            raise ValueError(f"unknown parameter {key!r}; allowed: {allowed}")
+            names = sorted(fields | set(PAPER_ALIASES) | {"recipe"})
+            raise ValueError(
+                f"unknown parameter {key!r}{did_you_mean(key, names)} (allowed: "
+                f"{', '.join(names)}; each one's meaning: torchdrcpi params)"
+            )
         if name in given:
             raise ValueError(f"parameter {name!r} given twice (as {key!r} and its alias)")
         given[name] = value

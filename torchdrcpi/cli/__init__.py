@@ -14,7 +14,12 @@ from collections.abc import Sequence
 
 from torchdrcpi import domains
 from torchdrcpi.cli import fit, params, table
-from torchdrcpi.cli._common import EXPECTED_ERRORS, HelpFormatter, parse_set
+from torchdrcpi.cli._common import (
+    EXPECTED_ERRORS,
+    HelpFormatter,
+    parse_set,
+    warnings_in_cli_words,
+)
 from torchdrcpi.cli.params import config_parameters
 
 __all__ = ["config_parameters", "main"]
@@ -95,7 +100,8 @@ def _main(argv: Sequence[str] | None) -> int:
         parser.print_help()
         return 0
     try:
-        return args.handler(args)
+        with warnings_in_cli_words():
+            return args.handler(args)
     except BrokenPipeError:  # not an error of the command: main ends quietly
         raise
     except EXPECTED_ERRORS as exc:

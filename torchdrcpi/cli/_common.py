@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import re
 import sys
+import warnings
 from collections.abc import Iterable, Iterator
 
 from torchdrcpi import _validate as v
-from torchdrcpi.presets import field_name
+from torchdrcpi.presets import RECIPES, field_name
 
 # fit() keywords each given by the option of its name (--algorithm, --kernel, ...).
 FIT_OPTIONS = ("algorithm", "kernel", "seed", "device", "dtype", "threads")
@@ -48,6 +50,54 @@ def add_command(sub, name: str, handler, summary: str, **kwargs) -> argparse.Arg
     parser = sub.add_parser(name, help=summary, formatter_class=HelpFormatter, **kwargs)
     parser.set_defaults(handler=handler)
     return parser
+
+
+def add_recipe_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--recipe`` of fit, params and table: the library's defaults or the paper's."""
+    parser.add_argument(
+        "--recipe",
+        choices=RECIPES,
+        default="library",
+        help="the library's defaults (its measured departures from the paper) or the paper's "
+        "method exactly",
+    )
+
+
+def threads_option(text: str) -> int:
+    """``--threads N``: a whole number >= 1 (argparse type; fit checks the CPUs' bound)."""
+    from torchdrcpi.threads import max_threads
+
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected a whole number of threads from 1 to {max_threads()} (the CPUs this "
+            f"process may use), got {text!r}; leave --threads out for 1"
+        )
+    return n
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A Python warning as one line in the CLI's words: no category, file or source line."""
+    text = " ".join(_ANSI.sub("", str(message)).split())
+    print(f"torchdrcpi: warning: {text}", file=sys.stderr if file is None else file)
+
+
+@contextlib.contextmanager
+def warnings_in_cli_words() -> Iterator[None]:
+    """Show the warnings raised inside as ``torchdrcpi: warning: ...`` lines (the CLI only:
+    the previous ``warnings.showwarning`` comes back on the way out)."""
+    before = warnings.showwarning
+    warnings.showwarning = _show_warning
+    try:
+        yield
+    finally:
+        warnings.showwarning = before
 
 
 def add_set_option(parser: argparse.ArgumentParser, text: str) -> None:

@@ -13,12 +13,15 @@ from torchdrcpi._io import check_output_path
 from torchdrcpi.cli._common import (
     EXPECTED_ERRORS,
     FIT_OPTIONS,
+    OWN_OPTIONS,
     SET_EPILOG,
     add_command,
+    add_recipe_option,
     add_set_option,
     as_typed,
     output_failed,
     parse_set,
+    threads_option,
 )
 from torchdrcpi.config import ALGORITHMS
 from torchdrcpi.domains import gym_ids
@@ -72,7 +75,7 @@ def add_parser(sub, names: list[str]) -> None:
     )
     p_fit.add_argument(
         "--threads",
-        type=int,
+        type=threads_option,
         default=None,
         help="torch threads during the run on a CPU (default: 1, as fast on a quiet machine "
         "and robust on a busy one)",
@@ -85,6 +88,7 @@ def add_parser(sub, names: list[str]) -> None:
         metavar="FILE.png",
         help="draw the policy map per iteration, Figures 1-2 (default: no figure)",
     )
+    add_recipe_option(p_fit)
     add_set_option(
         p_fit,
         "override a parameter (e.g. --set K=20 --set dominance=statistical); "
@@ -123,7 +127,9 @@ def run(args: argparse.Namespace) -> int:
     """
     from torchdrcpi import api
 
-    params = parse_set(args.set)
+    params = parse_set(args.set, {**OWN_OPTIONS, "recipe": "--recipe"})
+    if args.recipe != "library":
+        params["recipe"] = args.recipe
     # the simulator's own names: fit's options (seed, ...) are not among them, so an
     # unknown name is reported by the domain, with the names it has
     domain_params = parse_set(args.domain_param, own={}, option="--domain-param") or {}

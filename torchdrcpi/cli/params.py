@@ -8,7 +8,7 @@ import re
 import textwrap
 
 from torchdrcpi import domains, presets
-from torchdrcpi.cli._common import add_command
+from torchdrcpi.cli._common import add_command, add_recipe_option
 from torchdrcpi.config import ALGORITHMS, Config, field_meaning
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.presets import RECIPES
@@ -47,9 +47,7 @@ def add_parsers(sub, names: list[str]) -> None:
     p_params.add_argument(
         "--algorithm", choices=ALGORITHMS, default="drcpi", help="defaults for this algorithm"
     )
-    p_params.add_argument(
-        "--recipe", choices=RECIPES, default="library", help="library defaults or the paper's"
-    )
+    add_recipe_option(p_params)
 
 
 def run_domains(args: argparse.Namespace) -> int:
@@ -147,9 +145,39 @@ def run_params(args: argparse.Namespace) -> int:
         where = "shared by every domain (torchdrcpi params DOMAIN for a domain's)"
     print(f"--set NAME=VALUE parameters, defaults {where}:")
     print("(letters: the paper's names, accepted as aliases; recipe=paper: the paper's method)")
+    # what the id sets on top of its domain's defaults, marked on its rows
+    by_id = {} if task is None else config_parameters(task.domain, args.algorithm, args.recipe)
+    by_id = {r["name"]: r["default"] for r in by_id}
     for r in rows:
         alias = f" ({r['alias']})" if r["alias"] else ""
-        print(f"  {r['name']}{alias}: {r['type']}, default {r['default']!r}")
+        mark = ""
+        if task is not None and r["name"] in task.defaults():
+            mark = _mark(task, r["default"], by_id[r["name"]])
+        print(f"  {r['name']}{alias}: {r['type']}, default {r['default']!r}{mark}")
         for chunk in textwrap.wrap(r["meaning"], 84):
             print(f"      {chunk}")
+    if task is not None:
+        _print_domain_params(task)
     return 0
+
+
+def _mark(task, value, default) -> str:
+    """``[set by ID; DOMAIN: DEFAULT]``: a value a gymnasium id sets, beside its domain's."""
+    if value == default:
+        return f"  [set by {task.gym_id}, as {task.domain}'s]"
+    return f"  [set by {task.gym_id}; {task.domain}: {default!r}]"
+
+
+def _print_domain_params(task) -> None:
+    """The simulator's parameters of a gymnasium id (``--domain-param``), marking the ones
+    the id sets on top of its domain's defaults."""
+    own = domains.make(task.domain).params
+    params = domains.make(task.domain, **dict(task.domain_params)).params
+    print(
+        f"\n--domain-param NAME=VALUE parameters of {task.gym_id} (the {task.domain} domain "
+        "configured as the environment):"
+    )
+    for f in dataclasses.fields(params):
+        value, default = getattr(params, f.name), getattr(own, f.name)
+        mark = _mark(task, value, default) if f.name in dict(task.domain_params) else ""
+        print(f"  {f.name}: {value!r}{mark}")

@@ -11,6 +11,7 @@ from torchdrcpi.cli._common import (
     EXPECTED_ERRORS,
     SET_EPILOG,
     add_command,
+    add_recipe_option,
     add_set_option,
     in_typed_words,
     output_failed,
@@ -75,6 +76,7 @@ def add_parser(sub, names: list[str]) -> None:
     p_table.add_argument(
         "--markdown", metavar="FILE", help="write the table as markdown (default: not written)"
     )
+    add_recipe_option(p_table)
     add_set_option(
         p_table, "override a parameter of every run; repeatable; the names: torchdrcpi params"
     )
@@ -84,6 +86,49 @@ def add_parser(sub, names: list[str]) -> None:
         help="print the runs to do and their estimated time, then exit without running",
     )
     p_table.add_argument("--quiet", action="store_true", help="no per-run progress")
+
+
+def _dry_run(args: argparse.Namespace, names: list[str], kernels: list[str], params: dict) -> int:
+    """``table --dry-run``: the plan and its time, with at most one run per CPU core at once
+    (local workers beyond the cores share them: no faster than one per core)."""
+    from torchdrcpi import _validate as v
+    from torchdrcpi import experiments
+    from torchdrcpi.threads import max_threads
+
+    jobs = experiments.make_jobs(names, kernels, args.runs, args.seed)
+    workers = v.positive_int(args.workers, "--workers", high=None)
+    cores = max_threads()
+    at_once = min(workers, cores) if args.executor == "local" else workers
+    with in_typed_words(params):  # plan checks the parameters as the sweep does
+        experiments.plan(  # the sweep's checks, with the workers asked for
+            jobs,
+            params=params,
+            workers=workers,
+            records_path=args.records,
+            executor=args.executor,
+            address=args.address,
+        )
+        rows, seconds = experiments.plan(
+            jobs,
+            params=params,
+            workers=at_once,
+            records_path=args.records,
+            executor=args.executor,
+            address=args.address,
+        )
+    print(experiments.format_plan(rows, seconds, at_once), end="")
+    if at_once < workers:
+        print(
+            f"--workers {workers} on {cores} CPU core{'s' if cores != 1 else ''}: the estimate "
+            f"runs at most {cores} at once (more workers share the cores, no faster)"
+        )
+    given = sorted(k for k in params if k != "recipe")
+    if given:
+        print(
+            f"the times are those of the default settings; --set {', '.join(given)} may "
+            "make each run faster or slower"
+        )
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,24 +154,21 @@ def run(args: argparse.Namespace) -> int:
         hint = experiments.RAY_INSTALL_HINT
         print(f"torchdrcpi: error: --executor ray needs Ray: {hint}", file=sys.stderr)
         return 2
-    own = {"seed": "--seed", "progress": "--quiet", "domain": "--domain", "kernel": "--kernel"}
+    own = {
+        "seed": "--seed",
+        "progress": "--quiet",
+        "domain": "--domain",
+        "kernel": "--kernel",
+        "recipe": "--recipe",
+    }
     params = parse_set(args.set, own)
+    if args.recipe != "library":
+        params["recipe"] = args.recipe
     # Checked before the plan as before the sweep (an empty path is refused).
     if args.records is not None:
         check_output_path(args.records, "--records")
     if args.dry_run:
-        jobs = experiments.make_jobs(names, kernels, args.runs, args.seed)
-        with in_typed_words(params):  # plan checks the parameters as the sweep does
-            rows, seconds = experiments.plan(
-                jobs,
-                params=params,
-                workers=args.workers,
-                records_path=args.records,
-                executor=args.executor,
-                address=args.address,
-            )
-        print(experiments.format_plan(rows, seconds, args.workers), end="")
-        return 0
+        return _dry_run(args, names, kernels, params)
     # Every output is checked before the sweep, not after it.
     for option, path in (("--json", args.json), ("--markdown", args.markdown)):
         if path is not None:

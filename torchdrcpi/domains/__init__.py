@@ -168,4 +168,6 @@ def domain_class(name: str) -> type[Domain]:
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown domain {name!r}; available: {available()}") from None
+        from torchdrcpi.presets import unknown_domain_message  # it imports this package
+
+        raise ValueError(unknown_domain_message(name)) from None
