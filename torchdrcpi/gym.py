@@ -344,7 +344,13 @@ def observation_to_state(env: Any, domain: Domain, observation: Any) -> np.ndarr
 class GymAgent:
     """A policy acting in a gymnasium environment: ``agent(observation) -> action``.
 
-    Build it with :func:`agent`, which checks that the environment matches.
+    Build it with :func:`agent`, which checks that the environment matches. An
+    :class:`~torchdrcpi.policies.SVMPolicy` or
+    :class:`~torchdrcpi.policies.RandomGridPolicy` decides in NumPy, from its constants
+    taken once here (:mod:`torchdrcpi.policies._numpy`): a call costs about one
+    environment step, and takes the torch path's action wherever the two best decision
+    values differ by more than float64 rounding. Any other policy (a planner, a subclass
+    with its own ``__call__``) acts through torch (``policy.act``).
 
     Parameters
     ----------
@@ -596,7 +602,8 @@ def evaluate(
         Episodes run side by side (≥ 1), each in its own copy of ``env``
         (``copy.deepcopy``), with one policy call per step for all of them: the same
         episodes and rewards, faster for a policy whose calls cost more than the
-        environment's steps (a :class:`~torchdrcpi.policies.LookaheadPolicy`). Default 1:
+        environment's steps (a :class:`~torchdrcpi.policies.LookaheadPolicy`), and for an
+        SVM policy no slower than one at a time (torch runs on one thread meanwhile). Default 1:
         one episode at a time in ``env`` itself. Wrappers that record or show
         episodes (``RecordEpisodeStatistics``, ``RecordVideo``, ``RenderCollection``,
         ``HumanRendering``) need ``batch=1``: the copies' episodes would bypass them.
