@@ -108,7 +108,8 @@ class _RBF(NumpyActor):
     def value(self, state: np.ndarray) -> np.ndarray:
         z = self.cast(state) * self.a + self.b
         g = z @ self.linear
-        g += self.constant + self.square * float(z @ z)
+        # ‖z‖² of a handful of numbers: Python's arithmetic beats a BLAS call's set-up
+        g += self.constant + self.square * sum(x * x for x in z.tolist())
         np.exp(g, out=g)
         f = g @ self.W
         f += self.intercept
