@@ -35,7 +35,7 @@ def test_paper_defaults_and_overrides():
         ({"epsilon": -0.1}, "epsilon"),
         ({"M": 0}, "n_directed"),
         ({"C": 0.0}, "C must be a finite number > 0"),
-        ({"epsilon": "big"}, "epsilon must be a finite number >= 0"),
+        ({"epsilon": "big"}, r"epsilon must be a finite number in \[0, 1\]"),
         ({"dominance": "vote"}, "unknown dominance"),
         ({"wibble": 1}, "unknown parameter 'wibble'"),
         ({"K": 5, "n_rollouts": 5}, "given twice"),

@@ -216,9 +216,10 @@ def unknown_domain_message(name: object) -> str:
     from torchdrcpi.domains import gym_ids  # it imports this module
 
     names, ids = domains.available(), gym_ids.ids()
+    hint = did_you_mean(name, names + ids)
     return (
-        f"unknown domain {name!r}{did_you_mean(name, names + ids)} "
-        f"(domains: {', '.join(names)}; gymnasium ids: {', '.join(ids)})"
+        f"unknown domain {name!r}{hint or ';'} available domains: "
+        f"{', '.join(names)}; gymnasium ids: {', '.join(ids)}"
     )
 
 
