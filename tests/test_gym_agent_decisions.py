@@ -245,10 +245,14 @@ def test_evaluate_runs_a_torch_policy_on_one_thread():
             return super().__call__(states)
 
     env = gym.make("CartPole-v1")
-    before = torch.get_num_threads()
     plain = tgym.evaluate(RandomGridPolicy(domain, seed=0), env, episodes=4)
-    assert tgym.evaluate(Recording(), env, episodes=4, batch=4) == plain
-    assert set(seen) == {1} and torch.get_num_threads() == before
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)  # a caller's pool of threads (the fixture's 1 would hide it)
+    try:
+        assert tgym.evaluate(Recording(), env, episodes=4, batch=4) == plain
+        assert set(seen) == {1} and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_evaluation_unpacks_as_mean_and_std_and_prints_in_one_line():
