@@ -29,15 +29,17 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
 
 from torchdrcpi import _validate as v
+from torchdrcpi._install import install_hint
 from torchdrcpi.domains import Domain
 from torchdrcpi.evaluation import Evaluation
+from torchdrcpi.threads import thread_policy
 
 __all__ = [
     "ALLOWED_WRAPPERS",
@@ -63,7 +65,7 @@ ALLOWED_WRAPPERS = (
     "NormalizeReward",
 )
 
-GYM_INSTALL_HINT = 'install the gym extra: python -m pip install "torchdrcpi[gym]"'
+GYM_INSTALL_HINT = f"install the gym extra: {install_hint('gym')}"
 
 
 def _gymnasium():
@@ -170,7 +172,8 @@ def _observation(observation: Any, size: int) -> np.ndarray:
         raise TypeError(f"observation must be real numbers, got dtype {o.dtype}")
     if o.size != size:
         raise ValueError(f"observation must have {size} values, got shape {list(o.shape)}")
-    return o.astype(np.float64).reshape(size)
+    o = o.astype(np.float64)
+    return o if o.ndim == 1 else o.reshape(size)
 
 
 def _mountain_car_state(observation: np.ndarray) -> np.ndarray:
@@ -259,13 +262,19 @@ def _env_id(env: Any) -> str:
 
 def _match(env: Any, domain: Domain) -> Callable[[np.ndarray], np.ndarray]:
     """The observation → state map for ``env``, or ``ValueError`` naming the difference."""
-    _gymnasium()
     from gymnasium.envs.classic_control.acrobot import AcrobotEnv
     from gymnasium.envs.classic_control.cartpole import CartPoleEnv
     from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 
     base = getattr(env, "unwrapped", env)
     env_id = _env_id(env)
+    gymnasium = _gymnasium()
+    if isinstance(env, gymnasium.vector.VectorEnv) or isinstance(base, gymnasium.vector.VectorEnv):
+        raise ValueError(
+            f"environment {env_id!r} is a vector environment ({type(env).__name__}): "
+            "vector environments are not supported; pass a single environment made with "
+            f"gymnasium.make({env_id!r}) (evaluate(..., batch=n) runs n episodes side by side)"
+        )
     supported = {MountainCarEnv: "mountain_car", AcrobotEnv: "acrobot", CartPoleEnv: "cartpole"}
     env_domain = next((name for cls, name in supported.items() if isinstance(base, cls)), None)
     if env_domain is None:
@@ -336,7 +345,13 @@ def observation_to_state(env: Any, domain: Domain, observation: Any) -> np.ndarr
 class GymAgent:
     """A policy acting in a gymnasium environment: ``agent(observation) -> action``.
 
-    Build it with :func:`agent`, which checks that the environment matches.
+    Build it with :func:`agent`, which checks that the environment matches. An
+    :class:`~torchdrcpi.policies.SVMPolicy` or
+    :class:`~torchdrcpi.policies.RandomGridPolicy` decides in NumPy, from its constants
+    taken once here (:mod:`torchdrcpi.policies._numpy`): a call costs about one
+    environment step, and takes the torch path's action wherever the two best decision
+    values differ by more than float64 rounding. Any other policy (a planner, a subclass
+    with its own ``__call__``) acts through torch (``policy.act``).
 
     Parameters
     ----------
@@ -355,6 +370,11 @@ class GymAgent:
         self.domain = _domain_of(policy)
         self.to_state = to_state
         self.env_id = env_id
+        # The policy's NumPy actor, built once (SVM and grid policies): a call then costs
+        # about what an environment step does, not torch's per-call overhead. None: the
+        # policy acts through torch (a planner, a user's subclass).
+        numpy_actor = getattr(policy, "_numpy_actor", None)
+        self._numpy = numpy_actor() if callable(numpy_actor) else None
 
     def __call__(self, observation: Any) -> int:
         """The gymnasium action (a ``Discrete`` index) for one observation.
@@ -368,7 +388,37 @@ class GymAgent:
         -------
         int
         """
-        return self.policy.act(self.to_state(observation))
+        state = self.to_state(observation)
+        if self._numpy is None:
+            return self.policy.act(state)
+        # a sum of a few Python floats: NaN and ±inf carry through it, at a tenth of the
+        # cost of np.isfinite(state).all()
+        if not math.isfinite(sum(state.tolist())):
+            raise ValueError(f"the observation contains NaN or infinite values: {observation!r}")
+        return self._numpy.one(state)
+
+    def actions(self, states: np.ndarray) -> list[int]:
+        """The actions in domain states ``[n, d]`` (:attr:`to_state` of observations), in
+        one call of the policy.
+
+        Parameters
+        ----------
+        states : numpy.ndarray
+            float64 ``[n, d]``, finite.
+
+        Returns
+        -------
+        list of int
+        """
+        if not np.isfinite(states).all():
+            raise ValueError("the observations contain NaN or infinite values")
+        if self._numpy is not None:
+            return self._numpy(states).tolist()
+        domain = self.domain
+        with torch.no_grad():
+            return self.policy(
+                torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
+            ).tolist()
 
     def __repr__(self) -> str:
         return (
@@ -422,12 +472,33 @@ class GymEvaluation(Evaluation):
         mean and standard deviation (``ddof=0``), as stable-baselines3's
         ``evaluate_policy`` reports them and gymnasium's ``reward_threshold`` is read.
     episode_rewards : tuple of float
-        Each episode's reward, in order.
+        Each episode's reward, in order (left out of ``repr``; the field keeps them all).
+    env_id : str
+        The environment's id (``"CartPole-v1"``).
+
+    ``mean, std = evaluate(...)`` unpacks :attr:`mean_reward` and :attr:`std_reward`, as
+    stable-baselines3's ``evaluate_policy`` returns them; ``repr`` is one line.
     """
 
     mean_reward: float
     std_reward: float
-    episode_rewards: tuple[float, ...]
+    episode_rewards: tuple[float, ...] = field(repr=False)
+    env_id: str = ""
+
+    def __iter__(self) -> Iterator[float]:
+        """Yield :attr:`mean_reward`, then :attr:`std_reward` (``mean, std = ...``)."""
+        yield self.mean_reward
+        yield self.std_reward
+
+    def __repr__(self) -> str:
+        where = f"{self.env_id}: " if self.env_id else ""
+        return (
+            f"GymEvaluation({where}reward {self.mean_reward:.6g} ± {self.std_reward:.6g} over "
+            f"{self.episodes} episodes, success {self.success_rate:.0%}, "
+            f"{self.mean_steps:.6g} steps per episode)"
+        )
+
+    __str__ = __repr__
 
 
 # wrappers that record or show the episodes they see: with batch > 1 most episodes run in
@@ -473,11 +544,10 @@ def _run_group(
     discount = 1.0
     while obs:
         live = list(obs)
-        states = np.stack([act.to_state(obs[k]) for k in live])
-        with torch.no_grad():
-            actions = act.policy(
-                torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
-            ).tolist()
+        if len(live) == 1:  # one episode: the agent's own single-observation call
+            actions = [act(obs[live[0]])]
+        else:
+            actions = act.actions(np.stack([act.to_state(obs[k]) for k in live]))
         for k, a in zip(live, actions, strict=True):
             obs[k], reward, terminated, truncated, _ = envs[k - first].step(int(a))
             total[k] += discount * float(reward)
@@ -535,7 +605,8 @@ def evaluate(
         Episodes run side by side (≥ 1), each in its own copy of ``env``
         (``copy.deepcopy``), with one policy call per step for all of them: the same
         episodes and rewards, faster for a policy whose calls cost more than the
-        environment's steps (a :class:`~torchdrcpi.policies.LookaheadPolicy`). Default 1:
+        environment's steps (a :class:`~torchdrcpi.policies.LookaheadPolicy`), and for an
+        SVM policy no slower than one at a time (torch runs on one thread meanwhile). Default 1:
         one episode at a time in ``env`` itself. Wrappers that record or show
         episodes (``RecordEpisodeStatistics``, ``RecordVideo``, ``RenderCollection``,
         ``HumanRendering``) need ``batch=1``: the copies' episodes would bypass them.
@@ -578,12 +649,18 @@ def evaluate(
     batch = min(batch, episodes)
     envs = [env] + [copy.deepcopy(env) for _ in range(batch - 1)]
     returns, rewards, lengths, successes = [], [], [], []
-    for first in range(0, episodes, batch):
-        group = _run_group(act, envs, range(first, min(first + batch, episodes)), seed, max_steps)
-        returns += group.returns
-        rewards += group.rewards
-        lengths += group.lengths
-        successes += group.successes
+    # One torch thread for a policy that acts through torch: the states of a few dozen
+    # episodes are far too few to share, and on a busy CPU the threads' hand-offs made
+    # batch=20 1.6x slower than one episode at a time (benchmarks/agent_speed.py).
+    with thread_policy(act.domain.device):
+        for first in range(0, episodes, batch):
+            group = _run_group(
+                act, envs, range(first, min(first + batch, episodes)), seed, max_steps
+            )
+            returns += group.returns
+            rewards += group.rewards
+            lengths += group.lengths
+            successes += group.successes
     r = np.asarray(returns, dtype=np.float64)
     episode_rewards = np.asarray(rewards, dtype=np.float64)
     return GymEvaluation(
@@ -596,4 +673,5 @@ def evaluate(
         mean_reward=float(episode_rewards.mean()),
         std_reward=float(episode_rewards.std()),
         episode_rewards=tuple(float(x) for x in rewards),
+        env_id=act.env_id,
     )
