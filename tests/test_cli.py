@@ -35,7 +35,7 @@ def test_fit_prints_summary_and_saves_a_loadable_policy(tmp_path, capsys):
     assert main(argv) == 0
     captured = capsys.readouterr()
     assert "RCPI on pendulum" in captured.out
-    assert "iteration 1 attempt 1" in captured.err  # progress lines
+    assert "iteration 1 of at most" in captured.err  # progress lines
     policy = load_policy(path)
     s = policy.domain.sample_uniform(10, torch.Generator().manual_seed(0))
     assert policy(s).shape == (10,)

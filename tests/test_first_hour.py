@@ -215,7 +215,9 @@ def _record(evaluation, accepted=True):
 
 def test_progress_lines_lead_with_success_and_steps():
     line = format_record(_record(_evaluation()))
-    head = "iteration 2 attempt 1: success 48%, steps to goal 312, return -50.0000 ACCEPTED"
+    head = (
+        "iteration 2 attempt 1: success 48%, steps to goal 312, discounted return -50.0000 ACCEPTED"
+    )
     assert line.startswith(head), line
     assert "balanced steps 312" in format_record(_record(_evaluation()), goal=False)
     assert "no training data" in format_record(_record(None))
@@ -223,7 +225,10 @@ def test_progress_lines_lead_with_success_and_steps():
 
 def test_figure_titles_use_the_log_format():
     e = _evaluation(mean_return=2.508e-08, success_rate=1.0, mean_steps=3000.0)
-    assert _plot_base.perf(e, goal=False) == "success 100%, balanced steps 3000, return 0.0000"
+    assert (
+        _plot_base.perf(e, goal=False)
+        == "success 100%, balanced steps 3000, discounted return 0.0000"
+    )
     assert "0.0000" in format_record(_record(e), goal=False)
     assert _progress.format_return(-1e-9) == "0.0000"
     assert _progress.format_success(0.995) == "99.5%"
@@ -235,7 +240,7 @@ def test_table_progress_line_leads_with_success():
     line = _table.progress_line(4, 10, r)
     assert line == (
         "[4/10] mountain_car rbf drcpi seed 3: success 97%, steps to goal 140, "
-        "return -0.6100; noise-free success 100% (2.0 s)"
+        "discounted return -0.6100; noise-free success 100% (2.0 s)"
     )
 
 

@@ -416,13 +416,13 @@ def test_fit_and_the_loop_share_one_progress_contract():
     from torchdrcpi._progress import reporter as _reporter
     from torchdrcpi._validate import progress as check_progress
 
-    for ok in (True, False, None, print):
+    for ok in (True, False, None, print, 0, 1, 2):
         check_progress(ok)
         _reporter(ok)
-    for bad in ("yes", 1, 0.5):
-        with pytest.raises(TypeError, match="True, False, None or a callable"):
+    for bad in ("yes", 0.5, 3, -1):
+        with pytest.raises(TypeError, match="True, False, None, a verbosity level 0, 1 or 2"):
             check_progress(bad)
-        with pytest.raises(TypeError, match="True, False, None or a callable"):
+        with pytest.raises(TypeError, match="True, False, None, a verbosity level 0, 1 or 2"):
             _reporter(bad)
     quiet = torchdrcpi.fit("mountain_car", seed=3, progress=None, **SMALL, max_iterations=1)
     assert quiet.attempts >= 1

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Iterable, Mapping
 from typing import Any, TextIO
 
@@ -22,6 +23,8 @@ from torchdrcpi import _validate
 
 __all__ = [
     "TYPICAL_RUN_SECONDS",
+    "FitProgress",
+    "Progress",
     "RunTimeEstimator",
     "SweepProgress",
     "format_duration",
@@ -29,6 +32,8 @@ __all__ = [
     "format_record",
     "format_return",
     "format_success",
+    "progress_level",
+    "reporter",
 ]
 
 #: ``(domain, kernel, algorithm)``; callers may pass any sequence of str (made a tuple).
@@ -119,11 +124,15 @@ def format_performance(
     Returns
     -------
     str
-        E.g. ``"success 48%, steps to goal 312, return -41.2032"``.
+        E.g. ``"success 48%, steps to goal 312, discounted return -41.2032"`` (the paper's
+        yardstick, the domain's reward discounted; said so, as gymnasium's is not).
     """
     what = "steps to goal" if goal else "balanced steps"
     shown = "–" if math.isnan(steps) else f"{steps:.0f}"
-    text = f"success {format_success(success)}, {what} {shown}, return {format_return(mean_return)}"
+    text = (
+        f"success {format_success(success)}, {what} {shown}, "
+        f"discounted return {format_return(mean_return)}"
+    )
     if return_std is not None:
         text += f" (± {return_std:.4f})"
     return text
@@ -382,26 +391,313 @@ def format_record(r: Any, goal: bool = True) -> str:
     )
 
 
-def reporter(progress: Any, goal: bool = True, prefix: str = "") -> Any:
-    """Where a run's attempt records go: ``True`` prints them (the loop itself never
-    prints; ``prefix`` names the run of several), a callable receives them,
-    ``False``/``None`` drops them.
+#: Verbosity levels of ``fit(progress=...)``: True is 1, False and None are 0.
+SILENT, ITERATIONS, ATTEMPTS = 0, 1, 2
+# At level 1 without a bar, a line on how the iteration goes at most this often (seconds):
+# an iteration of restarts can run for minutes.
+HEARTBEAT_S = 30.0
+
+
+class Progress:
+    """What the loop tells about a run: every attempt's record and the run's milestones.
+
+    The loop calls :meth:`attempt` for every record (the plain callable form a user's
+    ``progress`` takes) and the milestone hooks around them; here they do nothing.
+    """
+
+    def attempt(self, record: Any) -> None:
+        """One attempt's :class:`~torchdrcpi.records.AttemptRecord`."""
+
+    def started(self, initial: Any, seconds: float) -> None:
+        """perf(π0) is known (``seconds``: what it took)."""
+
+    def iteration_started(self, k: int, restarts_left: int, may_restart: bool) -> None:
+        """Iteration ``k`` begins; ``may_restart``: a failed iteration may restart."""
+
+    def iteration_ended(
+        self, k: int, records: list, accepted: Any, restarts_left: int, may_restart: bool
+    ) -> None:
+        """Iteration ``k`` ended: its records, the accepted one (or None); ``may_restart``:
+        whether the next iteration may restart."""
+
+    def finished(self, stopped_by: str) -> None:
+        """The loop ended (before the final evaluation)."""
+
+
+class _Callback(Progress):
+    """A user's callable: it receives the attempt records, nothing else."""
+
+    def __init__(self, receive: Any) -> None:
+        self.receive = receive
+
+    def attempt(self, record: Any) -> None:
+        self.receive(record)
+
+
+class FitProgress(Progress):
+    """A fit's progress as a person reads it: budgets, time left, a bar or lines.
+
+    Level 1 prints a header with the run's budget (iterations, attempts, restarts), π0's
+    performance, then one line per iteration; where a person watches (a terminal, Jupyter)
+    and tqdm is installed, a bar follows the current iteration's attempts, and without one
+    a line tells how the iteration goes at most every :data:`HEARTBEAT_S` seconds. Level 2
+    adds one line per attempt. Every line that gives a time left says it is an estimate:
+    the time the attempts left in this iteration's budget take at the mean cost of those
+    done (by probe kind), plus the final evaluation (twice perf(π0)'s cost): how long
+    the run still takes if nothing more improves.
 
     Parameters
     ----------
-    progress : bool, None or callable
+    config : Config
+        The run's budgets.
     goal : bool
-        The domain's ``termination_is_success`` (how the lines read).
+        The domain's ``termination_is_success``.
+    level : int
+        1 or 2.
     prefix : str
+        Names the run of several (``best_of``).
+    stream : file, optional
+        Default ``sys.stderr``.
+    bar : bool or None
+        Force or refuse the tqdm bar; None: where a person watches.
+    units : callable, optional
+        Policy → text, appended to the line of an iteration that accepted one (a fit by
+        gymnasium id: its episode reward).
+    """
+
+    def __init__(
+        self,
+        config: Any,
+        goal: bool,
+        level: int = ITERATIONS,
+        prefix: str = "",
+        stream: TextIO | None = None,
+        bar: bool | None = None,
+        units: Any = None,
+    ) -> None:
+        self.config, self.goal, self.level, self.prefix = config, goal, level, prefix
+        self.stream = sys.stderr if stream is None else stream
+        self.units = units
+        self._bar_wanted = bar
+        self._bar: Any = None
+        self._clock = time.perf_counter()
+        self._t0 = self._clock
+        self._seconds: dict[str, list[float]] = {}  # attempt seconds by probe kind
+        self._final_s = 0.0
+        self._k, self._in_iteration = 0, 0
+        self._restarts_left, self._may_restart = config.restarts, False
+        self._iteration_t0 = self._last_line = self._clock
+
+    # -- what a line says -------------------------------------------------------------
+    def _print(self, text: str) -> None:
+        line = self.prefix + text
+        if self._bar is not None:
+            self._bar.write(line, file=self.stream)
+        else:
+            print(line, file=self.stream, flush=True)
+
+    def _mean_seconds(self, kind: str | None) -> float:
+        every = [t for v in self._seconds.values() for t in v]
+        chosen = self._seconds.get(kind or "", []) or every
+        return sum(chosen) / len(chosen) if chosen else math.nan
+
+    def _left(self) -> tuple[int, int]:
+        """Attempts the current iteration may still run: of its L, and restarts."""
+        c, done = self.config, self._in_iteration
+        restarts = self._restarts_left if self._may_restart else 0
+        if done <= c.attempts:
+            return c.attempts - done, restarts
+        return 0, max(0, restarts - (done - c.attempts))
+
+    def _budget(self) -> int:
+        return sum(self._left())
+
+    def time_left(self) -> float:
+        """Estimated seconds until the run ends if nothing more improves: the current
+        iteration's remaining attempts at their mean cost (restarts at the uniform
+        attempts'), and the final evaluation.
+
+        Returns
+        -------
+        float
+            NaN before any attempt finished.
+        """
+        regular, restarts = self._left()
+        kind = "uniform" if self._seconds.get("uniform") else None
+        left = 0.0
+        if regular:
+            left += regular * self._mean_seconds(None)
+        if restarts:
+            left += restarts * self._mean_seconds(kind)
+        return left + self._final_s
+
+    def _eta(self) -> str:
+        left = self.time_left()
+        if math.isnan(left):
+            return ""
+        return f"at most ~{format_duration(left)} left if nothing more improves (estimate)"
+
+    def _where(self) -> str:
+        """``"attempt 19 (restart 9 of 16)"`` or ``"attempt 3 of 10"``."""
+        c, n = self.config, self._in_iteration
+        if n <= c.attempts:
+            return f"attempt {n} of {c.attempts}"
+        used = c.restarts - self._restarts_left + (n - c.attempts)
+        return f"attempt {n} (restart {used} of {c.restarts})"
+
+    def _iteration(self, k: int) -> str:
+        return f"iteration {k} of at most {self.config.max_iterations}"
+
+    # -- the hooks ----------------------------------------------------------------------
+    def started(self, initial: Any, seconds: float) -> None:
+        c = self.config
+        self._final_s = 2 * seconds  # the final evaluation: noisy and noise-free
+        restarts = f", {c.restarts} restarts in reserve" if c.restarts else ""
+        self._print(
+            f"{c.algorithm.upper()}: at most {c.max_iterations} iterations of "
+            f"{c.attempts} attempts{restarts}"
+        )
+        perf = format_performance(
+            initial.success_rate, initial.mean_steps, initial.mean_return, self.goal
+        )
+        self._print(f"random initial policy: {perf} ({seconds:.1f} s)")
+
+    def iteration_started(self, k: int, restarts_left: int, may_restart: bool) -> None:
+        self._k, self._in_iteration = k, 0
+        self._restarts_left, self._may_restart = restarts_left, may_restart
+        self._iteration_t0 = self._last_line = time.perf_counter()
+        cls = self._bar_class()
+        if cls is not None:
+            if self._bar is None:
+                self._bar = cls(
+                    total=self._budget(),
+                    file=self.stream,
+                    unit="attempt",
+                    dynamic_ncols=True,
+                    leave=False,
+                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
+                )
+            else:
+                self._bar.reset(total=self._budget())
+            self._bar.set_description_str(f"{self.prefix}{self._iteration(k)}", refresh=False)
+
+    def _bar_class(self) -> Any:
+        if self._bar_wanted is False:
+            return None
+        cls = _tqdm_class(self.stream)
+        if cls is None and self._bar_wanted:
+            try:
+                from tqdm.auto import tqdm
+            except ImportError:
+                return None
+            return tqdm
+        return cls
+
+    def attempt(self, record: Any) -> None:
+        self._in_iteration = record.attempt
+        self._seconds.setdefault(record.probe_kind, []).append(record.seconds)
+        eta = self._eta()
+        if self._bar is not None:
+            self._bar.total = self._in_iteration + self._budget()
+            post = self._where() if record.attempt > self.config.attempts else ""
+            self._bar.set_postfix_str(", ".join(p for p in (post, eta) if p), refresh=False)
+            self._bar.update(1)
+        if self.level >= ATTEMPTS:
+            extra = "" if record.attempt <= self.config.attempts else f" ({self._where()})"
+            self._print(f"{format_record(record, self.goal)}{extra}; {eta}")
+            return
+        now = time.perf_counter()
+        if self._bar is None and now - self._last_line >= HEARTBEAT_S:
+            self._last_line = now
+            spent = format_duration(now - self._iteration_t0)
+            self._print(f"{self._iteration(self._k)}: {self._where()} done ({spent}); {eta}")
+
+    def iteration_ended(
+        self, k: int, records: list, accepted: Any, restarts_left: int, may_restart: bool
+    ) -> None:
+        c = self.config
+        spent = time.perf_counter() - self._iteration_t0
+        elapsed = format_duration(time.perf_counter() - self._t0)
+        n = len(records)
+        cost = f"{n} attempt{'s' if n != 1 else ''}, {format_duration(spent)}; elapsed {elapsed}"
+        restarts = f", restarts {c.restarts - restarts_left} of {c.restarts} used"
+        if c.restarts == 0:
+            restarts = ""
+        # what the next iteration may still cost, if it improves nothing
+        self._in_iteration, self._restarts_left, self._may_restart = 0, restarts_left, may_restart
+        eta = self._eta() if accepted is not None else ""
+        if eta:
+            restarts += f"; {eta}"
+        if accepted is None:
+            self._print(f"{self._iteration(k)}: no attempt improved ({cost}{restarts})")
+            return
+        e = accepted.evaluation
+        perf = format_performance(e.success_rate, e.mean_steps, e.mean_return, self.goal)
+        if e.noise_free is not None:
+            perf += f"; noise-free success {format_success(e.noise_free.success_rate)}"
+        if self.units is not None and accepted.candidate is not None:
+            perf += f"; {self.units(accepted.candidate)}"
+        where = f"attempt {accepted.attempt}"
+        self._print(f"{self._iteration(k)}: accepted {where}: {perf} ({cost}{restarts})")
+
+    def finished(self, stopped_by: str) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        if stopped_by == "interrupted":
+            self._print("interrupted: evaluating the best policy so far")
+
+
+def progress_level(progress: Any) -> int | None:
+    """The verbosity of ``progress`` (0, 1, 2), or None for a callable.
+
+    Parameters
+    ----------
+    progress : bool, int, None or callable
 
     Returns
     -------
-    callable
-        Takes an :class:`~torchdrcpi.records.AttemptRecord`.
+    int or None
     """
-    _validate.progress(progress)  # the one check of what progress may be
-    if progress is True:
-        return record_printer(lambda r: prefix + format_record(r, goal))
-    if progress is False or progress is None:
-        return lambda r: None
-    return progress
+    value = _validate.progress(progress)
+    if value is None or value is False:
+        return SILENT
+    if value is True:
+        return ITERATIONS
+    if isinstance(value, int):
+        return value
+    return None
+
+
+def reporter(
+    progress: Any, goal: bool = True, prefix: str = "", config: Any = None, units: Any = None
+) -> Progress:
+    """Where a run's progress goes: ``True`` or ``1`` prints a line per iteration (with
+    ``config``; the loop itself never prints; ``prefix`` names the run of several), ``2`` a
+    line per attempt too, a callable receives the attempt records, ``0``/``False``/``None``
+    drops them.
+
+    Parameters
+    ----------
+    progress : bool, int, None or callable
+    goal : bool
+        The domain's ``termination_is_success`` (how the lines read).
+    prefix : str
+    config : Config, optional
+        The run's budgets; without it, levels 1 and 2 print one line per attempt (the
+        records alone).
+    units : callable, optional
+        See :class:`FitProgress`.
+
+    Returns
+    -------
+    Progress
+    """
+    level = progress_level(progress)  # the one check of what progress may be
+    if level is None:
+        return _Callback(progress)
+    if level == SILENT:
+        return Progress()
+    if config is None:
+        return _Callback(record_printer(lambda r: prefix + format_record(r, goal)))
+    return FitProgress(config, goal, level, prefix, units=units)

@@ -46,7 +46,7 @@ from torchdrcpi._io import (
 from torchdrcpi._validate import FLOAT_DTYPES
 from torchdrcpi.boundary import BoundaryProjections
 from torchdrcpi.config import Config
-from torchdrcpi.domains import Domain
+from torchdrcpi.domains import Domain, gym_ids
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import load_policy
 from torchdrcpi.records import AttemptRecord, WorkCount
@@ -149,6 +149,11 @@ def save_result(result: Any, path: str | os.PathLike) -> None:
         },
         "history": history,
         "platform": _platform_to_save(result.platform),
+        # a fit by gymnasium id: the id and gymnasium's episode rewards (absent before)
+        "task": {
+            "id": result.task_id,
+            "episode_rewards": [float(r) for r in result.episode_rewards],
+        },
     }
     meta_json = json.dumps(meta, sort_keys=True)
     payload = {
@@ -336,12 +341,12 @@ def read_result(
         except (TypeError, ValueError) as exc:
             raise c.fail("config", f"is invalid: {exc}") from None
         speculative = _work(c, c.get(meta, "speculative", "speculative", dict), "speculative")
-        runs = _runs(c, meta, config)
+        stopped_by = c.get(meta, "stopped_by", "stopped_by", str)
+        runs = _runs(c, meta, config, stopped_by == "interrupted")
         history = [
             _attempt(c, payload, folder, dom, i, h)
             for i, h in enumerate(c.get(meta, "history", "history", list))
         ]
-    stopped_by = c.get(meta, "stopped_by", "stopped_by", str)
     where = _platform(c, meta)
     return {
         "policy": policy,
@@ -355,7 +360,29 @@ def read_result(
         **{k: c.evaluation(meta, k, k) for k in _EVALUATIONS},
         **runs,
         "platform": where,
+        **_task(c, meta, config),
     }
+
+
+def _task(c: _Check, meta: dict, config: Config) -> dict[str, Any]:
+    """``task_id`` and ``episode_rewards``: None and () for files written before them."""
+    if "task" not in meta:
+        return {"task_id": None, "episode_rewards": ()}
+    task = c.get(meta, "task", "task", dict)
+    task_id = c.get(task, "id", "task.id", (str, type(None)))
+    if task_id is not None and gym_ids.get(task_id) is None:
+        raise c.fail("task.id", f"must be one of {gym_ids.ids()} or null, got {task_id!r}")
+    listed = c.get(task, "episode_rewards", "task.episode_rewards", list)
+    rewards = tuple(
+        c.number({"r": r}, "r", f"task.episode_rewards[{i}]") for i, r in enumerate(listed)
+    )
+    if rewards and (task_id is None or len(rewards) != config.evaluation_episodes):
+        raise c.fail(
+            "task.episode_rewards",
+            f"must hold one reward per evaluation episode ({config.evaluation_episodes}) of "
+            f"a gymnasium id, got {len(rewards)} for id {task_id!r}",
+        )
+    return {"task_id": task_id, "episode_rewards": rewards}
 
 
 def _work(c: _Check, data: dict, field: str) -> WorkCount:
@@ -368,8 +395,9 @@ def _work(c: _Check, data: dict, field: str) -> WorkCount:
     )
 
 
-def _runs(c: _Check, meta: dict, config: Config) -> dict[str, Any]:
-    """``kept_run``, ``run_selection`` and ``other_runs``: the choice among several runs."""
+def _runs(c: _Check, meta: dict, config: Config, interrupted: bool) -> dict[str, Any]:
+    """``kept_run``, ``run_selection`` and ``other_runs``: the choice among several runs
+    (of fewer than ``best_of`` when the fit was interrupted)."""
     kept, selection, other_runs = 0, (), WorkCount()
     if "runs" in meta:  # (absent from files written before Config.best_of)
         runs = c.get(meta, "runs", "runs", dict)
@@ -380,7 +408,10 @@ def _runs(c: _Check, meta: dict, config: Config) -> dict[str, Any]:
             for i in range(len(listed))
         )
         other_runs = _work(c, c.get(runs, "other_runs", "runs.other_runs", dict), "runs.other_runs")
-        if (selection or kept) and not kept < len(selection) == config.best_of:
+        runs_done = len(selection) <= config.best_of if interrupted else False
+        if (selection or kept) and not (
+            kept < len(selection) and (len(selection) == config.best_of or runs_done)
+        ):
             shown_runs = f"keeps run {kept} of {len(selection)}"
             raise c.fail("runs", f"{shown_runs}, but config.best_of is {config.best_of}")
     return {"kept_run": kept, "run_selection": selection, "other_runs": other_runs}

@@ -214,15 +214,25 @@ def _is_integer(value: Any) -> bool:
 
 
 def progress(value: Any, name: str = "progress") -> Any:
-    """``value`` unchanged if it is True, False, None or a callable (what receives progress
-    records), else a ``TypeError``."""
-    if not (value is None or isinstance(value, bool) or callable(value)):
-        raise InvalidArgument(
-            f"{name} must be True, False, None or a callable taking an AttemptRecord, "
-            f"got {value!r}",
-            name,
-        )
-    return value
+    """``value`` unchanged if it is True, False, None, a verbosity level 0, 1 or 2 (an int;
+    True is 1) or a callable (what receives progress records), else an
+    :class:`InvalidArgument`."""
+    if value is None or _is_bool(value) or callable(value):
+        return bool(value) if _is_bool(value) else value
+    if isinstance(value, int | np.integer):
+        if not 0 <= int(value) <= 2:
+            raise InvalidArgument(
+                f"{name} must be True, False, None, a verbosity level 0, 1 or 2 (0 silent, "
+                f"1 a line per iteration, 2 a line per attempt too), or a callable taking an "
+                f"AttemptRecord, got {value!r}",
+                name,
+            )
+        return int(value)
+    raise InvalidArgument(
+        f"{name} must be True, False, None, a verbosity level 0, 1 or 2, or a callable "
+        f"taking an AttemptRecord, got {value!r}",
+        name,
+    )
 
 
 def boolean(value: Any, name: str) -> bool:

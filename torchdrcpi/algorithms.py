@@ -30,15 +30,18 @@ depend on the batching.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import torch
+
 from torchdrcpi import _attempt as step
 from torchdrcpi._attempt import Report, RunContext
 from torchdrcpi._batching import GroupOutcome, run_batched, schedule
-from torchdrcpi._progress import reporter
+from torchdrcpi._progress import Progress, reporter
 from torchdrcpi._streams import Streams
 from torchdrcpi.acceptance import StopRule, keep_best
 from torchdrcpi.boundary import BoundaryProjections
@@ -49,7 +52,14 @@ from torchdrcpi.evaluation import Evaluation, Stopped
 from torchdrcpi.policies import Policy, RandomGridPolicy
 from torchdrcpi.records import AttemptRecord, RunOutcome, WorkCount
 
-__all__ = ["IterationOutcome", "attempts_one_by_one", "iteration", "policy_iteration", "run"]
+__all__ = [
+    "IterationOutcome",
+    "attempts_one_by_one",
+    "iteration",
+    "policy_iteration",
+    "run",
+    "run_seed",
+]
 
 
 def policy_iteration(
@@ -57,7 +67,9 @@ def policy_iteration(
     config: Config,
     *,
     seed: int = 0,
-    progress: bool | Callable[[AttemptRecord], None] | None = False,
+    progress: bool | int | Callable[[AttemptRecord], None] | None = False,
+    stop: Callable[[], bool] | None = None,
+    units: Callable[[RunContext], Callable[[Policy], str]] | None = None,
 ) -> RunOutcome:
     """Run RCPI or DRCPI (``config.algorithm``) on ``domain`` from a seeded π0.
 
@@ -71,8 +83,17 @@ def policy_iteration(
     seed : int
         Seeds π0, the simulator noise, the probes and the evaluations (one independent
         stream each, per iteration and attempt where it applies).
-    progress : bool, None or callable
-        True prints one line per attempt to stderr; a callable receives each record.
+    progress : bool, int, None or callable
+        True or 1 prints a line per iteration to stderr (with the budgets and an estimate
+        of the time left), 2 a line per attempt too; a callable receives each record.
+    stop : callable, optional
+        Asked at the loop's safe points (after perf(π0), after every attempt or batch of
+        attempts, between iterations): once it returns True the run ends there, with the
+        best policy accepted so far, ``stopped_by="interrupted"``; with ``best_of`` the
+        runs not started yet are not run.
+    units : callable, optional
+        A run's context → policy → text, added to the progress line of an iteration that
+        accepted a policy (a fit by gymnasium id: its episode reward).
 
     Returns
     -------
@@ -80,40 +101,84 @@ def policy_iteration(
     """
     goal = domain.termination_is_success
     if config.best_of == 1:
-        return run(RunContext.of(domain, config, seed), reporter(progress, goal))
-    streams = Streams(seed, domain.device)
+        ctx = RunContext.of(domain, config, seed)
+        shown = None if units is None else units(ctx)
+        return run(ctx, reporter(progress, goal, config=config, units=shown), stop)
     outcomes = []
     for r in range(config.best_of):
-        report = reporter(progress, goal, f"run {r + 1}/{config.best_of} ")
-        run_seed = seed if r == 0 else streams.seed_of("runs", r)
-        outcomes.append(run(RunContext.of(domain, config, run_seed), report))
-    return keep_best(RunContext.of(domain, config, seed).judge, outcomes)
+        ctx = RunContext.of(domain, config, run_seed(seed, r, domain.device))
+        shown = None if units is None else units(ctx)
+        prefix = f"run {r + 1}/{config.best_of} "
+        report = reporter(progress, goal, prefix, config=config, units=shown)
+        outcomes.append(run(ctx, report, stop))
+        if outcomes[-1].stopped_by == "interrupted":
+            break  # the runs not started are not run
+    if outcomes[-1].stopped_by != "interrupted":
+        return keep_best(RunContext.of(domain, config, seed).judge, outcomes)
+    # interrupted: the runs done are compared (none to compare with after the first)
+    best = (
+        outcomes[0]
+        if len(outcomes) == 1
+        else keep_best(RunContext.of(domain, config, seed).judge, outcomes)
+    )
+    return dataclasses.replace(best, stopped_by="interrupted")
 
 
-def run(ctx: RunContext, report: Report) -> RunOutcome:
+def run_seed(seed: int, r: int, device: torch.device) -> int:
+    """The seed of run ``r`` of ``best_of`` independent runs (run 0: the fit's own).
+
+    Parameters
+    ----------
+    seed : int
+        The fit's seed.
+    r : int
+        The run, from 0.
+    device : torch.device
+        The domain's device (its streams').
+
+    Returns
+    -------
+    int
+    """
+    return seed if r == 0 else Streams(seed, device).seed_of("runs", r)
+
+
+def run(
+    ctx: RunContext, report: Report | Progress, stop: Callable[[], bool] | None = None
+) -> RunOutcome:
     """One run of the loop from the π0 of its seed.
 
     Parameters
     ----------
     ctx : RunContext
-    report : callable
-        Receives every attempt's record.
+    report : callable or Progress
+        Receives every attempt's record (a :class:`~torchdrcpi._progress.Progress` also
+        the run's milestones).
+    stop : callable, optional
+        See :func:`policy_iteration`.
 
     Returns
     -------
     RunOutcome
     """
+    hooks = report if isinstance(report, Progress) else reporter(report)
+    stop = stop or _never
     config, judge = ctx.config, ctx.judge
     policy: Policy = RandomGridPolicy(
         ctx.domain, ctx.streams.seed_of("initial_policy"), config.initial_resolution
     )
+    t0 = time.perf_counter()
     initial = current = judge.current(policy)  # perf(π0)
+    hooks.started(initial, time.perf_counter() - t0)
     history: list[AttemptRecord] = []
     speculative = WorkCount()
     restarts_left = config.restarts
     final: Evaluation | None = None  # π_k on fresh episodes, if an iteration measured it
     k, stopped_by = 0, "no improvement"
     while True:
+        if stop():  # before any policy is learnt, π0 is the result
+            stopped_by = "interrupted"
+            break
         if k >= config.max_iterations:
             stopped_by = "max_iterations"
             warnings.warn(
@@ -121,18 +186,35 @@ def run(ctx: RunContext, report: Report) -> RunOutcome:
                 stacklevel=3,  # the caller of policy_iteration
             )
             break
-        out = iteration(ctx, policy, current, k + 1, restarts_left, report)
+        hooks.iteration_started(k + 1, restarts_left, _may_restart(ctx, current, restarts_left))
+        out = iteration(ctx, policy, current, k + 1, restarts_left, hooks.attempt, stop)
         history += out.records
         speculative.add(out.extra)
         restarts_left -= out.restarts_used
         if out.accepted is None:  # no attempt improved: π_k is the result
+            hooks.iteration_ended(k + 1, out.records, None, restarts_left, False)
             final = out.final
+            stopped_by = "interrupted" if out.interrupted else stopped_by
             break
         assert out.accepted.candidate is not None and out.accepted.evaluation is not None
         policy, current = out.accepted.candidate, out.accepted.evaluation
+        next_restarts = _may_restart(ctx, current, restarts_left)
+        hooks.iteration_ended(k + 1, out.records, out.accepted, restarts_left, next_restarts)
         k += 1
+    hooks.finished(stopped_by)
     evaluation, noise_free = judge.final(policy, final)
     return RunOutcome(policy, initial, evaluation, noise_free, history, k, stopped_by, speculative)
+
+
+def _never() -> bool:
+    return False
+
+
+def _may_restart(ctx: RunContext, current: Evaluation, restarts_left: int) -> bool:
+    """Whether an iteration from π_k (``current``: perf(π_k)) that improves nothing in
+    its L attempts goes on with restarts (the rule :func:`iteration` applies)."""
+    c = ctx.config
+    return restarts_left > 0 and (c.keep_improving or ctx.judge.poor(current))
 
 
 @dataclass(frozen=True)
@@ -152,6 +234,8 @@ class IterationOutcome:
         Work of batched groups beyond the sequential definition's.
     restarts_used : int
         Restart attempts spent from the run's budget.
+    interrupted : bool
+        The run's ``stop`` asked to end before an attempt improved.
     """
 
     records: list[AttemptRecord]
@@ -159,6 +243,7 @@ class IterationOutcome:
     final: Evaluation | None = None
     extra: WorkCount = field(default_factory=WorkCount)
     restarts_used: int = 0
+    interrupted: bool = False
 
 
 def iteration(
@@ -168,6 +253,7 @@ def iteration(
     k: int,
     restarts_left: int,
     report: Report,
+    stop: Callable[[], bool] | None = None,
 ) -> IterationOutcome:
     """Iteration ``k``: the L attempts, until one improves on π_k; then, if none did while
     π_k is poor (or, with ``keep_improving``, at all), restart attempts from the budget.
@@ -184,11 +270,15 @@ def iteration(
     restarts_left : int
         What is left of the run's restart budget.
     report : callable
+    stop : callable, optional
+        Asked after every attempt (or batch): True ends the iteration there, without an
+        improvement, ``interrupted``.
 
     Returns
     -------
     IterationOutcome
     """
+    stop = stop or _never
     boundary = step.boundary(ctx, policy)
     truncation, critic_transitions = step.critic(ctx, policy, k)
     records: list[AttemptRecord] = []
@@ -200,7 +290,7 @@ def iteration(
         else:
             numbers = group.numbers
             out = attempts_one_by_one(
-                ctx, policy, k, boundary, numbers, current, report, truncation
+                ctx, policy, k, boundary, numbers, current, report, truncation, stop
             )
         records += out.records
         extra.add(out.extra)
@@ -208,19 +298,23 @@ def iteration(
             _count_critic(records, critic_transitions)
             return IterationOutcome(records, out.accepted, None, extra)
         final = out.final if group.batched else final
+        if stop():  # a safe point: between attempts, after a batch
+            _count_critic(records, critic_transitions)
+            return IterationOutcome(records, None, final, extra, interrupted=True)
     c = ctx.config
-    if restarts_left == 0 or not (c.keep_improving or ctx.judge.poor(current)):
+    if not _may_restart(ctx, current, restarts_left):
         _count_critic(records, critic_transitions)
         return IterationOutcome(records, None, final, extra)
     first = c.attempts + 1
     numbers = tuple(range(first, first + restarts_left))
-    out = attempts_one_by_one(ctx, policy, k, boundary, numbers, current, report, truncation)
+    out = attempts_one_by_one(ctx, policy, k, boundary, numbers, current, report, truncation, stop)
     records += out.records
     _count_critic(records, critic_transitions)
     if out.accepted is not None and final is not None:
         extra.evaluation_steps += final.total_steps  # π_k's final evaluation, for nothing
         final = None
-    return IterationOutcome(records, out.accepted, final, extra, len(out.records))
+    interrupted = out.accepted is None and stop()
+    return IterationOutcome(records, out.accepted, final, extra, len(out.records), interrupted)
 
 
 def _count_critic(records: list[AttemptRecord], transitions: int) -> None:
@@ -238,6 +332,7 @@ def attempts_one_by_one(
     current: Evaluation,
     report: Report,
     truncation: Truncation | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> GroupOutcome:
     """The attempts ``numbers`` one at a time, stopping at the first improving one (the
     sequential definition; each candidate's evaluation stops once it cannot beat π_k).
@@ -258,11 +353,14 @@ def attempts_one_by_one(
     report : callable
     truncation : Truncation, optional
         The iteration's critic.
+    stop : callable, optional
+        Asked after every attempt that did not improve: True ends the group there.
 
     Returns
     -------
     GroupOutcome
     """
+    stop = stop or _never
     judge = ctx.judge
     records = []
     for number in numbers:
@@ -279,4 +377,6 @@ def attempts_one_by_one(
         report(records[-1])
         if accepted:
             return GroupOutcome(records, records[-1])
+        if stop():
+            break
     return GroupOutcome(records, None)

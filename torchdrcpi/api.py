@@ -10,12 +10,18 @@ import torch
 
 from torchdrcpi import _validate as v
 from torchdrcpi import domains
+from torchdrcpi._attempt import RunContext
 from torchdrcpi._batching import estimate_memory
+from torchdrcpi._gym_units import episode_rewards, format_episode_reward
+from torchdrcpi._interrupt import stop_on_sigint
 from torchdrcpi._limits import check_memory
 from torchdrcpi._platform import describe as describe_platform
-from torchdrcpi.algorithms import policy_iteration
+from torchdrcpi._progress import progress_level
+from torchdrcpi.algorithms import policy_iteration, run_seed
 from torchdrcpi.config import Config
 from torchdrcpi.domains import Domain, gym_ids
+from torchdrcpi.domains.gym_ids import GymTask
+from torchdrcpi.policies import Policy
 from torchdrcpi.presets import (  # re-exported: the names tests and docs use from here
     LIBRARY_DEFAULTS,
     PAPER_ALIASES,
@@ -51,7 +57,7 @@ def fit(
     seed: int = 0,
     device: str | torch.device | None = None,
     dtype: torch.dtype | str | None = None,
-    progress: bool | Callable[[AttemptRecord], None] = True,
+    progress: bool | int | Callable[[AttemptRecord], None] | None = True,
     threads: int | None = None,
     domain_params: dict[str, Any] | None = None,
     **params: Any,
@@ -74,9 +80,16 @@ def fit(
         For a domain given by name (default CPU, float64; ``dtype`` also as ``"float32"`` /
         ``"float64"``). A domain object carries its own. A device this machine does not
         have is refused with the list of those it has.
-    progress : bool, None or callable
-        Print one line per attempt (default), or pass each :class:`AttemptRecord` to a
-        callable; False or None: nothing.
+    progress : bool, int, None or callable
+        How much the fit tells on stderr while it runs. ``True`` or ``1`` (default): the
+        budget (at most ``max_iterations`` iterations of L attempts, the restarts in
+        reserve), π0's performance, then one line per iteration, each with an estimate of
+        the time left if nothing more improves; where a person watches (a terminal,
+        Jupyter) and tqdm is installed, a bar follows the attempts of the current
+        iteration, elsewhere a line says how the iteration goes at most every 30 s. ``2``:
+        one line per attempt too (attempt ``a`` of L, or restart ``r`` of the budget). ``0``,
+        False or None: nothing. A callable receives each :class:`AttemptRecord` instead.
+        With 1 or 2 the summary is printed at the end (stdout).
     threads : int, optional
         torch intra-op threads during the run on a CPU device; default 1 (see
         :func:`torchdrcpi.threads.thread_policy`: one thread is as fast on a quiet machine
@@ -96,8 +109,20 @@ def fit(
     Returns
     -------
     FitResult
-        The final policy, its evaluation and the run's history; with ``progress=True``
-        its summary has already been printed.
+        The final policy, its evaluation and the run's history; with ``progress`` 1 or 2
+        its summary has already been printed. A fit by gymnasium id also reports
+        gymnasium's units: ``result.task_id`` and ``result.episode_rewards``, gymnasium's
+        (undiscounted) episode reward of the final policy on the evaluation episodes.
+
+    Notes
+    -----
+    Ctrl-C (SIGINT, in the main thread) stops the fit at the next safe point (after the
+    current attempt or batch of attempts): ``fit`` returns what it learned so far, the
+    best policy accepted, its history and its final evaluation, with
+    ``stopped_by="interrupted"``. An interrupt before any policy improved on π0 (during
+    perf(π0) or the first attempts) returns π0's result the same way. A second Ctrl-C
+    raises :class:`KeyboardInterrupt` at once. The previous SIGINT handler is restored
+    afterwards; a caller's own handler (or an ignored SIGINT) is left in charge.
 
     Raises
     ------
@@ -122,11 +147,45 @@ def fit(
         params = with_task_settings(task, params)
     domain_obj = _domain(domain, device, dtype, domain_params)
     seed = v.seed(seed)
-    v.progress(progress)
+    progress = v.progress(progress)
     check_threads(threads)
     config = resolve_config(domain_obj, algorithm, kernel, params)
-    result = _run(domain_obj, config, seed=seed, progress=progress, threads=threads)
-    if progress is True:
+    return fit_resolved(
+        domain_obj, config, seed=seed, progress=progress, threads=threads, task=task
+    )
+
+
+def fit_resolved(
+    domain: Domain,
+    config: Config,
+    *,
+    seed: int,
+    progress: bool | int | Callable[[AttemptRecord], None] | None,
+    threads: int | None,
+    task: GymTask | None = None,
+) -> FitResult:
+    """:func:`fit` once its arguments are checked, its domain built and its config
+    resolved (the command line's entry): the run, its summary printed with ``progress``
+    1 or 2, the poor-policy warning.
+
+    Parameters
+    ----------
+    domain : Domain
+    config : Config
+    seed : int
+    progress : bool, int, None or callable
+        Checked (:func:`torchdrcpi._validate.progress`).
+    threads : int or None
+        Checked (:func:`torchdrcpi.threads.check_threads`).
+    task : GymTask, optional
+        The gymnasium id the domain was built for: the result speaks its units too.
+
+    Returns
+    -------
+    FitResult
+    """
+    result = _run(domain, config, seed=seed, progress=progress, threads=threads, task=task)
+    if progress_level(progress):
         print(result.summary(), flush=True)
     _warn_if_poor(result)
     return result
@@ -155,15 +214,41 @@ def _run(
     config: Config,
     *,
     seed: int,
-    progress: bool | Callable[[AttemptRecord], None] | None,
+    progress: bool | int | Callable[[AttemptRecord], None] | None,
     threads: int | None,
+    task: GymTask | None = None,
 ) -> FitResult:
     """The run of :func:`fit` once its domain is built, its config resolved and its
-    arguments checked: a :class:`FitResult`, nothing printed, no warning."""
+    arguments checked: a :class:`FitResult`, nothing printed, no warning. The first
+    Ctrl-C stops it at a safe point (see :func:`fit`)."""
     check_memory(estimate_memory(domain, config), domain.device)
+    units = None if task is None else _progress_units(task, domain, config)
     t0 = time.perf_counter()
-    with thread_policy(domain.device, threads):
+    with thread_policy(domain.device, threads), stop_on_sigint() as stop:
         where = describe_platform(domain.device)  # inside: the fit's thread count
-        outcome = policy_iteration(domain, config, seed=seed, progress=progress)
+        outcome = policy_iteration(
+            domain, config, seed=seed, progress=progress, stop=stop, units=units
+        )
+        rewards: tuple[float, ...] = ()
+        if task is not None:  # gymnasium's units, on the final evaluation's episodes
+            kept_seed = run_seed(seed, outcome.kept_run, domain.device)
+            rewards = episode_rewards(task, domain, outcome.policy, config, kept_seed)
     wall = time.perf_counter() - t0
-    return FitResult.from_outcome(outcome, domain, config, seed, wall, where)
+    result = FitResult.from_outcome(outcome, domain, config, seed, wall, where)
+    if task is not None:
+        result.task_id, result.episode_rewards = task.gym_id, rewards
+    return result
+
+
+def _progress_units(task: GymTask, domain: Domain, config: Config) -> Callable:
+    """A run's context → policy → its gymnasium episode reward, for the progress lines."""
+
+    def of_run(ctx: RunContext) -> Callable[[Policy], str]:
+        seed = ctx.streams.seed
+
+        def shown(policy: Policy) -> str:
+            return format_episode_reward(task, episode_rewards(task, domain, policy, config, seed))
+
+        return shown
+
+    return of_run

@@ -281,7 +281,7 @@ def plot_learning_curve(
     ax_r, ax_s, ax_c = axes
     final = evaluation
     for ax, ys, name, fin in (
-        (ax_r, rets, "return of the current policy", final.mean_return),
+        (ax_r, rets, "discounted return of the current policy", final.mean_return),
         (ax_s, [100 * y for y in succ], "success rate (%)", 100 * final.success_rate),
     ):
         ax.plot(xs_it, ys, "o-", color="tab:red", label="accepted policy (acceptance episodes)")
@@ -555,7 +555,7 @@ def plot_learning_curves(
                 label=f"{alg.upper()} median of {len(curves)} "
                 f"({100 * band[0]:.0f}–{100 * band[1]:.0f}% band)",
             )
-    for ax, name in ((ax_r, "return of the current policy"), (ax_s, "success rate")):
+    for ax, name in ((ax_r, "discounted return of the current policy"), (ax_s, "success rate")):
         ax.set_xlabel("cumulative rollouts")
         ax.set_ylabel(name)
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))

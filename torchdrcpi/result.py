@@ -15,10 +15,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from torchdrcpi._gym_units import format_episode_reward, mean_std
 from torchdrcpi._progress import format_performance
 from torchdrcpi._result_file import read_result, save_result
 from torchdrcpi.config import Config
-from torchdrcpi.domains import Domain
+from torchdrcpi.domains import Domain, gym_ids
+from torchdrcpi.domains.gym_ids import GymTask
 from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import Policy
 from torchdrcpi.records import AttemptRecord, RunOutcome, WorkCount
@@ -96,7 +98,9 @@ class FitResult:
     initial_evaluation : Evaluation
         π0 under the acceptance evaluation.
     stopped_by : str
-        ``"no improvement"`` (the algorithm's own stop) or ``"max_iterations"``.
+        ``"no improvement"`` (the algorithm's own stop), ``"max_iterations"``, or
+        ``"interrupted"`` (Ctrl-C: the fit stopped at a safe point and this is what it had
+        learned; see :func:`~torchdrcpi.fit`).
     kept_run : int
         With ``best_of > 1`` (a :class:`~torchdrcpi.config.Config` field): which run was kept
         (0 is the seed's own); the history, counts and evaluations above are that run's.
@@ -114,6 +118,15 @@ class FitResult:
         :doc:`/devices`, "Reproducibility": a seed gives the same fit on the same
         platform, not necessarily on another processor). Empty for result files written
         before it was recorded.
+    task_id : str or None
+        The gymnasium id the fit ran (``fit("CartPole-v1")``), None for a built-in domain
+        or a domain object (and in files written before it was recorded).
+    episode_rewards : tuple of float
+        With ``task_id``: gymnasium's episode reward of the final policy on each episode
+        of ``evaluation_noise_free`` (the same initial states, no control noise, as
+        gymnasium's environments are deterministic), each cut at the id's time limit:
+        the plain sum of gymnasium's rewards, what SB3's ``evaluate_policy`` reports and
+        ``reward_threshold`` is read against. Empty otherwise.
     """
 
     policy: Policy
@@ -136,6 +149,26 @@ class FitResult:
     run_selection: tuple[Evaluation, ...] = ()
     other_runs: WorkCount = field(default_factory=WorkCount)
     platform: dict[str, str] = field(default_factory=dict)
+    task_id: str | None = None
+    episode_rewards: tuple[float, ...] = ()
+
+    @property
+    def task(self) -> GymTask | None:
+        """GymTask or None: the gymnasium id's entry of
+        :mod:`torchdrcpi.domains.gym_ids`, when the fit ran one."""
+        return gym_ids.get(self.task_id)
+
+    @property
+    def mean_reward(self) -> float | None:
+        """float or None: the mean of :attr:`episode_rewards` (gymnasium's units), None
+        without a gymnasium id."""
+        return mean_std(self.episode_rewards)[0] if self.episode_rewards else None
+
+    @property
+    def std_reward(self) -> float | None:
+        """float or None: the standard deviation of :attr:`episode_rewards` (as SB3's
+        ``evaluate_policy``), None without a gymnasium id."""
+        return mean_std(self.episode_rewards)[1] if self.episode_rewards else None
 
     @classmethod
     def from_outcome(
@@ -206,13 +239,25 @@ class FitResult:
         str
         """
         c, e, q = self.config, self.evaluation, self.evaluation_noise_free
+        task = self.task
+        if task is not None:
+            on = f"{task.gym_id} ({self.domain.name} domain, {c.kernel} kernel"
+        else:
+            on = f"{self.domain.name} ({c.kernel} kernel"
+        stopped = f"stopped by {self.stopped_by}"
+        if self.stopped_by == "interrupted":
+            stopped = "interrupted (Ctrl-C), the best policy learned so far"
         lines = [
-            f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel} kernel, seed "
-            f"{self.seed}): stopped by {self.stopped_by}",
+            f"{c.algorithm.upper()} on {on}, seed {self.seed}): {stopped}",
             f"  iterations {self.iterations}, attempts {self.attempts}, "
             f"rollouts {self.rollouts:,}, simulation steps {self.simulation_steps:,}",
             f"  wall time {self.wall_time_s:.1f} s, evaluation steps {self.evaluation_steps:,}",
         ]
+        if task is not None and self.episode_rewards:
+            lines.append(
+                "  in gymnasium's units (noise-free, as its environment): "
+                f"{format_episode_reward(task, self.episode_rewards)}"
+            )
         noisy = self.domain.noise_std > 0
         goal = self.domain.termination_is_success
         for label, ev in (("with noise", e), ("noise-free", q)) if noisy else (("", e),):
@@ -228,7 +273,8 @@ class FitResult:
             returns = ", ".join(f"{e.mean_return:.4f}" for e in self.run_selection)
             o = self.other_runs
             lines.append(
-                f"  kept run {self.kept_run + 1} of {len(self.run_selection)} (mean returns on "
+                f"  kept run {self.kept_run + 1} of {len(self.run_selection)} (mean "
+                f"discounted returns on "
                 f"{self.run_selection[0].episodes} shared episodes: {returns}); the other "
                 f"runs and the choice: simulation steps {o.simulation_steps:,}, evaluation "
                 f"steps {o.evaluation_steps:,}"
@@ -239,7 +285,8 @@ class FitResult:
     def _label(self) -> str:
         """The figures' title for this run."""
         c = self.config
-        return f"{c.algorithm.upper()} on {self.domain.name} ({c.kernel}), seed {self.seed}"
+        on = self.domain.name if self.task_id is None else self.task_id
+        return f"{c.algorithm.upper()} on {on} ({c.kernel}), seed {self.seed}"
 
     @_figure("plot_iterations", "Figures 1–2 for this run.")
     def plot(self, path=None, **kwargs):

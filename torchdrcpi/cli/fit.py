@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import warnings
 
@@ -12,7 +11,6 @@ from torchdrcpi import domains
 from torchdrcpi._io import check_output_path
 from torchdrcpi.cli._common import (
     EXPECTED_ERRORS,
-    FIT_OPTIONS,
     SET_EPILOG,
     add_command,
     add_set_option,
@@ -23,6 +21,7 @@ from torchdrcpi.cli._common import (
 from torchdrcpi.config import ALGORITHMS
 from torchdrcpi.domains import gym_ids
 from torchdrcpi.svm.kernels import KERNELS
+from torchdrcpi.threads import check_threads
 
 __all__ = ["add_parser", "run"]
 
@@ -81,6 +80,12 @@ def add_parser(sub, names: list[str]) -> None:
         "--save", metavar="FILE", help="write the final policy to FILE (default: not saved)"
     )
     p_fit.add_argument(
+        "--save-result",
+        metavar="FILE",
+        help="write the whole result (policy, history, evaluations) to FILE, for "
+        "torchdrcpi.load_result (default: not saved)",
+    )
+    p_fit.add_argument(
         "--plot",
         metavar="FILE.png",
         help="draw the policy map per iteration, Figures 1-2 (default: no figure)",
@@ -105,7 +110,20 @@ def add_parser(sub, names: list[str]) -> None:
         "environment (100 episodes, reset seeds 0-99: mean and std episode reward, success, "
         "the id's reward threshold); needs gymnasium",
     )
-    p_fit.add_argument("--quiet", action="store_true", help="no per-attempt progress lines")
+    level = p_fit.add_mutually_exclusive_group()
+    level.add_argument("--quiet", action="store_true", help="no progress lines (the summary only)")
+    level.add_argument(
+        "--verbose",
+        "-v",
+        action="store_true",
+        help="a progress line per attempt too (default: the budget, then a line per "
+        "iteration with an estimate of the time left)",
+    )
+    p_fit.epilog = (p_fit.epilog or "") + (
+        "\n\nCtrl-C stops the fit after the current attempt and keeps what it learned: the "
+        "summary says 'interrupted', --save/--save-result/--plot are written, and the exit "
+        "status is 130. A second Ctrl-C aborts at once."
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -119,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        0, or 2 when an output could not be written.
+        0; 2 when an output could not be written; 130 when Ctrl-C stopped the fit early
+        (its outputs written all the same).
     """
     from torchdrcpi import api
 
@@ -141,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
     # refused, not taken for "no output".
     if args.save is not None:
         check_output_path(args.save, "--save")
+    if args.save_result is not None:
+        check_output_path(args.save_result, "--save-result")
     if args.plot is not None:
         from torchdrcpi.plotting import check_figure_path
 
@@ -150,22 +171,27 @@ def run(args: argparse.Namespace) -> int:
     dtype = v.dtype(args.dtype)
     domain = domains.make(name, device=args.device, dtype=dtype, **domain_params)
     env = _gym_env_to_judge(args.domain, domain) if args.gym_evaluate else None
-    resolved = {k: v for k, v in dataclasses.asdict(config).items() if k not in FIT_OPTIONS}
+    seed = v.seed(args.seed)
+    check_threads(args.threads)
     with warnings.catch_warnings():  # reported below, in the CLI's words
         warnings.simplefilter("ignore", api.PoorPolicyWarning)
-        result = api.fit(  # the domain built and the config resolved once, above
+        result = api.fit_resolved(  # the domain built and the config resolved once, above
             domain,
-            algorithm=config.algorithm,
-            kernel=config.kernel,
-            seed=args.seed,
-            progress=not args.quiet,
+            config,
+            seed=seed,
+            progress=0 if args.quiet else 2 if args.verbose else 1,
             threads=args.threads,
-            **resolved,
+            task=task,
         )
     if args.quiet:
         print(result.summary())
     _warn_if_poor(result)
     status = _write_outputs(args, result)
+    if result.stopped_by == "interrupted":  # Ctrl-C: what was learned is kept, as asked
+        if env is not None:
+            env.close()
+        print("torchdrcpi: interrupted", file=sys.stderr)
+        return 130
     if env is not None:
         _print_gym_evaluation(result, env, task)
     return status
@@ -181,6 +207,13 @@ def _write_outputs(args: argparse.Namespace, result) -> int:
             print(f"policy written to {args.save}")
         except EXPECTED_ERRORS as exc:
             output_failed("the policy to", args.save, exc)
+            status = 2
+    if args.save_result:
+        try:
+            result.save(args.save_result)
+            print(f"result written to {args.save_result} (torchdrcpi.load_result reads it)")
+        except EXPECTED_ERRORS as exc:
+            output_failed("the result to", args.save_result, exc)
             status = 2
     if args.plot:
         try:

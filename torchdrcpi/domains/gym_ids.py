@@ -41,6 +41,11 @@ class GymTask:
     reward_threshold : float
         gymnasium's ``reward_threshold``: the mean episode reward at which the task counts
         as solved.
+    step_reward, terminal_reward : float
+        gymnasium's reward for a step, and for the step that terminates the episode: an
+        episode's reward (what gymnasium sums, and SB3's ``evaluate_policy`` reports) is
+        ``step_reward * (n - 1) + terminal_reward`` for one that terminates at step ``n``,
+        ``step_reward * max_episode_steps`` for one the time limit cuts.
     """
 
     gym_id: str
@@ -48,6 +53,8 @@ class GymTask:
     domain_params: tuple[tuple[str, Any], ...]
     max_episode_steps: int
     reward_threshold: float
+    step_reward: float
+    terminal_reward: float
 
     @property
     def settings(self) -> tuple[tuple[str, Any], ...]:
@@ -94,6 +101,8 @@ GYM_TASKS: dict[str, GymTask] = {
             domain_params=(("noise_std", math.sqrt(0.2)),),
             max_episode_steps=200,
             reward_threshold=-110.0,
+            step_reward=-1.0,  # -1 every step, the one reaching the goal too
+            terminal_reward=-1.0,
         ),
         GymTask(
             gym_id="Acrobot-v1",
@@ -101,6 +110,8 @@ GYM_TASKS: dict[str, GymTask] = {
             domain_params=(("dt", 0.2), ("variant", "book"), ("noise_std", math.sqrt(0.2))),
             max_episode_steps=500,
             reward_threshold=-100.0,
+            step_reward=-1.0,  # -1 every step, 0 on reaching the goal
+            terminal_reward=0.0,
         ),
         GymTask(
             gym_id="CartPole-v1",
@@ -108,6 +119,8 @@ GYM_TASKS: dict[str, GymTask] = {
             domain_params=(("noise_std", 1.0),),
             max_episode_steps=500,
             reward_threshold=475.0,
+            step_reward=1.0,  # 1 every step, the one where the pole falls too
+            terminal_reward=1.0,
         ),
     )
 }
