@@ -95,6 +95,7 @@ def test_fit_in_python_returns_the_result_on_the_first_sigint():
     assert "stopping at the next safe point" in err
     line = next(x for x in out.splitlines() if x.startswith("STOPPED_BY"))
     _, stopped_by, iterations, attempts = line.split()
+    assert int(iterations) >= 0
     assert stopped_by == "interrupted" and int(attempts) >= 1
     assert "interrupted (Ctrl-C)" in out  # the summary fit printed
 
@@ -124,7 +125,7 @@ def test_cli_second_sigint_exits_130_without_a_result(tmp_path):
     proc.send_signal(signal.SIGINT)
     _wait_for(proc.stderr, "stopping at the next safe point")
     proc.send_signal(signal.SIGINT)
-    out, err = _finish(proc)
+    _, err = _finish(proc)
     assert proc.returncode == 130
     assert err.rstrip().endswith("torchdrcpi: interrupted") and "Traceback" not in err
     assert not path.exists()
