@@ -579,7 +579,7 @@ class FitProgress(Progress):
                 )
             else:
                 self._bar.reset(total=self._budget())
-            self._bar.set_description_str(f"{self.prefix}{self._iteration(k)}", refresh=False)
+            self._bar.set_description_str(f"{self.prefix}{self._iteration(k)}", refresh=True)
 
     def _bar_class(self) -> Any:
         if self._bar_wanted is False:
@@ -600,8 +600,9 @@ class FitProgress(Progress):
         if self._bar is not None:
             self._bar.total = self._in_iteration + self._budget()
             post = self._where() if record.attempt > self.config.attempts else ""
-            self._bar.set_postfix_str(", ".join(p for p in (post, eta) if p), refresh=False)
             self._bar.update(1)
+            # attempts are seconds apart: every one is shown
+            self._bar.set_postfix_str(", ".join(p for p in (post, eta) if p), refresh=True)
         if self.level >= ATTEMPTS:
             extra = "" if record.attempt <= self.config.attempts else f" ({self._where()})"
             self._print(f"{format_record(record, self.goal)}{extra}; {eta}")
