@@ -139,7 +139,7 @@ def test_cli_fits_by_id(capsys, tmp_path):
         argv += ["--set", f"{name}={TINY[name]}"]
     argv += ["--set", "evaluation_episodes=2"]
     assert cli.main(argv) == 0
-    assert "on acrobot" in capsys.readouterr().out
+    assert "on Acrobot-v1 (acrobot domain" in capsys.readouterr().out
     policy = torchdrcpi.load_policy(path)
     tgym.agent(policy, gym.make("Acrobot-v1"))  # the saved policy keeps its dt and variant
 
