@@ -203,3 +203,16 @@ def test_a_caller_handler_is_left_in_charge():
         assert signal.getsignal(signal.SIGINT) is mine
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_a_sweep_run_aborts_on_sigint_rather_than_recording_an_early_stop():
+    """Sweeps run their fits under ``sigint_aborts``: Ctrl-C raises at once (the run is
+    not recorded) instead of returning an interrupted result."""
+    from torchdrcpi._interrupt import sigint_aborts
+
+    def interrupt(record):
+        os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt), sigint_aborts():
+        torchdrcpi.fit("mountain_car", seed=3, progress=interrupt, max_iterations=1, **SMALL_MC)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

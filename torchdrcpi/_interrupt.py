@@ -9,7 +9,9 @@ policy accepted so far. The second one restores the previous handler and raises
 :class:`KeyboardInterrupt` where the program is, as Ctrl-C does without the library.
 
 A handler the caller installed itself (anything but Python's default) or an ignored
-SIGINT is left alone: the caller has decided what Ctrl-C does.
+SIGINT is left alone: the caller has decided what Ctrl-C does. :func:`sigint_aborts` is
+such a handler, for callers whose Ctrl-C must abort a fit at once (a sweep: a run it
+stopped early is not a run to record).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["StopRequest", "stop_on_sigint"]
+__all__ = ["StopRequest", "sigint_aborts", "stop_on_sigint"]
 
 #: What the first Ctrl-C prints (stderr): what happens now, and how to abort instead.
 INTERRUPT_MESSAGE = (
@@ -73,5 +75,32 @@ def stop_on_sigint() -> Iterator[StopRequest]:
     signal.signal(signal.SIGINT, _handler(request, previous))
     try:
         yield request
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _abort(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigint_aborts() -> Iterator[None]:
+    """SIGINT raises :class:`KeyboardInterrupt` at once in this block, fits included
+    (their :func:`stop_on_sigint` leaves a caller's handler in charge); main thread only.
+
+    Yields
+    ------
+    None
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.default_int_handler:
+        yield  # ignored, or the caller's own: left as it is
+        return
+    signal.signal(signal.SIGINT, _abort)
+    try:
+        yield
     finally:
         signal.signal(signal.SIGINT, previous)

@@ -36,6 +36,7 @@ from torchdrcpi._executors import (
     ray_available,
     ray_runs,
 )
+from torchdrcpi._interrupt import sigint_aborts
 from torchdrcpi._io import check_input_file, check_output_path
 from torchdrcpi._progress import RunTimeEstimator, SweepProgress
 from torchdrcpi._records_file import (
@@ -148,14 +149,15 @@ def run_job(job: Job, params: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(1)
     record = base_record(job, params)
     try:
-        r = fit(
-            job.domain,
-            algorithm=job.algorithm,
-            kernel=job.kernel,
-            seed=job.seed,
-            progress=False,
-            **params,
-        )
+        with sigint_aborts():  # Ctrl-C ends the sweep: a fit stopped early is no record
+            r = fit(
+                job.domain,
+                algorithm=job.algorithm,
+                kernel=job.kernel,
+                seed=job.seed,
+                progress=False,
+                **params,
+            )
         curve, rollouts = [], 0
         for h in r.history:  # performance of the current policy vs cumulative rollouts
             rollouts += h.rollouts
