@@ -4,6 +4,7 @@ reward threshold; the paper's return is labelled "discounted"; the id survives s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -133,11 +134,30 @@ def test_a_built_in_domain_has_no_id():
 
 
 def test_progress_of_a_fit_by_id_gives_the_episode_reward(capsys):
+    """CartPole's episode reward is its episode length: the iteration line's mean is the
+    accepted candidate's noise-free mean steps (over its acceptance episodes)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = torchdrcpi.fit("CartPole-v1", seed=3, progress=1, **TINY)
     err = capsys.readouterr().err
     accepted = [line for line in err.splitlines() if ": accepted attempt" in line]
-    assert len(accepted) == result.iterations
-    assert all("episode reward" in line and "CartPole-v1" in line for line in accepted)
-    assert all("discounted return" in line for line in accepted)
+    records = [r for r in result.history if r.accepted]
+    assert len(accepted) == len(records) == result.iterations >= 1
+    for line, r in zip(accepted, records, strict=True):
+        steps = r.evaluation.noise_free.mean_steps
+        assert f"episode reward {steps:.1f} on average, noise-free (CartPole-v1, " in line
+        assert "reward threshold 475)" in line and "discounted return" in line
+
+
+@pytest.mark.slow
+def test_the_mean_from_an_evaluation_matches_the_episodes():
+    """The cost-free mean of the progress lines equals the mean of the replayed episode
+    rewards where both apply (the final noise-free evaluation, Acrobot's rewards)."""
+    from torchdrcpi._gym_units import mean_reward
+
+    result = _fit("Acrobot-v1", evaluation_steps=500)
+    task = gym_ids.get("Acrobot-v1")
+    quiet = result.evaluation_noise_free
+    assert mean_reward(task, quiet, result.config, True) == pytest.approx(result.mean_reward)
+    shorter = dataclasses.replace(result.config, evaluation_steps=400)
+    assert mean_reward(task, quiet, shorter, True) is None

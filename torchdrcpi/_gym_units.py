@@ -23,9 +23,10 @@ from torchdrcpi.config import Config
 from torchdrcpi.domains import Domain
 from torchdrcpi.domains.gym_ids import GymTask
 from torchdrcpi.episodes import simulate
+from torchdrcpi.evaluation import Evaluation
 from torchdrcpi.policies import Policy
 
-__all__ = ["episode_rewards", "format_episode_reward", "mean_std"]
+__all__ = ["episode_rewards", "format_episode_reward", "mean_reward", "mean_std"]
 
 
 def episode_rewards(
@@ -103,3 +104,38 @@ def format_episode_reward(task: GymTask, rewards: Sequence[float]) -> str:
         f"episode reward {mean:.1f} ± {std:.1f} over {len(rewards)} episodes "
         f"({task.gym_id}, reward threshold {task.reward_threshold:g}: {verdict})"
     )
+
+
+def mean_reward(task: GymTask, evaluation: Evaluation, config: Config, goal: bool) -> float | None:
+    """gymnasium's mean episode reward from an evaluation's own numbers, where they fix
+    it: its noise-free part (or itself on a noise-free domain), episodes as long as the
+    id's limit, success meaning termination (goal domains) or none (the others).
+
+    An episode's reward is ``step_reward * n + (terminal_reward - step_reward)`` if it
+    terminates at step ``n``, else ``step_reward * max_episode_steps``: its mean is
+    ``step_reward * mean_steps + (terminal_reward - step_reward) * P(terminated)``. This
+    costs nothing (no episode is run again), which is why the progress lines use it.
+
+    Parameters
+    ----------
+    task : GymTask
+    evaluation : Evaluation
+        E.g. an accepted candidate's (its ``noise_free`` part with robust acceptance).
+    config : Config
+        The fit's: ``evaluation_steps`` must be the id's limit, ``success_steps`` None or
+        that limit.
+    goal : bool
+        The domain's ``termination_is_success``.
+
+    Returns
+    -------
+    float or None
+        None where the numbers do not fix it (episodes of another length, or a success
+        criterion of another length).
+    """
+    limit = task.max_episode_steps
+    if config.evaluation_steps != limit or config.success_steps not in (None, limit):
+        return None
+    terminated = evaluation.success_rate if goal else 1.0 - evaluation.success_rate
+    step, end = task.step_reward, task.terminal_reward
+    return step * evaluation.mean_steps + (end - step) * terminated

@@ -461,8 +461,8 @@ class FitProgress(Progress):
     bar : bool or None
         Force or refuse the tqdm bar; None: where a person watches.
     units : callable, optional
-        Policy → text, appended to the line of an iteration that accepted one (a fit by
-        gymnasium id: its episode reward).
+        The accepted attempt's record → text or None, appended to the line of its
+        iteration (a fit by gymnasium id: its episode reward).
     """
 
     def __init__(
@@ -636,8 +636,9 @@ class FitProgress(Progress):
         perf = format_performance(e.success_rate, e.mean_steps, e.mean_return, self.goal)
         if e.noise_free is not None:
             perf += f"; noise-free success {format_success(e.noise_free.success_rate)}"
-        if self.units is not None and accepted.candidate is not None:
-            perf += f"; {self.units(accepted.candidate)}"
+        shown = None if self.units is None else self.units(accepted)
+        if shown:
+            perf += f"; {shown}"
         where = f"attempt {accepted.attempt}"
         self._print(f"{self._iteration(k)}: accepted {where}: {perf} ({cost}{restarts})")
 

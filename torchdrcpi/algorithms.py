@@ -69,7 +69,7 @@ def policy_iteration(
     seed: int = 0,
     progress: bool | int | Callable[[AttemptRecord], None] | None = False,
     stop: Callable[[], bool] | None = None,
-    units: Callable[[RunContext], Callable[[Policy], str]] | None = None,
+    units: Callable[[AttemptRecord], str | None] | None = None,
 ) -> RunOutcome:
     """Run RCPI or DRCPI (``config.algorithm``) on ``domain`` from a seeded π0.
 
@@ -92,8 +92,8 @@ def policy_iteration(
         best policy accepted so far, ``stopped_by="interrupted"``; with ``best_of`` the
         runs not started yet are not run.
     units : callable, optional
-        A run's context → policy → text, added to the progress line of an iteration that
-        accepted a policy (a fit by gymnasium id: its episode reward).
+        An accepted attempt's record → text (or None), added to the progress line of its
+        iteration (a fit by gymnasium id: its episode reward).
 
     Returns
     -------
@@ -102,14 +102,12 @@ def policy_iteration(
     goal = domain.termination_is_success
     if config.best_of == 1:
         ctx = RunContext.of(domain, config, seed)
-        shown = None if units is None else units(ctx)
-        return run(ctx, reporter(progress, goal, config=config, units=shown), stop)
+        return run(ctx, reporter(progress, goal, config=config, units=units), stop)
     outcomes = []
     for r in range(config.best_of):
         ctx = RunContext.of(domain, config, run_seed(seed, r, domain.device))
-        shown = None if units is None else units(ctx)
         prefix = f"run {r + 1}/{config.best_of} "
-        report = reporter(progress, goal, prefix, config=config, units=shown)
+        report = reporter(progress, goal, prefix, config=config, units=units)
         outcomes.append(run(ctx, report, stop))
         if outcomes[-1].stopped_by == "interrupted":
             break  # the runs not started are not run

@@ -10,9 +10,8 @@ import torch
 
 from torchdrcpi import _validate as v
 from torchdrcpi import domains
-from torchdrcpi._attempt import RunContext
 from torchdrcpi._batching import estimate_memory
-from torchdrcpi._gym_units import episode_rewards, format_episode_reward
+from torchdrcpi._gym_units import episode_rewards, mean_reward
 from torchdrcpi._interrupt import stop_on_sigint
 from torchdrcpi._limits import check_memory
 from torchdrcpi._platform import describe as describe_platform
@@ -21,7 +20,6 @@ from torchdrcpi.algorithms import policy_iteration, run_seed
 from torchdrcpi.config import Config
 from torchdrcpi.domains import Domain, gym_ids
 from torchdrcpi.domains.gym_ids import GymTask
-from torchdrcpi.policies import Policy
 from torchdrcpi.presets import (  # re-exported: the names tests and docs use from here
     LIBRARY_DEFAULTS,
     PAPER_ALIASES,
@@ -240,15 +238,23 @@ def _run(
     return result
 
 
-def _progress_units(task: GymTask, domain: Domain, config: Config) -> Callable:
-    """A run's context → policy → its gymnasium episode reward, for the progress lines."""
+def _progress_units(
+    task: GymTask, domain: Domain, config: Config
+) -> Callable[[AttemptRecord], str | None]:
+    """An accepted attempt's record → gymnasium's mean episode reward, from its own
+    noise-free evaluation (nothing run again), for the progress lines; None where that
+    evaluation does not fix it."""
+    goal = domain.termination_is_success
 
-    def of_run(ctx: RunContext) -> Callable[[Policy], str]:
-        seed = ctx.streams.seed
+    def shown(record: AttemptRecord) -> str | None:
+        e = record.evaluation
+        quiet = e.noise_free if e is not None and domain.noise_std > 0 else e
+        mean = None if quiet is None else mean_reward(task, quiet, config, goal)
+        if mean is None:
+            return None
+        return (
+            f"episode reward {mean:.1f} on average, noise-free ({task.gym_id}, reward "
+            f"threshold {task.reward_threshold:g})"
+        )
 
-        def shown(policy: Policy) -> str:
-            return format_episode_reward(task, episode_rewards(task, domain, policy, config, seed))
-
-        return shown
-
-    return of_run
+    return shown
