@@ -41,9 +41,10 @@ def add_parser(sub, names: list[str]) -> None:
         "fit",
         run,
         "learn a policy on a domain and print a summary",
-        description="Learn a policy with DRCPI or RCPI and print one line per attempt, "
-        "then a summary. With the default parameters a fit takes seconds (pendulum, "
-        "mountain car) to a minute or two (acrobot) on a laptop CPU.",
+        description="Learn a policy with DRCPI or RCPI and print its budget and one line "
+        "per iteration (with an estimate of the time left), then a summary. With the "
+        "default parameters a fit takes seconds (pendulum, mountain car) to a minute or two "
+        "(acrobot) on a laptop CPU.",
         epilog=SET_EPILOG,
     )
     p_fit.add_argument(
@@ -120,9 +121,9 @@ def add_parser(sub, names: list[str]) -> None:
         "iteration with an estimate of the time left)",
     )
     p_fit.epilog = (p_fit.epilog or "") + (
-        "\n\nCtrl-C stops the fit after the current attempt and keeps what it learned: the "
-        "summary says 'interrupted', --save/--save-result/--plot are written, and the exit "
-        "status is 130. A second Ctrl-C aborts at once."
+        "\n\nCtrl-C stops the fit after the current attempt and keeps what it learned:\n"
+        "the summary says 'interrupted', --save/--save-result/--plot are written, and\n"
+        "the exit status is 130. A second Ctrl-C aborts at once."
     )
 
 
