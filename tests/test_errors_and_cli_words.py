@@ -211,16 +211,17 @@ def test_threads_zero_is_refused_in_cli_words(capsys):
 def test_recipe_is_accepted_by_fit_params_and_table(monkeypatch, capsys, tmp_path):
     seen = {}
 
-    def fake_fit(*args, **kwargs):
-        seen.update(kwargs)
+    def fake_fit(domain, config, **kwargs):  # the CLI fits through api.fit_resolved
+        seen["config"] = config
         raise ValueError("stop here")
 
-    monkeypatch.setattr(api, "fit", fake_fit)
+    monkeypatch.setattr(api, "fit_resolved", fake_fit)
     assert main(["fit", "mountain_car", "--recipe", "paper", "--quiet"]) == 2
     paper = presets.resolve_config("mountain_car", "drcpi", "rbf", {"recipe": "paper"})
     library = presets.resolve_config("mountain_car", "drcpi", "rbf", {})
     assert paper.acceptance != library.acceptance
-    assert seen["acceptance"] == paper.acceptance and seen["restarts"] == paper.restarts
+    assert seen["config"].acceptance == paper.acceptance
+    assert seen["config"].restarts == paper.restarts
     capsys.readouterr()
     assert main(["fit", "CartPole-v1", "--recipe", "paper"]) == 2  # the id departs from it
     assert "recipe='paper' does not apply to the gymnasium id" in capsys.readouterr().err

@@ -316,7 +316,7 @@ def test_fit_threads_reach_fit(monkeypatch):
         seen.update(kwargs)
         raise ValueError("stop here")
 
-    monkeypatch.setattr(torchdrcpi.api, "fit", fake_fit)
+    monkeypatch.setattr(torchdrcpi.api, "fit_resolved", fake_fit)  # the CLI's entry
     assert main(["fit", "pendulum", "--threads", "2", "--quiet"]) == 2
     assert seen["threads"] == 2
     assert main(["fit", "pendulum", "--set", "threads=2"]) == 2  # one way to say it
