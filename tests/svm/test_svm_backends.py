@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tests.conftest import problem_torch as problem
+from tests.svm.problems import problem_torch as problem
 from torchdrcpi.svm import ConvergenceWarning, KernelSVC, solve_dual
 from torchdrcpi.svm import _torch as torch_backend
 

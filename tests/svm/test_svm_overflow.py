@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import problem_torch
+from tests.svm.problems import problem_torch
 from torchdrcpi.svm import KernelSVC, OneVsRestSVC, solve_dual
 from torchdrcpi.svm.kernels import KernelSpec
 

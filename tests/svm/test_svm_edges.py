@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import problem_np as problem
+from tests.svm.problems import problem_np as problem
 from torchdrcpi.svm import (
     ConvergenceWarning,
     KernelSVC,
