@@ -10,9 +10,8 @@ import pytest
 import torch
 
 import torchdrcpi
+from tests.walk import Walk
 from torchdrcpi import _plot_base, domains, plotting
-
-from .walk import Walk
 
 FAST = {"K": 6, "U": 60, "M": 20, "L": 2, "evaluation_episodes": 10, "max_iterations": 3}
 

@@ -8,9 +8,8 @@ import pytest
 import torch
 
 import torchdrcpi
+from tests.walk import Walk, WalkParams
 from torchdrcpi.domains import Domain
-
-from .walk import Walk, WalkParams
 
 
 def _walk(**spaces):

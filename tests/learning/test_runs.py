@@ -95,7 +95,7 @@ def test_bad_runs_are_refused_before_any_work():
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_a_result_file_whose_choice_does_not_fit_its_config_is_refused(tmp_path):
-    from .result_files import tampered as tampered_file
+    from tests.result_files import tampered as tampered_file
 
     result, _ = _fit(1, 2)
     path = os.path.join(tmp_path, "r.pt")

@@ -197,7 +197,7 @@ def test_the_episode_engine_imports_the_policy_protocol_only():
     import ast
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1] / "torchdrcpi"
+    root = Path(__file__).resolve().parents[2] / "torchdrcpi"
 
     def module_imports(path):
         tree = ast.parse(path.read_text())

@@ -173,7 +173,7 @@ def test_the_progress_line_and_the_result_file_say_where_a_candidate_was_rejecte
     back = torchdrcpi.load_result(path)
     assert [h.rejected_at for h in back.history] == [h.rejected_at for h in result.history]
 
-    from .result_files import tampered as tampered_file
+    from tests.result_files import tampered as tampered_file
 
     def tampered(change):  # ``change`` edits the history
         return tampered_file(path, tmp_path / "changed.pt", lambda meta: change(meta["history"]))
@@ -267,7 +267,7 @@ def test_the_rule_on_random_candidates_with_costs_batched_alone_and_in_full(acce
 def _random_candidates(acceptance: str, case: int) -> int:
     import random
 
-    from tests.test_fit_robustness import _Sometimes
+    from tests.learning.test_fit_robustness import _Sometimes
 
     rng = random.Random(6000 + case)
     walk = _CostlyWalk(step=0.25, noise_std=rng.choice([0.0, 0.3]))

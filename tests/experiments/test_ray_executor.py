@@ -25,7 +25,7 @@ try:
 except ImportError:
     ray = None
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 needs_ray = pytest.mark.skipif(ray is None, reason='Ray is not installed (pip install -e ".[ray]")')
 
 # Small but not trivial: policies improve, some runs succeed and some do not.

@@ -9,9 +9,8 @@ import pytest
 import torch
 
 import torchdrcpi
+from tests.result_files import tampered as tampered_file
 from torchdrcpi._platform import NUMERIC_VARIABLES, describe
-
-from .result_files import tampered as tampered_file
 
 SMALL = dict(K=4, U=30, L=2, evaluation_episodes=10, evaluation_steps=100, max_iterations=1)
 

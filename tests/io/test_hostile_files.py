@@ -8,11 +8,10 @@ import sys
 import pytest
 import torch
 
+from tests.result_files import tampered
 from torchdrcpi import domains, load_result
 from torchdrcpi.policies import SVMPolicy, load_policy
 from torchdrcpi.svm import OneVsRestSVC
-
-from .result_files import tampered
 
 DEEP = "[" * 100_000 + "]" * 100_000
 LONG_INT = 10**5000  # beyond Python's 4,300-digit limit for int <-> str
