@@ -1,12 +1,15 @@
-"""Shared test data: small classification problems and a guard that no work ran.
+"""Shared fixtures: a guard that no work ran, the pendulum and its policies, a tiny fit.
 
-The problems are seeded and deterministic: a test that imports one gets the same points on
-every run. ``pytest -m "not slow"`` is the fast suite for iterating (see the README).
+The session fixtures are built once and must not be changed by a test (domains and policies
+are not mutated by the library). ``pytest -m "not slow"`` is the fast suite for iterating
+(see the README).
 """
 
 from __future__ import annotations
 
 import pytest
+
+from tests.sizes import TINY
 
 
 class WorkRan(BaseException):
@@ -33,3 +36,49 @@ def no_work(monkeypatch):
     monkeypatch.setattr(rollouts, "simulate", guard("a rollout simulation"))
     monkeypatch.setattr(solver, "_solve_numpy", guard("the NumPy SVM solver"))
     monkeypatch.setattr(_torch, "solve", guard("the torch SVM solver"))
+
+
+@pytest.fixture(scope="session")
+def pend():
+    """The pendulum with its default parameters."""
+    from torchdrcpi import domains
+
+    return domains.make("pendulum")
+
+
+@pytest.fixture(scope="session")
+def grid_policy(pend):
+    """The pendulum's π0 of seed 0."""
+    from torchdrcpi.policies import RandomGridPolicy
+
+    return RandomGridPolicy(pend, 0)
+
+
+@pytest.fixture(scope="session")
+def pend_policy(pend):
+    """An SVM policy of the pendulum (:func:`tests.policies.fitted.band_policy`)."""
+    from tests.policies.fitted import band_policy
+
+    return band_policy(pend)
+
+
+@pytest.fixture
+def saved_grid(grid_policy, tmp_path):
+    """:func:`grid_policy` saved to ``tmp_path / "grid.pt"``."""
+    path = tmp_path / "grid.pt"
+    grid_policy.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_result():
+    """A :data:`tests.sizes.TINY` fit of the pendulum, seed 0."""
+    import torchdrcpi
+
+    return torchdrcpi.fit("pendulum", seed=0, **TINY)
+
+
+@pytest.fixture
+def tiny_params():
+    """A fresh copy of :data:`tests.sizes.TINY` (a test may change its copy)."""
+    return dict(TINY)

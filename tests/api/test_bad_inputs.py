@@ -1,23 +1,14 @@
-"""Bad inputs, faults and hostile files at every public entry point.
+"""Bad inputs at every public entry point, refused quickly and by name.
 
 Each case of :data:`CASES` feeds one entry point (``fit``, ``make``, ``step``, the policies,
 ``load_policy``, the SVM classes, both CLI commands) one class of bad input and asserts a
 ``ValueError``/``TypeError`` (or exit code 2 with a one-line message) naming the problem,
-raised quickly (before any expensive work), with existing files untouched. The tests below
-the table cover faults: a full disk while saving, and kill -9 of a two-worker sweep.
+raised quickly (before any expensive work), with existing files untouched.
 """
 
 from __future__ import annotations
 
-import contextlib
-import errno
-import json
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,49 +17,13 @@ import pytest
 import torch
 
 import torchdrcpi
+from tests.sizes import TINY, TINY_ITEMS, set_options
 from torchdrcpi import domains
 from torchdrcpi.cli import main
 from torchdrcpi.policies import RandomGridPolicy, SVMPolicy, load_policy
 from torchdrcpi.svm import KernelSVC, OneVsRestSVC
 
-ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(
-    K=4, U=20, L=1, evaluation_episodes=5, evaluation_steps=50, max_iterations=1, progress=False
-)
-TINY_SET = [f"{k}={v}" for k, v in TINY.items() if k != "progress"]  # the same, as --set items
-
-
-def _sets(items=TINY_SET):
-    return [x for item in items for x in ("--set", item)]
-
-
-# a one-run table of the pendulum, the start of the table cases below
 _TABLE = ["table", "--domain", "pendulum", "--kernel", "rbf", "--runs", "1", "--quiet"]
-
-
-def _svm_policy(domain, seed=0, n=300):
-    gen = torch.Generator().manual_seed(seed)
-    z = domain.scale(domain.sample_uniform(n, gen))
-    rule = torch.where(z[:, 0] > 0.2, 2, torch.where(z[:, 0] < -0.2, 0, 1))
-    sets = [(z, torch.where(rule == a, 1.0, -1.0).to(z.dtype)) for a in range(domain.n_actions)]
-    return SVMPolicy(domain, OneVsRestSVC(kernel="rbf", C=10.0, gamma=1.0).fit(sets))
-
-
-@pytest.fixture(scope="module")
-def pend():
-    return domains.make("pendulum")
-
-
-@pytest.fixture(scope="module")
-def policy(pend):
-    return _svm_policy(pend)
-
-
-@pytest.fixture
-def saved(policy, tmp_path):
-    path = tmp_path / "policy.pt"
-    policy.save(path)
-    return path
 
 
 def _tampered(saved: Path, edit: Callable[[dict], None], rehash: bool = True) -> Path:
@@ -93,7 +48,6 @@ def _cfg(p):
     return p["classifier"]["config"]
 
 
-# --------------------------------------------------------------------------- the table
 @dataclass
 class Case:
     group: str
@@ -172,28 +126,35 @@ def _write(path: Path, data: bytes) -> Path:
 
 
 NAN, INF = math.nan, math.inf
+
+
 CASES = [
     # ---- outputs checked before any work (the CLI trains nothing, sweeps nothing)
     Case(
         "outputs checked before work",
         "fit --save missing folder",
-        cli(["fit", "pendulum", "--quiet", "--save", "{tmp}/no/such/p.pt", *_sets()], "--save"),
+        cli(
+            ["fit", "pendulum", "--quiet", "--save", "{tmp}/no/such/p.pt", *set_options()], "--save"
+        ),
     ),
     Case(
         "outputs checked before work",
         "fit --save a directory",
-        cli(["fit", "pendulum", "--quiet", "--save", "{tmp}", *_sets()], "directory"),
+        cli(["fit", "pendulum", "--quiet", "--save", "{tmp}", *set_options()], "directory"),
     ),
     Case(
         "outputs checked before work",
         "fit --plot missing folder",
-        cli(["fit", "pendulum", "--quiet", "--plot", "{tmp}/no/such/p.png", *_sets()], "--plot"),
+        cli(
+            ["fit", "pendulum", "--quiet", "--plot", "{tmp}/no/such/p.png", *set_options()],
+            "--plot",
+        ),
     ),
     Case(
         "outputs checked before work",
         "table --records missing folder",
         cli(
-            [*_TABLE, "--records", "{tmp}/no/such/r.jsonl", *_sets()],
+            [*_TABLE, "--records", "{tmp}/no/such/r.jsonl", *set_options()],
             "--records",
         ),
     ),
@@ -201,7 +162,7 @@ CASES = [
         "outputs checked before work",
         "table --json missing folder",
         cli(
-            [*_TABLE, "--records", "{tmp}/r.jsonl", "--json", "{tmp}/no/t.json", *_sets()],
+            [*_TABLE, "--records", "{tmp}/r.jsonl", "--json", "{tmp}/no/t.json", *set_options()],
             "--json",
         ),
     ),
@@ -209,7 +170,7 @@ CASES = [
         "outputs checked before work",
         "table --markdown missing folder",
         cli(
-            [*_TABLE, "--records", "{tmp}/r.jsonl", "--markdown", "{tmp}/no/t.md", *_sets()],
+            [*_TABLE, "--records", "{tmp}/r.jsonl", "--markdown", "{tmp}/no/t.md", *set_options()],
             "--markdown",
         ),
     ),
@@ -264,13 +225,16 @@ CASES = [
     Case(
         "huge sizes and late failures",
         "CLI fit --set U=10**9",
-        cli(["fit", "pendulum", "--quiet", *_sets([*TINY_SET, "U=1000000000"])], "needs about"),
+        cli(
+            ["fit", "pendulum", "--quiet", *set_options([*TINY_ITEMS, "U=1000000000"])],
+            "needs about",
+        ),
     ),
     Case(
         "huge sizes and late failures",
         "table --set K=10**9",
         cli(
-            [*_TABLE, "--records", "{tmp}/r.jsonl", *_sets([*TINY_SET, "K=1000000000"])],
+            [*_TABLE, "--records", "{tmp}/r.jsonl", *set_options([*TINY_ITEMS, "K=1000000000"])],
             "needs about",
         ),
     ),
@@ -548,181 +512,14 @@ def _ids():
 
 
 @pytest.mark.parametrize("case", CASES, ids=_ids())
-def test_bad_input_is_refused_quickly_by_name(case, tmp_path, pend, policy, request):
+def test_bad_input_is_refused_quickly_by_name(case, tmp_path, pend, pend_policy, request):
     saved = tmp_path / "policy.pt"
-    policy.save(saved)
+    pend_policy.save(saved)
     keep = tmp_path / "keep.txt"
     keep.write_text("previous content\n")
     before = {p: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
     request.getfixturevalue("no_work")  # no simulation, no solver iteration before the check
     with pytest.raises(case.error, match=case.match):
-        case.run(Ctx(tmp_path, pend, policy, saved))
+        case.run(Ctx(tmp_path, pend, pend_policy, saved))
     for p, data in before.items():  # existing files untouched
         assert p.read_bytes() == data, f"{p.name} changed"
-
-
-def test_svm_refuses_boolean_C():
-    X = torch.randn(6, 2, generator=torch.Generator().manual_seed(0)).double()
-    with pytest.raises(ValueError, match="C"):
-        KernelSVC(C=True).fit(X, torch.tensor([1.0, -1.0] * 3).double())
-
-
-def test_svm_predict_refuses_nan():
-    X = torch.randn(6, 2, generator=torch.Generator().manual_seed(1)).double()
-    m = KernelSVC().fit(X, torch.tensor([1.0, -1.0] * 3).double())
-    with pytest.raises(ValueError, match="NaN"):
-        m.predict(torch.full((1, 2), NAN).double())
-
-
-# ----------------------------------------------------------------------- good inputs
-def test_the_largest_seeds_run_end_to_end():
-    for seed in (2**64 - 1, 2**64, 2**200):
-        r = torchdrcpi.fit("pendulum", seed=seed, **TINY)
-        assert r.seed == seed and math.isfinite(r.evaluation.mean_return)
-
-
-def test_saved_policy_round_trips_and_carries_a_checksum(policy, saved):
-    payload = torch.load(saved, weights_only=True)
-    assert len(payload["checksum"]) == 64
-    s = policy.domain.sample_uniform(50, torch.Generator().manual_seed(1))
-    assert torch.equal(load_policy(saved)(s), policy(s))
-
-
-def test_a_failing_plot_still_saves_the_policy(tmp_path, capsys, monkeypatch):
-    from matplotlib.figure import Figure
-
-    def fail(*args, **kwargs):  # the write fails after training (a bad format is refused before)
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(Figure, "savefig", fail)
-    save, plot = tmp_path / "p.pt", tmp_path / "figure.png"
-    argv = ["fit", "pendulum", "--quiet", "--save", str(save), "--plot", str(plot), *_sets()]
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2 and "could not write the figure" in err and "Traceback" not in err
-    load_policy(save)  # written and loadable
-
-
-def test_json_and_markdown_outputs_are_replaced_atomically(tmp_path, monkeypatch):
-    from torchdrcpi._io import atomic_write
-
-    target = tmp_path / "table.json"
-    target.write_text("old")
-
-    def torn(f):
-        f.write(b"half of the new content")
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    with pytest.raises(OSError, match="No space"):
-        atomic_write(target, torn)
-    assert target.read_text() == "old"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["table.json"]  # no temporary left
-    atomic_write(target, "new")
-    assert target.read_text() == "new"
-
-
-# ------------------------------------------------------------------------ full disk
-_SAVE_BIG = """
-import resource, signal, sys, torch
-sys.path.insert(0, {root!r})
-from tests.test_reliability import _svm_policy
-from torchdrcpi import domains
-signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-policy = _svm_policy(domains.make("pendulum"), seed=1, n=2000)
-{limit}
-try:
-    policy.save({path!r})
-except OSError as exc:
-    print("save failed:", exc)
-    sys.exit(3)
-"""
-
-
-def _run_save_big(path: Path, limit: str) -> subprocess.CompletedProcess:
-    code = _SAVE_BIG.format(root=str(ROOT), path=str(path), limit=limit)
-    env = {
-        **os.environ,
-        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
-    }
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-
-
-def test_overwriting_a_policy_when_writes_fail_midway_keeps_the_old_file(policy, tmp_path):
-    """A file-size limit makes every write past 4 KiB fail (EFBIG) mid-file, like a full disk."""
-    path = tmp_path / "policy.pt"
-    policy.save(path)
-    before = path.read_bytes()
-    assert len(before) > 4096
-    limit = "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, resource.RLIM_INFINITY))"
-    proc = _run_save_big(path, limit)
-    assert proc.returncode == 3, proc.stderr
-    assert path.read_bytes() == before
-    load_policy(path)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy.pt"]
-
-
-@contextlib.contextmanager
-def _tiny_tmpfs(folder: Path, size: str):
-    folder.mkdir()
-    try:
-        mounted = subprocess.run(
-            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
-            capture_output=True,
-        )
-    except OSError:
-        mounted = None
-    if mounted is None or mounted.returncode != 0:
-        pytest.skip("cannot mount a tmpfs here (needs root)")
-    try:
-        yield folder
-    finally:
-        subprocess.run(["umount", str(folder)], check=False)
-
-
-def test_overwriting_a_policy_on_a_full_disk_keeps_the_old_file(policy, tmp_path):
-    with _tiny_tmpfs(tmp_path / "disk", "256k") as disk:
-        path = disk / "policy.pt"
-        policy.save(path)
-        before = path.read_bytes()
-        with contextlib.suppress(OSError), open(disk / "filler", "wb") as f:
-            while True:  # fill the disk to the last byte
-                f.write(b"\0" * 4096)
-                f.flush()
-        proc = _run_save_big(path, "")
-        assert proc.returncode == 3 and "No space" in proc.stdout, proc.stdout + proc.stderr
-        assert path.read_bytes() == before
-        load_policy(path)
-        assert sorted(p.name for p in disk.iterdir()) == ["filler", "policy.pt"]
-
-
-# ------------------------------------------------------------------------- kill -9
-@pytest.mark.slow
-def test_kill_9_of_a_two_worker_sweep_loses_and_duplicates_nothing(tmp_path):
-    records = tmp_path / "runs.jsonl"
-    argv = [
-        sys.executable, "-m", "torchdrcpi.cli", "table", "--domain", "pendulum",
-        "--kernel", "rbf", "--runs", "6", "--workers", "2", "--quiet",
-        "--records", str(records), *_sets(),
-    ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(
-        argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
-    )
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if records.exists() and records.read_text().count("\n") >= 2:
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, "the sweep finished before it could be killed"
-    os.killpg(proc.pid, signal.SIGKILL)  # the driver and both workers
-    proc.wait()
-    partial = [json.loads(line) for line in records.read_text().splitlines() if line.strip()]
-    assert 2 <= len(partial) < 12
-    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    from torchdrcpi.experiments import read_records
-
-    final = read_records(records)
-    keys = [(r["algorithm"], r["seed"]) for r in final if r["status"] == "ok"]
-    assert len(keys) == len(set(keys)) == 12  # nothing lost, nothing run twice
-    assert final[: len(partial)] == partial  # the records written before the kill stand
