@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+# one worker builds the site once (built_site is a session fixture of that worker)
+pytestmark = pytest.mark.xdist_group("docs_site")
 
 
 def _readme_commands() -> list[str]:

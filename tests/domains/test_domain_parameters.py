@@ -24,6 +24,7 @@ def _float_fields(name):
 FLOAT_PARAMS = [(name, field) for name in domains.available() for field in _float_fields(name)]
 
 
+@pytest.mark.xdist_group("timing")  # times itself: kept apart from the other timed tests
 @pytest.mark.parametrize("name", CONTINUOUS)
 @pytest.mark.parametrize("substeps", [2**63 - 1, 10**6, base.MAX_SUBSTEPS + 1])
 def test_substeps_beyond_the_maximum_are_refused_at_once(name, substeps):

@@ -28,6 +28,7 @@ def _start(tmp_path):
     return proc, records
 
 
+@pytest.mark.xdist_group("timing")  # times itself: kept apart from the other timed tests
 @pytest.mark.slow
 @pytest.mark.parametrize("group", [False, True], ids=["driver-alone", "whole-group"])
 def test_ctrl_c_abandons_running_runs_within_seconds_with_one_line(tmp_path, group):

@@ -27,6 +27,8 @@ except ImportError:
 
 ROOT = Path(__file__).resolve().parents[2]
 needs_ray = pytest.mark.skipif(ray is None, reason='Ray is not installed (pip install -e ".[ray]")')
+# one local Ray instance at a time: its ports and session folder are the machine's
+pytestmark = pytest.mark.xdist_group("ray")
 
 # Small but not trivial: policies improve, some runs succeed and some do not.
 SMALL = {

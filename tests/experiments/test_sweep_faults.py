@@ -21,6 +21,7 @@ from torchdrcpi.cli import main
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_kill_9_of_a_two_worker_sweep_loses_and_duplicates_nothing(tmp_path):
     records = tmp_path / "runs.jsonl"
     argv = [
@@ -32,8 +33,7 @@ def test_kill_9_of_a_two_worker_sweep_loses_and_duplicates_nothing(tmp_path):
     proc = subprocess.Popen(
         argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
+    while proc.poll() is None:  # bounded by the test's timeout
         if records.exists() and records.read_text().count("\n") >= 2:
             break
         time.sleep(0.05)
@@ -74,6 +74,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.slow  # three interpreters that import torch
+@pytest.mark.timeout(900)
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
     argv = [
@@ -85,8 +86,8 @@ def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
     try:
         records = tmp_path / "runs.jsonl"
         workers: list[int] = []
-        deadline = time.monotonic() + 600  # spawned workers import torch: slow on a busy machine
-        while time.monotonic() < deadline and driver.poll() is None:
+        # bounded by the test's timeout (spawned workers import torch: slow on a busy machine)
+        while driver.poll() is None:
             # a finished run: the workers are up and past their start-up
             if records.exists() and records.read_text().count("\n") >= 1:
                 workers = [p for p in _children(driver.pid) if "spawn" in _cmdline(p)]
@@ -97,8 +98,8 @@ def test_workers_exit_when_the_table_driver_is_killed(tmp_path):
         everything = _children(driver.pid)  # the workers and the resource tracker
         os.kill(driver.pid, signal.SIGKILL)  # the driver only: no cleanup code runs
         driver.wait()
-        deadline = time.monotonic() + 120  # a liveness bound, not a speed requirement
-        while time.monotonic() < deadline and any(_alive(p) for p in everything):
+        # a liveness bound (the test's timeout), not a speed requirement
+        while any(_alive(p) for p in everything):
             time.sleep(0.2)
         left = [p for p in everything if _alive(p)]
         assert not left, f"processes of the killed driver still run: {left}"

@@ -33,6 +33,7 @@ def _ends_at_once():
     return Walk(step=2.0)
 
 
+@pytest.mark.xdist_group("timing")  # times itself: kept apart from the other timed tests
 def test_huge_max_steps_costs_nothing_when_episodes_end_at_once():
     d = _ends_at_once()
     start = time.perf_counter()
@@ -94,6 +95,7 @@ def test_discounts_across_chunks_are_the_repeated_products():
     assert float(e.returns[0]) == float(want)
 
 
+@pytest.mark.xdist_group("timing")  # times itself: kept apart from the other timed tests
 @pytest.mark.parametrize("call", ["evaluate", "evaluate_many"])
 def test_absurd_episode_counts_are_refused_up_front(call):
     d = _ends_at_once()

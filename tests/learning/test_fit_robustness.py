@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import torchdrcpi
+from tests.learning.fit_checks import assert_sound_fit
 from tests.walk import Walk
 from torchdrcpi.evaluation import Stopped, _evaluate_blocks, evaluate
 from torchdrcpi.policies import RandomGridPolicy
@@ -26,6 +27,7 @@ def test_default_mountain_car_fit_on_seeds_that_crashed(seed):
     result = torchdrcpi.fit("mountain_car", seed=seed, progress=False, **then)
     assert result.attempts == len(result.history) >= 1
     assert 0.0 <= result.evaluation.success_rate <= 1.0
+    assert_sound_fit(result, seed)
 
 
 def _same_runs(a, b):
@@ -155,23 +157,26 @@ def test_a_set_whose_blocks_all_end_or_stop_in_the_same_step():
     assert out[0].success_rate == 1.0 and out[1] == Stopped(step=1, steps=3)
 
 
+# The default sweeps: every seed is a whole default fit (tens of seconds each on a 2-core
+# machine); the seeds that once crashed (9, 10, 14) run in the fast suite above, so the slow
+# sweep covers the first eight seeds of each domain, each seed a test of its own.
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", range(8))
 @pytest.mark.parametrize("domain", ["mountain_car", "pendulum"])
-def test_default_fit_never_crashes_on_seeds_0_to_29(domain):
-    for seed in range(30):
-        result = torchdrcpi.fit(domain, seed=seed, progress=False)
-        assert result.attempts >= 1, seed
+def test_default_fit_never_crashes_on_seeds_0_to_7(domain, seed):
+    result = torchdrcpi.fit(domain, seed=seed, progress=False)
+    assert_sound_fit(result, seed)
 
 
 @pytest.mark.slow
-def test_acrobot_default_code_paths_never_crash_on_seeds_0_to_29():
+@pytest.mark.parametrize("seed", range(12))
+def test_acrobot_default_code_paths_never_crash_on_seeds_0_to_11(seed):
     # the acrobot's default method (statistical dominance, success acceptance, adaptive
     # rollouts with common random numbers, a recovery attempt) at the smallest sizes
     small = {"K": 6, "H": 20, "U": 40, "M": 10, "evaluation_episodes": 10}
     small |= {"evaluation_steps": 200, "max_iterations": 3}
-    for seed in range(30):
-        result = torchdrcpi.fit("acrobot", seed=seed, progress=False, **small)
-        assert result.attempts >= 1, seed
+    result = torchdrcpi.fit("acrobot", seed=seed, progress=False, **small)
+    assert_sound_fit(result, seed)
 
 
 SMALL = {"K": 4, "U": 30, "M": 10, "H": 30, "evaluation_episodes": 12, "evaluation_steps": 300}

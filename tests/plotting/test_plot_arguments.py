@@ -50,6 +50,7 @@ def test_simulate_trajectories_refuses_bad_arguments(kwargs, name):
         simulate_trajectories(_left, domains.make("mountain_car"), **kwargs)
 
 
+@pytest.mark.xdist_group("timing")  # times itself: kept apart from the other timed tests
 def test_absurd_resolutions_are_refused_up_front():
     d = domains.make("mountain_car")
     start = time.perf_counter()
