@@ -267,7 +267,7 @@ def test_the_rule_on_random_candidates_with_costs_batched_alone_and_in_full(acce
 def _random_candidates(acceptance: str, case: int) -> int:
     import random
 
-    from tests.learning.test_fit_robustness import _Sometimes
+    from tests.learning.batched_runs import Sometimes as _Sometimes
 
     rng = random.Random(6000 + case)
     walk = _CostlyWalk(step=0.25, noise_std=rng.choice([0.0, 0.3]))

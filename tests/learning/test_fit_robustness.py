@@ -12,6 +12,9 @@ import pytest
 import torch
 
 import torchdrcpi
+from tests.learning.batched_runs import Sometimes as _Sometimes
+from tests.learning.batched_runs import random_config as _random_config
+from tests.learning.batched_runs import same_runs as _same_runs
 from tests.learning.fit_checks import assert_sound_fit
 from tests.walk import Walk
 from torchdrcpi.evaluation import Stopped, _evaluate_blocks, evaluate
@@ -28,42 +31,6 @@ def test_default_mountain_car_fit_on_seeds_that_crashed(seed):
     assert result.attempts == len(result.history) >= 1
     assert 0.0 <= result.evaluation.success_rate <= 1.0
     assert_sound_fit(result, seed)
-
-
-def _same_runs(a, b):
-    assert [(r.iteration, r.attempt, r.probe_kind, r.accepted) for r in a.history] == [
-        (r.iteration, r.attempt, r.probe_kind, r.accepted) for r in b.history
-    ]
-    assert [r.training_sizes for r in a.history] == [r.training_sizes for r in b.history]
-    assert [r.evaluation for r in a.history] == [r.evaluation for r in b.history]
-    assert a.evaluation == b.evaluation and a.initial_evaluation == b.initial_evaluation
-    assert (a.iterations, a.rollouts, a.simulation_steps, a.evaluation_steps) == (
-        b.iterations,
-        b.rollouts,
-        b.simulation_steps,
-        b.evaluation_steps,
-    )
-
-
-def _random_config(rng: random.Random) -> dict:
-    L = rng.randint(1, 4)
-    return {
-        "L": L,
-        "recovery_attempts": rng.randint(0, L),
-        "K": rng.choice([1, 2, 4]),
-        "H": rng.choice([3, 10, 30]),
-        # U=1..3 probes often give no training data at all: attempts without a candidate
-        "U": rng.choice([1, 2, 3, 12]),
-        "M": rng.choice([1, 2, 5]),
-        "acceptance": rng.choice(["return", "success"]),
-        "rollouts": rng.choice(["fixed", "adaptive"]),
-        "crn": rng.choice([False, True]),
-        "evaluation_episodes": rng.choice([1, 3, 8]),
-        "evaluation_steps": rng.choice([5, 20, 60]),
-        "max_iterations": rng.randint(1, 4),
-        "initial_resolution": rng.choice([1, 2, 5]),
-        "round_size": 1,
-    }
 
 
 @pytest.mark.parametrize("case", range(40))
@@ -93,19 +60,6 @@ def test_batched_iteration_equals_sequential_on_mountain_car(case):
         for m in (True, False)
     )
     _same_runs(a, b)
-
-
-class _Sometimes:
-    """Right with probability p per state (a fixed random map), else left."""
-
-    def __init__(self, p, seed):
-        self.p, self.seed = p, seed
-
-    def __call__(self, s):
-        g = torch.Generator().manual_seed(self.seed)
-        table = torch.rand(64, generator=g) < self.p
-        idx = ((s[:, 0] + 1.0) * 31.5).round().long().clamp(0, 63)
-        return table[idx].long()
 
 
 @pytest.mark.parametrize("case", range(30))

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 import torchdrcpi
-from tests.learning.test_fit_robustness import _random_config, _same_runs
+from tests.learning.batched_runs import random_config as _random_config
+from tests.learning.batched_runs import same_runs as _same_runs
 from tests.walk import Walk
 from torchdrcpi._streams import Streams as _Streams
 from torchdrcpi.config import Config
