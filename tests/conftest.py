@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import pytest
 
-from tests.sizes import TINY
+# helper modules whose asserts should explain a failure as a test's do
+pytest.register_assert_rewrite("tests.learning.batched_runs", "tests.learning.fit_checks")
+
+from tests.sizes import TINY  # noqa: E402
 
 
 class WorkRan(BaseException):
