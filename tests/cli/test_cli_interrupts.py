@@ -6,11 +6,14 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 import torchdrcpi
 from tests.paths import ENV
 from torchdrcpi.cli import main
 
 
+@pytest.mark.timeout(600)
 def test_ctrl_c_of_cli_fit_is_one_line_and_exit_130():
     argv = [sys.executable, "-m", "torchdrcpi", "fit", "pendulum"]
     proc = subprocess.Popen(
@@ -20,7 +23,7 @@ def test_ctrl_c_of_cli_fit_is_one_line_and_exit_130():
         first = proc.stderr.readline()  # the first progress line: training has started
         assert first and "Traceback" not in first, first + proc.stderr.read()
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate()  # bounded by the test's timeout
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -148,6 +148,7 @@ def test_a_second_table_on_the_same_records_is_refused(tmp_path):
     finally:
         holder.kill()
         holder.wait()
+        holder.stdout.close()
     # once the lock is free, a sweep takes it and releases it at the end
     with _records_file.records_lock(records):
         with pytest.raises(ValueError, match="in use by another sweep"):
