@@ -104,6 +104,7 @@ def test_table_checks_its_parameters_once(dry_run, monkeypatch, tmp_path, capsys
     assert not (tmp_path / "r.jsonl").exists()  # refused before the sweep took its records
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_fit_by_id_judges_the_policy_in_gymnasium_s_own_environment(tmp_path, capsys):
     import re
 

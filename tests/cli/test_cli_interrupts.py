@@ -13,6 +13,7 @@ from tests.paths import ENV
 from torchdrcpi.cli import main
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 @pytest.mark.timeout(600)
 def test_ctrl_c_of_cli_fit_is_one_line_and_exit_130():
     argv = [sys.executable, "-m", "torchdrcpi", "fit", "pendulum"]

@@ -240,6 +240,7 @@ def test_acrobot_goal_and_rewards():
     assert bool((ns[:, 0].abs() <= math.pi).all())
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_pendulum_probe_box_holds_recoverable_fast_states():
     """The θ̇ range must hold every recoverable state. A simple bang-bang
     controller u = ±50 N by the sign of θ + k θ̇ already recovers states faster than 6 rad/s

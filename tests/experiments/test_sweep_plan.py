@@ -45,6 +45,7 @@ def test_table_dry_run_refuses_what_the_run_refuses(tmp_path, capsys, extra, mes
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_the_cli_with_stdout_closed_exits_with_a_message_on_stderr():
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     code = "import sys; from torchdrcpi.cli import main; sys.exit(main(['params']))"

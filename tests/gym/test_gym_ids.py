@@ -37,7 +37,11 @@ def test_the_table_holds_gymnasiums_own_limits_and_thresholds():
     assert gym_ids.get("mountain_car") is None and gym_ids.get(3) is None
 
 
-@pytest.mark.parametrize("gym_id", ["MountainCar-v0", "Acrobot-v1", "CartPole-v1"])
+@pytest.mark.parametrize(
+    "gym_id",
+    # the mountain car's default fit takes minutes on a 2-core machine: in the full suite
+    [pytest.param("MountainCar-v0", marks=pytest.mark.slow), "Acrobot-v1", "CartPole-v1"],
+)
 def test_fit_by_id_builds_the_documented_domain_and_the_default_env_is_accepted(gym_id):
     task = gym_ids.get(gym_id)
     result = torchdrcpi.fit(gym_id, **TINY)

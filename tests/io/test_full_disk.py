@@ -58,6 +58,7 @@ def _run_save_big(path: Path, limit: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_overwriting_a_policy_when_writes_fail_midway_keeps_the_old_file(pend_policy, tmp_path):
     """A file-size limit makes every write past 4 KiB fail (EFBIG) mid-file, like a full disk."""
     path = tmp_path / "policy.pt"
@@ -90,6 +91,7 @@ def _tiny_tmpfs(folder: Path, size: str):
         subprocess.run(["umount", str(folder)], check=False)
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_overwriting_a_policy_on_a_full_disk_keeps_the_old_file(pend_policy, tmp_path):
     with _tiny_tmpfs(tmp_path / "disk", "256k") as disk:
         path = disk / "policy.pt"

@@ -68,6 +68,7 @@ def _first_root_along(f, x, direction, r_max=3.0, n=1000):
     return 0.5 * (lo + hi)
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_projection_on_rbf_boundary_is_the_closest_point_by_brute_force():
     sv = [[-0.4, 0.1], [0.3, -0.2], [0.0, 0.5], [0.5, 0.5]]
     coef = [2.0, -1.5, 1.0, -1.0]

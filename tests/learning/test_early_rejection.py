@@ -53,6 +53,7 @@ def _currents(result):
     return out
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 @pytest.mark.parametrize("seed", [2, 3])
 def test_every_rejected_candidate_is_no_better_in_full(seed):
     result = _fit("mountain_car", seed, **MC)

@@ -68,6 +68,7 @@ def test_q_of_a_held_action_by_hand():
     assert est.simulation_steps == 2 * (8 + 4 + 6 + 2)
 
 
+@pytest.mark.slow  # tens of seconds on a 2-core machine: in the full suite, not the fast one
 def test_held_rollouts_equal_a_transition_by_transition_reference():
     # many episodes end during the hold (the batch is compacted while the action is held)
     mc = domains.make("mountain_car", noise_std=0.0)
