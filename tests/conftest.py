@@ -1,35 +1,18 @@
-"""Shared test data: small classification problems and a guard that no work ran.
+"""Shared fixtures: a guard that no work ran, the pendulum and its policies, a tiny fit.
 
-The problems are seeded and deterministic: a test that imports one gets the same points on
-every run. ``pytest -m "not slow"`` is the fast suite for iterating (see the README).
+The session fixtures are built once and must not be changed by a test (domains and policies
+are not mutated by the library). ``pytest -m "not slow"`` is the fast suite for iterating
+(see the README).
 """
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
-import torch
 
+# helper modules whose asserts should explain a failure as a test's do
+pytest.register_assert_rewrite("tests.learning.batched_runs", "tests.learning.fit_checks")
 
-def problem_np(n: int, d: int = 2, seed: int = 0, noise: float = 0.3):
-    """``n`` points uniform in [−1, 1]^d (NumPy's generator), labels by a curved rule + noise."""
-    rng = np.random.default_rng(seed)
-    X = rng.uniform(-1, 1, (n, d))
-    f = np.sin(3 * X[:, 0]) + X[:, 1] ** 2 - 0.3
-    y = np.where(f + noise * rng.normal(size=n) > 0, 1.0, -1.0)
-    return torch.as_tensor(X), torch.as_tensor(y)
-
-
-def problem_torch(n: int, d: int = 2, seed: int = 0, rule: str = "curved"):
-    """``n`` points uniform in [−1, 1]^d (a torch generator), labels by a rule + 0.3 noise.
-
-    ``rule="curved"``: sin(3 x_0) + x_{d−1}² − 0.3 > 0; ``rule="linear"``: x_0 > 0.
-    """
-    g = torch.Generator().manual_seed(seed)
-    X = torch.rand(n, d, generator=g, dtype=torch.float64) * 2 - 1
-    f = torch.sin(3 * X[:, 0]) + X[:, -1] ** 2 - 0.3 if rule == "curved" else X[:, 0]
-    noisy = f + 0.3 * torch.randn(n, generator=g, dtype=torch.float64)
-    return X, torch.where(noisy > 0, 1.0, -1.0).double()
+from tests.sizes import TINY  # noqa: E402
 
 
 class WorkRan(BaseException):
@@ -56,3 +39,49 @@ def no_work(monkeypatch):
     monkeypatch.setattr(rollouts, "simulate", guard("a rollout simulation"))
     monkeypatch.setattr(solver, "_solve_numpy", guard("the NumPy SVM solver"))
     monkeypatch.setattr(_torch, "solve", guard("the torch SVM solver"))
+
+
+@pytest.fixture(scope="session")
+def pend():
+    """The pendulum with its default parameters."""
+    from torchdrcpi import domains
+
+    return domains.make("pendulum")
+
+
+@pytest.fixture(scope="session")
+def grid_policy(pend):
+    """The pendulum's π0 of seed 0."""
+    from torchdrcpi.policies import RandomGridPolicy
+
+    return RandomGridPolicy(pend, 0)
+
+
+@pytest.fixture(scope="session")
+def pend_policy(pend):
+    """An SVM policy of the pendulum (:func:`tests.policies.fitted.band_policy`)."""
+    from tests.policies.fitted import band_policy
+
+    return band_policy(pend)
+
+
+@pytest.fixture
+def saved_grid(grid_policy, tmp_path):
+    """:func:`grid_policy` saved to ``tmp_path / "grid.pt"``."""
+    path = tmp_path / "grid.pt"
+    grid_policy.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_result():
+    """A :data:`tests.sizes.TINY` fit of the pendulum, seed 0."""
+    import torchdrcpi
+
+    return torchdrcpi.fit("pendulum", seed=0, **TINY)
+
+
+@pytest.fixture
+def tiny_params():
+    """A fresh copy of :data:`tests.sizes.TINY` (a test may change its copy)."""
+    return dict(TINY)

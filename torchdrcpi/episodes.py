@@ -306,7 +306,7 @@ def _checked(
         domain.check_generator(g)
     # here, not at the top: importing any module of the policies package loads every
     # policy (the SVM's too), and the engine's module-level imports reach none of them
-    # (tests/test_policies.py checks it)
+    # (tests/policies/test_policies.py checks it)
     from torchdrcpi.policies.batch import PolicySet
 
     members = policy.policies if isinstance(policy, PolicySet) else None
