@@ -26,7 +26,13 @@ def gen(seed: int = 0, device: str = "cpu") -> torch.Generator:
 
 # ------------------------------------------------------------------ registry
 def test_available_lists_the_three_domains():
-    assert domains.available() == [*NAMES, "cartpole"]  # the paper's three, then gymnasium's
+    # the paper's three, then gymnasium's
+    assert domains.available() == [
+        *NAMES,
+        "cartpole",
+        "pendulum_swingup",
+        "mountain_car_continuous",
+    ]
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -70,7 +70,8 @@ def test_book_variant_matches_book_env():
         (lambda: _acrobot_env(book_or_nips="book"), "book_or_nips"),
         (lambda: _acrobot_env(dt=0.1), "dt: environment 0.1"),
         (lambda: gym.make("CartPole-v1"), "simulates 'cartpole'"),
-        (lambda: gym.make("Pendulum-v1"), "matches no torchdrcpi domain"),
+        (lambda: gym.make("Pendulum-v1"), "simulates 'pendulum_swingup'"),
+        (lambda: gym.make("FrozenLake-v1"), "matches no torchdrcpi domain"),
         (lambda: gym.make("MountainCar-v0"), "simulates 'mountain_car'"),
     ],
 )
@@ -86,7 +87,7 @@ def test_mountain_car_policy_refuses_changed_dynamics_and_other_envs():
     env.unwrapped.force = 0.002
     with pytest.raises(ValueError, match=r"force: environment 0.002, domain 0.001"):
         tgym.agent(policy, env)
-    with pytest.raises(ValueError, match="matches no torchdrcpi domain"):
+    with pytest.raises(ValueError, match="simulates 'mountain_car_continuous'"):
         tgym.agent(policy, gym.make("MountainCarContinuous-v0"))
     with pytest.raises(ValueError, match="policy's domain is 'mountain_car'"):
         tgym.agent(policy, _acrobot_env())

@@ -27,12 +27,19 @@ TINY = dict(
 
 
 def test_the_table_holds_gymnasiums_own_limits_and_thresholds():
-    assert gym_ids.ids() == ["MountainCar-v0", "Acrobot-v1", "CartPole-v1"]
+    assert gym_ids.ids() == [
+        "MountainCar-v0",
+        "Acrobot-v1",
+        "CartPole-v1",
+        "Pendulum-v1",
+        "MountainCarContinuous-v0",
+    ]
     for gym_id in gym_ids.ids():
         task = gym_ids.get(gym_id)
         spec = gym.spec(gym_id)
         assert task.max_episode_steps == spec.max_episode_steps
-        assert task.reward_threshold == spec.reward_threshold
+        # gymnasium gives Pendulum-v1 no threshold: the table holds the library's -160
+        assert task.reward_threshold == (spec.reward_threshold or -160.0)
         assert task.domain in domains.available()
     assert gym_ids.get("mountain_car") is None and gym_ids.get(3) is None
 
@@ -104,7 +111,7 @@ def test_policies_of_other_domains_are_still_refused():
     with pytest.raises(ValueError, match=r"dt: environment 0.2, domain 0.05"):
         tgym.agent(paper_acrobot, gym.make("Acrobot-v1"))
     car = RandomGridPolicy(domains.make("mountain_car"), seed=0)
-    with pytest.raises(ValueError, match="matches no torchdrcpi domain"):
+    with pytest.raises(ValueError, match="simulates 'mountain_car_continuous'"):
         tgym.agent(car, gym.make("MountainCarContinuous-v0"))
     pole = RandomGridPolicy(domains.make("cartpole"), seed=0)
     with pytest.raises(ValueError, match=r"tau: environment 0.05"):

@@ -16,6 +16,13 @@ domain            gymnasium environment
                   ``(x, ẋ, θ, θ̇)``
 ================  =====================================================================
 
+Two environments with ``Box`` actions match too: ``Pendulum-v1`` (``PendulumEnv``) the
+``pendulum_swingup`` domain, its observation ``(cos θ, sin θ, θ̇)`` mapped to ``(θ, θ̇)``;
+``MountainCarContinuous-v0`` (``Continuous_MountainCarEnv``) the
+``mountain_car_continuous`` domain, observation ``(x, ẋ)``. There the agent returns the
+chosen action's control value in gymnasium's form: a float32 array of shape ``(1,)``
+(:func:`gym_action`).
+
 Anything else is refused with a ``ValueError`` that names the difference, and so is a
 wrapper that changes observations or actions (any ``ObservationWrapper`` or
 ``ActionWrapper``, frame stacking, action repeats, ...): only the wrappers of
@@ -45,6 +52,7 @@ __all__ = [
     "GymEvaluation",
     "agent",
     "evaluate",
+    "gym_action",
     "observation_to_state",
 ]
 
@@ -164,6 +172,37 @@ def _cartpole_differences(env: Any, domain: Domain) -> list[str]:
     return diffs
 
 
+def _pendulum_differences(env: Any, domain: Domain) -> list[str]:
+    p = domain.params
+    return _differences(
+        [
+            ("g", env.g, p.g),
+            ("m", env.m, p.m),
+            ("l", env.l, p.l),
+            ("dt", env.dt, p.dt),
+            ("max_speed", env.max_speed, p.max_speed),
+            ("max_torque", env.max_torque, p.max_torque),
+        ]
+    )
+
+
+def _mountain_car_continuous_differences(env: Any, domain: Domain) -> list[str]:
+    p = domain.params
+    return _differences(
+        [
+            ("power", env.power, p.power),
+            ("gravity (0.0025 in Continuous_MountainCarEnv)", 0.0025, p.gravity),
+            ("min_position", env.min_position, p.x_min),
+            ("max_position", env.max_position, p.x_max),
+            ("max_speed", env.max_speed, p.v_max),
+            ("goal_position", env.goal_position, p.goal),
+            ("goal_velocity", env.goal_velocity, p.goal_velocity),
+            ("min_action", env.min_action, -p.max_action),
+            ("max_action", env.max_action, p.max_action),
+        ]
+    )
+
+
 def _observation(observation: Any, size: int) -> np.ndarray:
     o = np.asarray(observation)
     if o.dtype.kind not in "fiu":  # complex, bool, strings, objects: not a state
@@ -179,6 +218,11 @@ def _mountain_car_state(observation: np.ndarray) -> np.ndarray:
 
 def _cartpole_state(observation: np.ndarray) -> np.ndarray:
     return _observation(observation, 4)
+
+
+def _pendulum_state(observation: np.ndarray) -> np.ndarray:
+    o = _observation(observation, 3)
+    return np.array([math.atan2(o[1], o[0]), o[2]], dtype=np.float64)
 
 
 def _acrobot_state(observation: np.ndarray) -> np.ndarray:
@@ -262,17 +306,28 @@ def _match(env: Any, domain: Domain) -> Callable[[np.ndarray], np.ndarray]:
     _gymnasium()
     from gymnasium.envs.classic_control.acrobot import AcrobotEnv
     from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+    from gymnasium.envs.classic_control.continuous_mountain_car import (
+        Continuous_MountainCarEnv,
+    )
     from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
+    from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
     base = getattr(env, "unwrapped", env)
     env_id = _env_id(env)
-    supported = {MountainCarEnv: "mountain_car", AcrobotEnv: "acrobot", CartPoleEnv: "cartpole"}
+    supported = {
+        MountainCarEnv: "mountain_car",
+        AcrobotEnv: "acrobot",
+        CartPoleEnv: "cartpole",
+        PendulumEnv: "pendulum_swingup",
+        Continuous_MountainCarEnv: "mountain_car_continuous",
+    }
     env_domain = next((name for cls, name in supported.items() if isinstance(base, cls)), None)
     if env_domain is None:
         raise ValueError(
             f"environment {env_id!r} matches no torchdrcpi domain; supported: "
-            "MountainCar-v0 (mountain_car), Acrobot-v1-style AcrobotEnv (acrobot) and "
-            "CartPole-v1 (cartpole)"
+            "MountainCar-v0 (mountain_car), Acrobot-v1-style AcrobotEnv (acrobot), "
+            "CartPole-v1 (cartpole), Pendulum-v1 (pendulum_swingup) and "
+            "MountainCarContinuous-v0 (mountain_car_continuous)"
         )
     if env_domain != domain.name:
         raise ValueError(
@@ -284,6 +339,11 @@ def _match(env: Any, domain: Domain) -> Callable[[np.ndarray], np.ndarray]:
         "mountain_car": (_mountain_car_differences, _mountain_car_state),
         "acrobot": (_acrobot_differences, _acrobot_state),
         "cartpole": (_cartpole_differences, _cartpole_state),
+        "pendulum_swingup": (_pendulum_differences, _pendulum_state),
+        "mountain_car_continuous": (
+            _mountain_car_continuous_differences,
+            _mountain_car_state,
+        ),
     }
     differences, to_state = checks[env_domain]
     diffs = differences(base, domain)
@@ -296,6 +356,34 @@ def _match(env: Any, domain: Domain) -> Callable[[np.ndarray], np.ndarray]:
             f"{domain.name!r}: " + "; ".join(diffs)
         )
     return to_state
+
+
+def gym_action(env: Any, domain: Domain) -> Callable[[int], Any]:
+    """The map from an action index of ``domain`` to an action of ``env``.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The environment.
+    domain : Domain
+        The policy's domain.
+
+    Returns
+    -------
+    callable
+        For ``Discrete`` actions the index itself (an ``int``); for ``Box`` actions the
+        index's control value ``domain.actions[a]`` as a float32 array of shape ``(1,)``,
+        gymnasium's own form.
+    """
+    space = getattr(env, "action_space", None)
+    if getattr(space, "n", None) is not None or getattr(space, "shape", None) is None:
+        return int
+    values = domain.actions.detach().cpu().tolist()
+
+    def box_action(a: int) -> np.ndarray:
+        return np.array([values[int(a)]], dtype=np.float32)
+
+    return box_action
 
 
 def _domain_of(policy: Any) -> Domain:
@@ -346,18 +434,25 @@ class GymAgent:
         Observation → domain state ``[d]``.
     env_id : str
         The environment's id, for ``repr``.
+    to_action : callable, optional
+        Action index → gymnasium action (:func:`gym_action`); default the index.
     """
 
     def __init__(
-        self, policy: Any, to_state: Callable[[np.ndarray], np.ndarray], env_id: str
+        self,
+        policy: Any,
+        to_state: Callable[[np.ndarray], np.ndarray],
+        env_id: str,
+        to_action: Callable[[int], Any] = int,
     ) -> None:
         self.policy = policy
         self.domain = _domain_of(policy)
         self.to_state = to_state
         self.env_id = env_id
+        self.to_action = to_action
 
-    def __call__(self, observation: Any) -> int:
-        """The gymnasium action (a ``Discrete`` index) for one observation.
+    def __call__(self, observation: Any) -> Any:
+        """The gymnasium action for one observation.
 
         Parameters
         ----------
@@ -366,9 +461,10 @@ class GymAgent:
 
         Returns
         -------
-        int
+        int or numpy.ndarray
+            A ``Discrete`` index, or for ``Box`` actions a float32 array of shape ``(1,)``.
         """
-        return self.policy.act(self.to_state(observation))
+        return self.to_action(self.policy.act(self.to_state(observation)))
 
     def __repr__(self) -> str:
         return (
@@ -408,7 +504,7 @@ def agent(policy: Any, env: Any) -> GymAgent:
     """
     domain = _domain_of(policy)
     to_state = _match(env, domain)
-    return GymAgent(policy, to_state, _env_id(env))
+    return GymAgent(policy, to_state, _env_id(env), gym_action(env, domain))
 
 
 @dataclass(frozen=True, kw_only=True)  # after Evaluation's defaulted noise_free
@@ -479,7 +575,7 @@ def _run_group(
                 torch.as_tensor(states, dtype=domain.dtype, device=domain.device)
             ).tolist()
         for k, a in zip(live, actions, strict=True):
-            obs[k], reward, terminated, truncated, _ = envs[k - first].step(int(a))
+            obs[k], reward, terminated, truncated, _ = envs[k - first].step(act.to_action(int(a)))
             total[k] += discount * float(reward)
             reward_sum[k] += float(reward)
             steps[k] += 1

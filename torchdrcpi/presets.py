@@ -54,6 +54,8 @@ PAPER: dict[str, dict[str, Any]] = {
     "pendulum": {"degree": 2},
     "acrobot": {"degree": 4, "n_uniform": 800, "n_directed": 100},
     "cartpole": {},
+    "pendulum_swingup": {},
+    "mountain_car_continuous": {},
 }
 
 # Where the library's defaults depart from the paper on every domain (each measured:
@@ -123,6 +125,8 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
     },
     "Acrobot-v1": {"keep_improving": True, "restarts": 16, "visited_fraction": 1.0},
     "CartPole-v1": {"horizon": 300, "attempts": 10, "n_uniform": 500, "n_rollouts": 5},
+    "Pendulum-v1": {"n_rollouts": 10},
+    "MountainCarContinuous-v0": {"n_rollouts": 10, "horizon": 300},
 }
 
 #: The paper's letters, accepted as aliases of the field names (from ``Config``'s metadata).
@@ -142,7 +146,14 @@ def _check(settings: Mapping[str, Any], where: str) -> None:
 # The built-in domain classes, whose settings this registry holds.
 _BUILTIN_NAMES: dict[type, str] = {
     cls: cls.name
-    for cls in (domains.MountainCar, domains.Pendulum, domains.Acrobot, domains.CartPole)
+    for cls in (
+        domains.MountainCar,
+        domains.Pendulum,
+        domains.Acrobot,
+        domains.CartPole,
+        domains.PendulumSwingUp,
+        domains.MountainCarContinuous,
+    )
 }
 
 

@@ -1,5 +1,5 @@
-"""Batched torch simulators of the paper's three domains and gymnasium's cart-pole, and a
-registry of domain names.
+"""Batched torch simulators of the paper's three domains and gymnasium's cart-pole,
+pendulum swing-up and continuous mountain car, and a registry of domain names.
 
 >>> from torchdrcpi import domains
 >>> env = domains.make("acrobot", noise_std=0.0)
@@ -20,7 +20,12 @@ from torchdrcpi.domains.base import Domain
 from torchdrcpi.domains.cartpole import CartPole, CartPoleParams
 from torchdrcpi.domains.continuous import ContinuousDomain
 from torchdrcpi.domains.mountain_car import MountainCar, MountainCarParams
+from torchdrcpi.domains.mountain_car_continuous import (
+    MountainCarContinuous,
+    MountainCarContinuousParams,
+)
 from torchdrcpi.domains.pendulum import Pendulum, PendulumParams
+from torchdrcpi.domains.pendulum_swingup import PendulumSwingUp, PendulumSwingUpParams
 
 __all__ = [
     "Acrobot",
@@ -30,9 +35,13 @@ __all__ = [
     "ContinuousDomain",
     "Domain",
     "MountainCar",
+    "MountainCarContinuous",
+    "MountainCarContinuousParams",
     "MountainCarParams",
     "Pendulum",
     "PendulumParams",
+    "PendulumSwingUp",
+    "PendulumSwingUpParams",
     "available",
     "domain_class",
     "make",
@@ -44,6 +53,8 @@ _REGISTRY: dict[str, type[Domain]] = {
     "mountain_car": MountainCar,
     "acrobot": Acrobot,
     "cartpole": CartPole,
+    "pendulum_swingup": PendulumSwingUp,
+    "mountain_car_continuous": MountainCarContinuous,
 }
 
 

@@ -109,6 +109,22 @@ GYM_TASKS: dict[str, GymTask] = {
             max_episode_steps=500,
             reward_threshold=475.0,
         ),
+        # gymnasium gives Pendulum-v1 no reward_threshold: -160 is the mean reward this
+        # library's fits are held to (docs/gymnasium.md)
+        GymTask(
+            gym_id="Pendulum-v1",
+            domain="pendulum_swingup",
+            domain_params=(("noise_std", 0.5),),
+            max_episode_steps=200,
+            reward_threshold=-160.0,
+        ),
+        GymTask(
+            gym_id="MountainCarContinuous-v0",
+            domain="mountain_car_continuous",
+            domain_params=(("noise_std", 0.1),),
+            max_episode_steps=999,
+            reward_threshold=90.0,
+        ),
     )
 }
 
