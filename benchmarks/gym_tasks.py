@@ -6,7 +6,9 @@ one run:
 - torchdrcpi: ``torchdrcpi.fit(id, seed=s)`` with the id's settings
   (:mod:`torchdrcpi.domains.gym_ids`), one run per seed;
 - DQN (stable-baselines3) with the RL Zoo's hyper-parameters for that id
-  (rl-baselines3-zoo ``hyperparams/dqn.yml``, commit ce95481b), one run per DQN seed.
+  (rl-baselines3-zoo ``hyperparams/dqn.yml``, commit ce95481b), one run per DQN seed;
+  for the Box-action ids (``Pendulum-v1``, ``MountainCarContinuous-v0``) SAC instead, at the
+  Zoo's ``hyperparams/sac.yml`` (commit 00128b5d), one run per ``--dqn-seeds`` seed.
 
 Every final policy is judged the same way, as stable-baselines3's ``evaluate_policy``
 does: the mean (± std) undiscounted episode reward over 100 episodes of gymnasium's own
@@ -47,11 +49,49 @@ from torchdrcpi._platform import describe as describe_platform
 from torchdrcpi._records_file import append_line, drop_torn_tail
 from torchdrcpi.domains import gym_ids
 
-TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1")
+TASKS = ("MountainCar-v0", "Acrobot-v1", "CartPole-v1", "Pendulum-v1", "MountainCarContinuous-v0")
 
 # What a good DQN-family agent reaches (RL Zoo): stricter than gymnasium's reward_threshold
-# for the acrobot (-100) and the cart-pole (475). "solved" below is gymnasium's threshold.
-TARGETS = {"MountainCar-v0": -110.0, "Acrobot-v1": -80.0, "CartPole-v1": 500.0}
+# for the acrobot (-100) and the cart-pole (475). "solved" below is gymnasium's threshold
+# (Pendulum-v1 has none: the table's -160). The two Box-action ids: the mean rewards their
+# fits are held to (benchmarks/continuous_control.py).
+TARGETS = {
+    "MountainCar-v0": -110.0,
+    "Acrobot-v1": -80.0,
+    "CartPole-v1": 500.0,
+    "Pendulum-v1": -160.0,
+    "MountainCarContinuous-v0": 93.5,
+}
+
+# The baseline of each id: DQN for the Discrete-action ids, SAC for the Box-action ones.
+BASELINE = {
+    "MountainCar-v0": "DQN",
+    "Acrobot-v1": "DQN",
+    "CartPole-v1": "DQN",
+    "Pendulum-v1": "SAC",
+    "MountainCarContinuous-v0": "SAC",
+}
+
+# rl-baselines3-zoo, hyperparams/sac.yml (commit 00128b5d46d497b772f3bd891ae9f520919e8971):
+# Pendulum-v1 changes only the learning rate from SAC's defaults; MountainCarContinuous-v0
+# is the Zoo's tuned gSDE entry (state-dependent exploration, log_std_init -3.67).
+ZOO_SAC: dict[str, dict] = {
+    "Pendulum-v1": {"n_timesteps": 20_000, "learning_rate": 1e-3},
+    "MountainCarContinuous-v0": {
+        "n_timesteps": 50_000,
+        "learning_rate": 3e-4,
+        "buffer_size": 50_000,
+        "batch_size": 512,
+        "ent_coef": 0.1,
+        "train_freq": 32,
+        "gradient_steps": 32,
+        "gamma": 0.9999,
+        "tau": 0.01,
+        "learning_starts": 0,
+        "use_sde": True,
+        "policy_kwargs": {"log_std_init": -3.67, "net_arch": [64, 64]},
+    },
+}
 
 # rl-baselines3-zoo, hyperparams/dqn.yml (commit ce95481b041fe5314c1b2f1a53940d169b9253fc):
 # the settings behind the Zoo's published DQN scores (CartPole-v1 500 at 50k steps,
@@ -144,8 +184,10 @@ def score(act, gym_id: str, episodes: int = 100) -> tuple[float, float, float]:
             if terminated or truncated:
                 break
         totals.append(total)
-        # cart-pole succeeds by lasting the limit; the goal tasks by terminating before it
-        wins += (steps == task.max_episode_steps) if gym_id.startswith("CartPole") else terminated
+        # cart-pole and pendulum succeed by lasting the limit; the goal tasks by terminating
+        # before it
+        goal = torchdrcpi.domains.make(task.domain).termination_is_success
+        wins += terminated if goal else (steps == task.max_episode_steps)
     env.close()
     t = np.asarray(totals)
     return float(t.mean()), float(t.std()), wins / episodes
@@ -222,6 +264,36 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
     )
 
 
+def run_sac(gym_id: str, seed: int, quick: bool) -> Row:
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    hp = dict(ZOO_SAC[gym_id])
+    steps = hp.pop("n_timesteps")
+    if quick:
+        steps = QUICK_DQN_STEPS
+    where = describe_platform("cpu")
+    t0 = time.perf_counter()
+    model = SAC("MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp)
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    mean, std, success = score(lambda o: model.predict(o, deterministic=True)[0], gym_id)
+    threshold = gym_ids.get(gym_id).reward_threshold
+    return Row(
+        gym_id,
+        "SAC",
+        seed,
+        mean,
+        std,
+        success,
+        int(model.num_timesteps),
+        wall,
+        mean >= threshold,
+        mean >= TARGETS[gym_id],
+        where,
+    )
+
+
 def load_records(path: str) -> dict[tuple[str, str, int], Row]:
     """The rows of a JSONL record, by (task, method, seed); {} if the file does not exist."""
     import os
@@ -261,8 +333,8 @@ def summary(rows: list[Row]) -> str:
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for task in dict.fromkeys(r.task for r in rows):
-        dqn = [r.wall_s for r in rows if r.task == task and r.method == "DQN"]
-        for method in ("torchdrcpi", "DQN"):
+        dqn = [r.wall_s for r in rows if r.task == task and r.method == BASELINE[task]]
+        for method in ("torchdrcpi", BASELINE[task]):
             rs = [r for r in rows if r.task == task and r.method == method]
             if not rs:
                 continue
@@ -325,7 +397,7 @@ def main(argv=None) -> None:
         if key in done:
             rows.append(done[key])
         else:
-            fn = run_torchdrcpi if method == "torchdrcpi" else run_dqn
+            fn = {"torchdrcpi": run_torchdrcpi, "DQN": run_dqn, "SAC": run_sac}[method]
             rows.append(fn(gym_id, seed, args.quick))
             if args.records:
                 append_record(args.records, rows[-1])
@@ -337,7 +409,7 @@ def main(argv=None) -> None:
                 run("torchdrcpi", gym_id, seed)
         if not args.no_dqn:
             for seed in args.dqn_seeds:
-                run("DQN", gym_id, seed)
+                run(BASELINE[gym_id], gym_id, seed)
     print()
     print(table(rows), end="")
     print()

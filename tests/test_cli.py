@@ -139,9 +139,10 @@ def test_gym_evaluate_is_refused_before_the_fit(capsys, monkeypatch):
     pytest.importorskip("gymnasium")
     assert main(["fit", "pendulum", "--gym-evaluate"]) == 2
     err = capsys.readouterr()
-    assert "--gym-evaluate needs a gymnasium id (MountainCar-v0, Acrobot-v1, CartPole-v1)" in (
-        err.err
-    )
+    assert (
+        "--gym-evaluate needs a gymnasium id (MountainCar-v0, Acrobot-v1, CartPole-v1, "
+        "Pendulum-v1, MountainCarContinuous-v0)"
+    ) in err.err
     assert err.out == ""  # nothing ran
     # a simulator changed away from the environment: the mismatch, named, before the fit
     assert main(["fit", "Acrobot-v1", "--gym-evaluate", "--domain-param", "dt=0.1"]) == 2

@@ -139,3 +139,35 @@ def test_agent_refuses_a_pendulum_with_other_dynamics():
         tgym.agent(policy, gym.make("Pendulum-v1", g=9.81))
     with pytest.raises(ValueError, match="simulates 'pendulum_swingup'"):
         tgym.agent(RandomGridPolicy(domains.make("cartpole"), seed=0), gym.make("Pendulum-v1"))
+
+
+@pytest.mark.slow  # about a minute: two 100-episode evaluations, one policy call a step
+def test_fit_by_id_and_the_command_line_judge_it_in_gymnasium(tmp_path, capsys):
+    import re
+
+    import torchdrcpi
+    from torchdrcpi.cli import main
+
+    tiny = {
+        "attempts": 1,
+        "max_iterations": 1,
+        "n_rollouts": 2,
+        "horizon": 20,
+        "n_uniform": 30,
+        "evaluation_episodes": 5,
+    }
+    path = tmp_path / "pendulum.pt"
+    sets = [x for k, v in tiny.items() for x in ("--set", f"{k}={v}")]
+    argv = ["fit", "Pendulum-v1", "--quiet", "--gym-evaluate", "--save", str(path), *sets]
+    assert main(argv) == 0
+    found = re.search(
+        r"in gymnasium's Pendulum-v1: mean reward (\S+) ± \S+ over 100 episodes "
+        r"\(reset seeds 0-99\), success 100%; reward threshold -160: (solved|not solved)",
+        capsys.readouterr().out,
+    )
+    assert found
+    policy = torchdrcpi.load_policy(path)
+    assert isinstance(policy.domain, PendulumSwingUp)
+    ev = tgym.evaluate(policy, gym.make("Pendulum-v1"), episodes=100, batch=50)
+    assert float(found.group(1)) == pytest.approx(ev.mean_reward, abs=0.05)
+    assert found.group(2) == ("solved" if ev.mean_reward >= -160 else "not solved")

@@ -125,7 +125,12 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
     },
     "Acrobot-v1": {"keep_improving": True, "restarts": 16, "visited_fraction": 1.0},
     "CartPole-v1": {"horizon": 300, "attempts": 10, "n_uniform": 500, "n_rollouts": 5},
-    "Pendulum-v1": {"n_rollouts": 10},
+    "Pendulum-v1": {
+        "n_rollouts": 10,
+        "dominance": "statistical",
+        "keep_improving": True,
+        "restarts": 16,
+    },
     "MountainCarContinuous-v0": {"n_rollouts": 10, "horizon": 300},
 }
 

@@ -1,0 +1,127 @@
+"""Tuning and held-out runs of the two Box-action ids: ``Pendulum-v1`` and
+``MountainCarContinuous-v0``.
+
+Each row is one fit, ``torchdrcpi.fit(id, seed=s, threads=1, ...)`` with a named variant of
+settings on top of the id's own (``"preset"``: none, the table's settings), judged by
+gymnasium's yardstick: :func:`torchdrcpi.gym.evaluate` over 100 episodes of gymnasium's own
+environment (reset seeds 0-99), the mean undiscounted episode reward. The variants were
+compared on the tuning seeds 100-104; the table's settings are reported on the held-out
+seeds 0-9.
+
+Run: ``python benchmarks/continuous_control.py --task Pendulum-v1 --variants preset
+--seeds 0 1 2 --records benchmarks/records/continuous_control.jsonl`` (resumable: a row
+already in the record, by task, variant and seed, is not run again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any
+
+from gym_tasks import fit_transitions  # the same count of transitions as the SAC comparison
+
+import torchdrcpi
+import torchdrcpi.gym
+from torchdrcpi._records_file import append_line, drop_torn_tail
+from torchdrcpi.domains import gym_ids
+
+TASKS = ("Pendulum-v1", "MountainCarContinuous-v0")
+
+# The targets these fits are held to (mean reward on every seed), and the stricter ones.
+TARGETS = {"Pendulum-v1": (-160.0, -151.9), "MountainCarContinuous-v0": (93.5, 94.7)}
+
+# name -> (domain_params, fit settings), both on top of the id's own
+VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "preset": ({}, {}),
+    # MountainCarContinuous-v0: the size of the two forces (the penalty is 0.1 u² a step)
+    "mcc-a0.25": ({"action_max": 0.25}, {}),
+    "mcc-a0.5": ({"action_max": 0.5}, {}),
+    "mcc-a1.0": ({"action_max": 1.0}, {}),
+    "mcc-3levels": ({"levels": 3}, {}),
+    # ... and what gets a fit out of a first policy that never reaches the goal
+    "mcc-noise0.3": ({"noise_std": 0.3}, {}),
+    "mcc-H500": ({}, {"horizon": 500}),
+    "mcc-stat": ({}, {"dominance": "statistical", "keep_improving": True, "restarts": 16}),
+    # Pendulum-v1: the number of torques, the probes, the discount
+    "pen-relative": ({}, {"dominance": "relative"}),
+    "pen-5levels": ({"levels": 5}, {}),
+    "pen-U500": ({}, {"n_uniform": 500}),
+    "pen-gamma0.995": ({"gamma": 0.995}, {}),
+}
+
+
+def run(task: str, variant: str, seed: int) -> dict[str, Any]:
+    """One fit and its gymnasium evaluation, as a record row."""
+    import gymnasium as gym
+
+    domain_params, settings = VARIANTS[variant]
+    t0 = time.perf_counter()
+    r = torchdrcpi.fit(
+        task,
+        seed=seed,
+        progress=False,
+        threads=1,
+        domain_params=domain_params or None,
+        **settings,
+    )
+    wall = time.perf_counter() - t0
+    ev = torchdrcpi.gym.evaluate(r.policy, gym.make(task), episodes=100, seed=0, batch=20)
+    return {
+        "task": task,
+        "variant": variant,
+        "domain_params": domain_params,
+        "settings": settings,
+        # what the id itself set when this row ran (the table changes as it is tuned)
+        "id_domain_params": dict(gym_ids.get(task).domain_params),
+        "id_settings": dict(gym_ids.get(task).settings),
+        "seed": seed,
+        "mean_reward": ev.mean_reward,
+        "std_reward": ev.std_reward,
+        "min_reward": min(ev.episode_rewards),
+        "success_rate": ev.success_rate,
+        "mean_steps": ev.mean_steps,
+        "transitions": fit_transitions(r),
+        "wall_s": wall,
+        "iterations": r.iterations,
+        "meets_target": ev.mean_reward >= TARGETS[task][0],
+        "beyond": ev.mean_reward >= TARGETS[task][1],
+        "platform": r.platform,
+    }
+
+
+def load(path: str) -> list[dict[str, Any]]:
+    """The rows of a JSONL record ([] if there is none)."""
+    if not os.path.exists(path):
+        return []
+    drop_torn_tail(path)
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=TASKS, required=True)
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["preset"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 105)))
+    parser.add_argument("--records", default="benchmarks/records/continuous_control.jsonl")
+    args = parser.parse_args(argv)
+    done = {(r["task"], r["variant"], r["seed"]) for r in load(args.records)}
+    for variant in args.variants:
+        for seed in args.seeds:
+            if (args.task, variant, seed) in done:
+                continue
+            row = run(args.task, variant, seed)
+            append_line(args.records, json.dumps(row) + "\n")
+            print(
+                f"{args.task} {variant} seed {seed}: mean reward {row['mean_reward']:.2f} "
+                f"(min {row['min_reward']:.1f}), {row['transitions']:,} transitions, "
+                f"{row['wall_s']:.1f} s",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
