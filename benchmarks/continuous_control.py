@@ -45,6 +45,15 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "mcc-noise0.3": ({"noise_std": 0.3}, {}),
     "mcc-H500": ({}, {"horizon": 500}),
     "mcc-stat": ({}, {"dominance": "statistical", "keep_improving": True, "restarts": 16}),
+    "mcc-a0.5-stat": (
+        {"action_max": 0.5},
+        {"dominance": "statistical", "keep_improving": True, "restarts": 16},
+    ),
+    "mcc-a0.5-best2": ({"action_max": 0.5}, {"best_of": 2}),
+    "mcc-a0.4-best2": ({"action_max": 0.4}, {"best_of": 2}),
+    "pen-kg10": ({}, {"kernel_gamma": 10.0}),
+    "pen-kg10-U500": ({}, {"kernel_gamma": 10.0, "n_uniform": 500}),
+    "pen-kg30": ({}, {"kernel_gamma": 30.0}),
     # Pendulum-v1: the number of torques, the probes, the discount
     "pen-relative": ({}, {"dominance": "relative"}),
     "pen-5levels": ({"levels": 5}, {}),
@@ -92,6 +101,44 @@ def run(task: str, variant: str, seed: int) -> dict[str, Any]:
     }
 
 
+def reference(task: str, levels: list[float], episodes: int = 100) -> float:
+    """The mean gymnasium reward (reset seeds 0..episodes-1) of a hand-written controller
+    restricted to ``levels``: what the discrete action set allows, independent of any fit.
+
+    ``Pendulum-v1``: while ``cos θ <= 0.85``, the full torque in the direction of θ̇ as long
+    as the energy ``θ̇²/2 + 15 (cos θ - 1)`` is below the upright's (0), else none; near the
+    upright a PD law ``-10 θ - 2 θ̇``;
+    ``MountainCarContinuous-v0``: push with the velocity. Each chooses the level nearest to
+    its torque or force.
+    """
+    import math
+
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make(task)
+    grid = np.asarray(levels, dtype=np.float64)
+    totals = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=k)
+        total, done = 0.0, False
+        while not done:
+            if task == "Pendulum-v1":
+                th, thdot = math.atan2(obs[1], obs[0]), float(obs[2])
+                energy = 0.5 * thdot**2 + 15.0 * (math.cos(th) - 1.0)  # 0 upright, at rest
+                if math.cos(th) > 0.85:
+                    u = -10.0 * th - 2.0 * thdot
+                else:
+                    u = math.copysign(2.0, thdot) if energy < 0.0 else 0.0
+            else:
+                u = math.copysign(1.0, float(obs[1]))
+            a = grid[np.argmin(np.abs(grid - u))]
+            obs, r, terminated, truncated, _ = env.step(np.array([a], dtype=np.float32))
+            total, done = total + float(r), terminated or truncated
+        totals.append(total)
+    return float(np.mean(totals))
+
+
 def load(path: str) -> list[dict[str, Any]]:
     """The rows of a JSONL record ([] if there is none)."""
     if not os.path.exists(path):
@@ -107,7 +154,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["preset"])
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 105)))
     parser.add_argument("--records", default="benchmarks/records/continuous_control.jsonl")
+    parser.add_argument(
+        "--reference",
+        type=float,
+        nargs="+",
+        metavar="LEVEL",
+        help="instead of fitting: the hand-written controller's mean reward with these levels",
+    )
     args = parser.parse_args(argv)
+    if args.reference:
+        print(f"{args.task} reference {args.reference}: {reference(args.task, args.reference):.2f}")
+        return
     done = {(r["task"], r["variant"], r["seed"]) for r in load(args.records)}
     for variant in args.variants:
         for seed in args.seeds:

@@ -60,7 +60,7 @@ def test_episodes_match_gymnasium_until_the_goal_or_the_limit():
         while True:
             state = torch.tensor(env.unwrapped.state, dtype=torch.float64)[None]
             a = int(obs[1] >= 0) if pump else int(rng.integers(0, 2))
-            obs, reward, terminated, truncated, _ = env.step(np.array([[-0.35, 0.35][a]]))
+            obs, reward, terminated, truncated, _ = env.step(np.array([[-0.5, 0.5][a]]))
             # each step from gymnasium's own (float32) state
             nxt, r, done = domain.step(state, torch.tensor([a]))
             np.testing.assert_allclose(nxt[0].numpy(), env.unwrapped.state, rtol=0, atol=F32)
@@ -77,7 +77,7 @@ def test_spaces_levels_and_bad_parameters():
     d = domains.make("mountain_car_continuous")
     assert isinstance(d, MountainCarContinuous)
     assert "mountain_car_continuous" in domains.available()
-    assert d.actions.tolist() == [-0.35, 0.35]
+    assert d.actions.tolist() == [-0.5, 0.5]
     assert d.state_low.tolist() == [-1.2, -0.07] and d.state_high.tolist() == [0.45, 0.07]
     five = domains.make("mountain_car_continuous", levels=5, action_max=1.0)
     assert five.actions.tolist() == [-1.0, -0.5, 0.0, 0.5, 1.0]
@@ -107,7 +107,7 @@ def test_agent_returns_gymnasiums_box_action_and_evaluate_scores_the_reward():
         assert isinstance(a, np.ndarray) and a.dtype == np.float32 and a.shape == (1,)
         assert env.action_space.contains(a)
         index = int(policy(torch.tensor(obs, dtype=torch.float64)[None])[0])
-        assert float(a[0]) == np.float32([-0.35, 0.35][index])
+        assert float(a[0]) == np.float32([-0.5, 0.5][index])
         obs, *_ = env.step(a)
     ev = tgym.evaluate(policy, gym.make("MountainCarContinuous-v0"), episodes=2)
     totals = []

@@ -109,6 +109,13 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   from rest, a thin part of the 4-D box. With half of them visited, a run could stall at a
 #   policy that needs the noise to swing up (it kept the better of two runs then); with all
 #   of them, one run did better on the tuning and the held-out seeds, for less work.
+# - Pendulum-v1 never terminates: every episode "succeeds" and the return decides. The
+#   relative rule labels almost no probe (every Q̂ is near the same large negative value):
+#   the statistical rule, improving on after success, and a narrower RBF (kernel_gamma 10;
+#   the balancing region is a small part of the box) did better on the tuning seeds.
+# - MountainCarContinuous-v0: two forces ±0.5 (gym_ids; the penalty 0.1 u² a step makes a
+#   weaker push that takes more steps pay less), 300-step rollouts (the goal lies up to
+#   ~250 steps away) and 10 rollouts per pair.
 #: The fit settings of each gymnasium id of :mod:`torchdrcpi.domains.gym_ids` (besides the
 #: episode limit, which sets ``evaluation_steps``).
 GYM_SETTINGS: dict[str, dict[str, Any]] = {
@@ -128,6 +135,7 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
     "Pendulum-v1": {
         "n_rollouts": 10,
         "dominance": "statistical",
+        "kernel_gamma": 10.0,
         "keep_improving": True,
         "restarts": 16,
     },

@@ -121,7 +121,7 @@ GYM_TASKS: dict[str, GymTask] = {
         GymTask(
             gym_id="MountainCarContinuous-v0",
             domain="mountain_car_continuous",
-            domain_params=(("noise_std", 0.1),),
+            domain_params=(("noise_std", 0.1), ("levels", 2), ("action_max", 0.5)),
             max_episode_steps=999,
             reward_threshold=90.0,
         ),

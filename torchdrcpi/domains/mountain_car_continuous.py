@@ -2,7 +2,7 @@
 
 State ``(x, ẋ)``. The controls are a few forces spread evenly over ``[-action_max,
 action_max]`` inside gymnasium's range ``[-1, 1]`` (``levels`` of them; by default 2:
-``-0.35, +0.35``), plus Gaussian noise (none by default). With the noise off a step is
+``-0.5, +0.5``), plus Gaussian noise (none by default). With the noise off a step is
 gymnasium's ``Continuous_MountainCarEnv.step``::
 
     f  = clip(u, −1, 1)
@@ -70,7 +70,7 @@ class MountainCarContinuousParams:
     goal_velocity: float = 0.0
     max_action: float = 1.0
     levels: int = 2
-    action_max: float = 0.35
+    action_max: float = 0.5
     noise_std: float = 0.0
     gamma: float = 0.99
     initial_low: float = -0.6
