@@ -148,6 +148,22 @@ def load(path: str) -> list[dict[str, Any]]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def table(rows: list[dict[str, Any]]) -> str:
+    """The rows as a markdown table: task, variant, seed, mean (min) reward, success,
+    transitions, wall time."""
+    lines = [
+        "| task | variant | seed | mean reward | worst episode | success | transitions | wall s |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['task']} | {r['variant']} | {r['seed']} | {r['mean_reward']:.1f} | "
+            f"{r['min_reward']:.1f} | {100 * r['success_rate']:.0f}% | "
+            f"{r['transitions']:,} | {r['wall_s']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, required=True)
@@ -161,7 +177,11 @@ def main(argv: list[str] | None = None) -> None:
         metavar="LEVEL",
         help="instead of fitting: the hand-written controller's mean reward with these levels",
     )
+    parser.add_argument("--table", action="store_true", help="print the record's rows")
     args = parser.parse_args(argv)
+    if args.table:
+        print(table([r for r in load(args.records) if r["task"] == args.task]), end="")
+        return
     if args.reference:
         print(f"{args.task} reference {args.reference}: {reference(args.task, args.reference):.2f}")
         return
