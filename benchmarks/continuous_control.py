@@ -52,6 +52,22 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "mcc-a0.5-best2": ({"action_max": 0.5}, {"best_of": 2}),
     "mcc-a0.4-best2": ({"action_max": 0.4}, {"best_of": 2}),
     "pen-kg10": ({}, {"kernel_gamma": 10.0}),
+    # MountainCar-v0's recipe (torchdrcpi.presets) on the ±0.5 forces: long evaluations
+    # during the fit, so that a first improvement shows before it reaches 999 steps
+    "mcc-mc0-recipe": (
+        {"action_max": 0.5},
+        {
+            "n_rollouts": 20,
+            "evaluation_steps": 3000,
+            "success_steps": 999,
+            "dominance": "statistical",
+            "kernel_gamma": 10.0,
+            "n_uniform": 500,
+            "keep_improving": True,
+            "restarts": 16,
+            "best_of": 2,
+        },
+    ),
     "pen-kg10-U500": ({}, {"kernel_gamma": 10.0, "n_uniform": 500}),
     "pen-kg30": ({}, {"kernel_gamma": 30.0}),
     # Pendulum-v1: the number of torques, the probes, the discount
