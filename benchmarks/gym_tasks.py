@@ -329,7 +329,7 @@ def summary(rows: list[Row]) -> str:
     time, and torchdrcpi's wall time as a fraction of DQN's (means over seeds)."""
     lines = [
         "| task | method | seeds | solved | at target | worst mean reward | mean of means | "
-        "transitions (mean) | wall s (mean) | wall time / DQN's |",
+        "transitions (mean) | wall s (mean) | wall time / DQN's (SAC's) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for task in dict.fromkeys(r.task for r in rows):
