@@ -4,6 +4,7 @@
 - ``acrobot_lookahead``: how far an ``Acrobot-v1`` policy is from one exact improvement step.
 - ``acrobot_recipe``: which parts of the acrobot's recipe matter (dominance × acceptance).
 - ``behaviour_fingerprint``: what fits do, to check that a refactoring changes no behaviour.
+- ``continuous_control``: the Box-action ids' settings, tuning and held-out seeds.
 - ``critic``: the rollouts' critic against the library's defaults, judged in gymnasium.
 - ``dqn_checkpoints``: DQN's final model against its best checkpoint.
 - ``dqn_mountain_car``: transitions to a successful mountain-car policy, DRCPI against DQN.

@@ -13,6 +13,8 @@ id's rewards (:class:`~torchdrcpi.domains.gym_ids.GymTask`'s ``step_reward`` and
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -55,6 +57,13 @@ def episode_rewards(
     generator = Streams(seed, domain.device).generator("final")
     states = quiet.sample_initial(config.evaluation_episodes, generator)
     limit = task.max_episode_steps
+    if task.step_reward is None or task.terminal_reward is None:
+        # the reward depends on the state and the action: sum the domain's own, undiscounted
+        undiscounted = copy.copy(quiet)
+        undiscounted.params = dataclasses.replace(quiet.params, gamma=1.0)
+        with torch.no_grad():
+            ep = simulate(undiscounted, policy, states, max_steps=limit)
+        return tuple(float(r) for r in ep.returns.cpu())
     with torch.no_grad():
         ep = simulate(quiet, policy, states, max_steps=limit)
     lengths = ep.lengths.to(torch.float64)
@@ -130,10 +139,12 @@ def mean_reward(task: GymTask, evaluation: Evaluation, config: Config, goal: boo
     Returns
     -------
     float or None
-        None where the numbers do not fix it (episodes of another length, or a success
-        criterion of another length).
+        None where the numbers do not fix it (episodes of another length, a success
+        criterion of another length, or rewards that depend on the state and action).
     """
     limit = task.max_episode_steps
+    if task.step_reward is None or task.terminal_reward is None:
+        return None  # the reward is not a function of the length: only a rerun gives it
     if config.evaluation_steps != limit or config.success_steps not in (None, limit):
         return None
     terminated = evaluation.success_rate if goal else 1.0 - evaluation.success_rate

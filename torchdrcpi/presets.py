@@ -57,6 +57,8 @@ PAPER: dict[str, dict[str, Any]] = {
     "pendulum": {"degree": 2},
     "acrobot": {"degree": 4, "n_uniform": 800, "n_directed": 100},
     "cartpole": {},
+    "pendulum_swingup": {},
+    "mountain_car_continuous": {},
 }
 
 # Where the library's defaults depart from the paper on every domain (each measured:
@@ -110,6 +112,13 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   from rest, a thin part of the 4-D box. With half of them visited, a run could stall at a
 #   policy that needs the noise to swing up (it kept the better of two runs then); with all
 #   of them, one run did better on the tuning and the held-out seeds, for less work.
+# - Pendulum-v1 never terminates: every episode "succeeds" and the return decides. The
+#   relative rule labels almost no probe (every Q̂ is near the same large negative value):
+#   the statistical rule, improving on after success, and a narrower RBF (kernel_gamma 10;
+#   the balancing region is a small part of the box) did better on the tuning seeds.
+# - MountainCarContinuous-v0: two forces ±0.5 (gym_ids; the penalty 0.1 u² a step makes a
+#   weaker push that takes more steps pay less), 300-step rollouts (the goal lies up to
+#   ~250 steps away) and 10 rollouts per pair.
 #: The fit settings of each gymnasium id of :mod:`torchdrcpi.domains.gym_ids` (besides the
 #: episode limit, which sets ``evaluation_steps``).
 GYM_SETTINGS: dict[str, dict[str, Any]] = {
@@ -126,6 +135,14 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
     },
     "Acrobot-v1": {"keep_improving": True, "restarts": 16, "visited_fraction": 1.0},
     "CartPole-v1": {"horizon": 300, "attempts": 10, "n_uniform": 500, "n_rollouts": 5},
+    "Pendulum-v1": {
+        "n_rollouts": 10,
+        "dominance": "statistical",
+        "kernel_gamma": 10.0,
+        "keep_improving": True,
+        "restarts": 16,
+    },
+    "MountainCarContinuous-v0": {"n_rollouts": 10, "horizon": 300},
 }
 
 #: The paper's letters, accepted as aliases of the field names (from ``Config``'s metadata).
@@ -145,7 +162,14 @@ def _check(settings: Mapping[str, Any], where: str) -> None:
 # The built-in domain classes, whose settings this registry holds.
 _BUILTIN_NAMES: dict[type, str] = {
     cls: cls.name
-    for cls in (domains.MountainCar, domains.Pendulum, domains.Acrobot, domains.CartPole)
+    for cls in (
+        domains.MountainCar,
+        domains.Pendulum,
+        domains.Acrobot,
+        domains.CartPole,
+        domains.PendulumSwingUp,
+        domains.MountainCarContinuous,
+    )
 }
 
 

@@ -41,11 +41,14 @@ class GymTask:
     reward_threshold : float
         gymnasium's ``reward_threshold``: the mean episode reward at which the task counts
         as solved.
-    step_reward, terminal_reward : float
-        gymnasium's reward for a step, and for the step that terminates the episode: an
-        episode's reward (what gymnasium sums, and SB3's ``evaluate_policy`` reports) is
-        ``step_reward * (n - 1) + terminal_reward`` for one that terminates at step ``n``,
-        ``step_reward * max_episode_steps`` for one the time limit cuts.
+    step_reward, terminal_reward : float or None
+        gymnasium's reward for a step, and for the step that terminates the episode, where
+        they are constants: an episode's reward (what gymnasium sums, and SB3's
+        ``evaluate_policy`` reports) is ``step_reward * (n - 1) + terminal_reward`` for one
+        that terminates at step ``n``, ``step_reward * max_episode_steps`` for one the time
+        limit cuts. None (the Box-action ids, whose rewards depend on the state and the
+        action): the domain's own reward is gymnasium's, and an episode's reward is its
+        undiscounted sum.
     """
 
     gym_id: str
@@ -53,8 +56,8 @@ class GymTask:
     domain_params: tuple[tuple[str, Any], ...]
     max_episode_steps: int
     reward_threshold: float
-    step_reward: float
-    terminal_reward: float
+    step_reward: float | None = None
+    terminal_reward: float | None = None
 
     @property
     def settings(self) -> tuple[tuple[str, Any], ...]:
@@ -121,6 +124,22 @@ GYM_TASKS: dict[str, GymTask] = {
             reward_threshold=475.0,
             step_reward=1.0,  # 1 every step, the one where the pole falls too
             terminal_reward=1.0,
+        ),
+        # gymnasium gives Pendulum-v1 no reward_threshold: -160 is the mean reward this
+        # library's fits are held to (docs/gymnasium.md)
+        GymTask(
+            gym_id="Pendulum-v1",
+            domain="pendulum_swingup",
+            domain_params=(("noise_std", 0.5),),
+            max_episode_steps=200,
+            reward_threshold=-160.0,
+        ),
+        GymTask(
+            gym_id="MountainCarContinuous-v0",
+            domain="mountain_car_continuous",
+            domain_params=(("noise_std", 0.1), ("levels", 2), ("action_max", 0.5)),
+            max_episode_steps=999,
+            reward_threshold=90.0,
         ),
     )
 }

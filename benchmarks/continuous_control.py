@@ -1,0 +1,221 @@
+"""Tuning and held-out runs of the two Box-action ids: ``Pendulum-v1`` and
+``MountainCarContinuous-v0``.
+
+Each row is one fit, ``torchdrcpi.fit(id, seed=s, threads=1, ...)`` with a named variant of
+settings on top of the id's own (``"preset"``: none, the table's settings), judged by
+gymnasium's yardstick: :func:`torchdrcpi.gym.evaluate` over 100 episodes of gymnasium's own
+environment (reset seeds 0-99), the mean undiscounted episode reward. The variants were
+compared on the tuning seeds 100-104; the table's settings are reported on the held-out
+seeds 0-9.
+
+Run: ``python -m benchmarks.continuous_control --task Pendulum-v1 --variants preset
+--seeds 0 1 2 --records benchmarks/records/continuous_control.jsonl`` (resumable: a row
+already in the record, by task, variant and seed, is not run again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any
+
+import torchdrcpi
+import torchdrcpi.gym
+from benchmarks.gym_tasks import (
+    fit_transitions,  # the same count of transitions as the SAC comparison
+)
+from torchdrcpi._records_file import append_line, drop_torn_tail
+from torchdrcpi.domains import gym_ids
+
+TASKS = ("Pendulum-v1", "MountainCarContinuous-v0")
+
+# The targets these fits are held to (mean reward on every seed), and the stricter ones.
+TARGETS = {"Pendulum-v1": (-160.0, -151.9), "MountainCarContinuous-v0": (93.5, 94.7)}
+
+# name -> (domain_params, fit settings), both on top of the id's own
+VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "preset": ({}, {}),
+    # MountainCarContinuous-v0: the size of the two forces (the penalty is 0.1 u² a step)
+    "mcc-a0.25": ({"action_max": 0.25}, {}),
+    "mcc-a0.5": ({"action_max": 0.5}, {}),
+    "mcc-a1.0": ({"action_max": 1.0}, {}),
+    "mcc-3levels": ({"levels": 3}, {}),
+    # ... and what gets a fit out of a first policy that never reaches the goal
+    "mcc-noise0.3": ({"noise_std": 0.3}, {}),
+    "mcc-H500": ({}, {"horizon": 500}),
+    "mcc-stat": ({}, {"dominance": "statistical", "keep_improving": True, "restarts": 16}),
+    "mcc-a0.5-stat": (
+        {"action_max": 0.5},
+        {"dominance": "statistical", "keep_improving": True, "restarts": 16},
+    ),
+    "mcc-a0.5-best2": ({"action_max": 0.5}, {"best_of": 2}),
+    "mcc-a0.4-best2": ({"action_max": 0.4}, {"best_of": 2}),
+    "pen-kg10": ({}, {"kernel_gamma": 10.0}),
+    # MountainCar-v0's recipe (torchdrcpi.presets) on the ±0.5 forces: long evaluations
+    # during the fit, so that a first improvement shows before it reaches 999 steps
+    "mcc-mc0-recipe": (
+        {"action_max": 0.5},
+        {
+            "n_rollouts": 20,
+            "evaluation_steps": 3000,
+            "success_steps": 999,
+            "dominance": "statistical",
+            "kernel_gamma": 10.0,
+            "n_uniform": 500,
+            "keep_improving": True,
+            "restarts": 16,
+            "best_of": 2,
+        },
+    ),
+    "pen-kg10-U500": ({}, {"kernel_gamma": 10.0, "n_uniform": 500}),
+    "pen-kg30": ({}, {"kernel_gamma": 30.0}),
+    # Pendulum-v1: the number of torques, the probes, the discount
+    "pen-relative": ({}, {"dominance": "relative"}),
+    "pen-5levels": ({"levels": 5}, {}),
+    "pen-U500": ({}, {"n_uniform": 500}),
+    "pen-gamma0.995": ({"gamma": 0.995}, {}),
+}
+
+
+def run(task: str, variant: str, seed: int) -> dict[str, Any]:
+    """One fit and its gymnasium evaluation, as a record row."""
+    import gymnasium as gym
+
+    domain_params, settings = VARIANTS[variant]
+    t0 = time.perf_counter()
+    r = torchdrcpi.fit(
+        task,
+        seed=seed,
+        progress=False,
+        threads=1,
+        domain_params=domain_params or None,
+        **settings,
+    )
+    wall = time.perf_counter() - t0
+    ev = torchdrcpi.gym.evaluate(r.policy, gym.make(task), episodes=100, seed=0, batch=20)
+    return {
+        "task": task,
+        "variant": variant,
+        "domain_params": domain_params,
+        "settings": settings,
+        # what the id itself set when this row ran (the table changes as it is tuned)
+        "id_domain_params": dict(gym_ids.get(task).domain_params),
+        "id_settings": dict(gym_ids.get(task).settings),
+        "seed": seed,
+        "mean_reward": ev.mean_reward,
+        "std_reward": ev.std_reward,
+        "min_reward": min(ev.episode_rewards),
+        "success_rate": ev.success_rate,
+        "mean_steps": ev.mean_steps,
+        "transitions": fit_transitions(r),
+        "wall_s": wall,
+        "iterations": r.iterations,
+        "meets_target": ev.mean_reward >= TARGETS[task][0],
+        "beyond": ev.mean_reward >= TARGETS[task][1],
+        "platform": r.platform,
+    }
+
+
+def reference(task: str, levels: list[float], episodes: int = 100) -> float:
+    """The mean gymnasium reward (reset seeds 0..episodes-1) of a hand-written controller
+    restricted to ``levels``: what the discrete action set allows, independent of any fit.
+
+    ``Pendulum-v1``: while ``cos θ <= 0.85``, the full torque in the direction of θ̇ as long
+    as the energy ``θ̇²/2 + 15 (cos θ - 1)`` is below the upright's (0), else none; near the
+    upright a PD law ``-10 θ - 2 θ̇``;
+    ``MountainCarContinuous-v0``: push with the velocity. Each chooses the level nearest to
+    its torque or force.
+    """
+    import math
+
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make(task)
+    grid = np.asarray(levels, dtype=np.float64)
+    totals = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=k)
+        total, done = 0.0, False
+        while not done:
+            if task == "Pendulum-v1":
+                th, thdot = math.atan2(obs[1], obs[0]), float(obs[2])
+                energy = 0.5 * thdot**2 + 15.0 * (math.cos(th) - 1.0)  # 0 upright, at rest
+                if math.cos(th) > 0.85:
+                    u = -10.0 * th - 2.0 * thdot
+                else:
+                    u = math.copysign(2.0, thdot) if energy < 0.0 else 0.0
+            else:
+                u = math.copysign(1.0, float(obs[1]))
+            a = grid[np.argmin(np.abs(grid - u))]
+            obs, r, terminated, truncated, _ = env.step(np.array([a], dtype=np.float32))
+            total, done = total + float(r), terminated or truncated
+        totals.append(total)
+    return float(np.mean(totals))
+
+
+def load(path: str) -> list[dict[str, Any]]:
+    """The rows of a JSONL record ([] if there is none)."""
+    if not os.path.exists(path):
+        return []
+    drop_torn_tail(path)
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """The rows as a markdown table: task, variant, seed, mean (min) reward, success,
+    transitions, wall time."""
+    lines = [
+        "| task | variant | seed | mean reward | worst episode | success | transitions | wall s |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['task']} | {r['variant']} | {r['seed']} | {r['mean_reward']:.1f} | "
+            f"{r['min_reward']:.1f} | {100 * r['success_rate']:.0f}% | "
+            f"{r['transitions']:,} | {r['wall_s']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=TASKS, required=True)
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["preset"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 105)))
+    parser.add_argument("--records", default="benchmarks/records/continuous_control.jsonl")
+    parser.add_argument(
+        "--reference",
+        type=float,
+        nargs="+",
+        metavar="LEVEL",
+        help="instead of fitting: the hand-written controller's mean reward with these levels",
+    )
+    parser.add_argument("--table", action="store_true", help="print the record's rows")
+    args = parser.parse_args(argv)
+    if args.table:
+        print(table([r for r in load(args.records) if r["task"] == args.task]), end="")
+        return
+    if args.reference:
+        print(f"{args.task} reference {args.reference}: {reference(args.task, args.reference):.2f}")
+        return
+    done = {(r["task"], r["variant"], r["seed"]) for r in load(args.records)}
+    for variant in args.variants:
+        for seed in args.seeds:
+            if (args.task, variant, seed) in done:
+                continue
+            row = run(args.task, variant, seed)
+            append_line(args.records, json.dumps(row) + "\n")
+            print(
+                f"{args.task} {variant} seed {seed}: mean reward {row['mean_reward']:.2f} "
+                f"(min {row['min_reward']:.1f}), {row['transitions']:,} transitions, "
+                f"{row['wall_s']:.1f} s",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
