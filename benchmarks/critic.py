@@ -31,6 +31,16 @@ VARIANTS: dict[str, dict] = {
     "critic-m40": {"critic": True, "critic_steps": 40},
     "critic-m60": {"critic": True, "critic_steps": 60},
     "critic-m40-starts4000": {"critic": True, "critic_steps": 40, "critic_starts": 4000},
+    # targets where V̂ is queried: the states π_k visits from D every m steps
+    "critic-m20-visited": {"critic": True, "critic_steps": 20, "critic_targets": "visited"},
+    "critic-m20-visited-L1000-w8": {
+        "critic": True,
+        "critic_steps": 20,
+        "critic_targets": "visited",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
 }
 
 
@@ -82,7 +92,7 @@ def main() -> None:
                 row = run(task, variant, seed)
                 append_line(args.records, json.dumps(row) + "\n")
                 print(
-                    f"{task} {variant:16s} seed {seed:3d}: reward {row['mean_reward']:7.1f} "
+                    f"{task} {variant:28s} seed {seed:3d}: reward {row['mean_reward']:7.1f} "
                     f"± {row['std_reward']:5.1f}, {row['transitions']:>12,} transitions, "
                     f"{row['wall_s']:6.1f} s",
                     flush=True,

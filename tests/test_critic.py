@@ -175,6 +175,75 @@ def test_the_walk_value_is_learned_from_episode_returns():
     assert (value(walk.scale(grid)) - truth).abs().mean() < 0.02
 
 
+# --- the critic's targets where it is queried: visited states every m steps -------------
+
+from torchdrcpi.critic import visited_targets  # noqa: E402
+
+
+def test_visited_targets_are_the_states_every_m_steps_with_their_returns_to_go():
+    walk = Walk()
+    g = walk.gamma
+    starts = torch.tensor([[-1.0], [0.5]], dtype=torch.float64)
+    found = visited_targets(walk, _right, starts, max_steps=20, every=3)
+    # from -1 the goal is 8 steps right: targets at t = 0, 3, 6 (x = -1, -0.25, 0.5; the
+    # goal 8, 5, 2 steps on, paying γ^7, γ^4, γ); from 0.5 at t = 0 only (γ)
+    got = sorted(zip(found.states[:, 0].tolist(), found.returns.tolist(), strict=True))
+    want = [(-1.0, g**7), (-0.25, g**4), (0.5, g), (0.5, g)]
+    assert [x for x, _ in got] == pytest.approx([x for x, _ in want], abs=1e-12)
+    assert [y for _, y in got] == pytest.approx([y for _, y in want], abs=1e-12)
+    assert found.transitions == 8 + 2 == simulate(walk, _right, starts, max_steps=20).transitions
+    # and they are V of the policy there
+    torch.testing.assert_close(
+        found.returns, _true_value(walk)(walk.scale(found.states)), rtol=0, atol=1e-12
+    )
+
+
+def test_visited_targets_stop_at_half_the_horizon_and_cut_episodes_return_what_they_got():
+    walk = Walk()
+    starts = torch.tensor([[-1.0]], dtype=torch.float64)
+    # max_steps 6: t = 0..3 are targets (t <= 6 // 2); the goal (8 steps) lies beyond
+    found = visited_targets(walk, _right, starts, max_steps=6, every=1)
+    assert sorted(found.states[:, 0].tolist()) == pytest.approx([-1.0, -0.75, -0.5, -0.25])
+    assert found.returns.tolist() == [0.0] * 4 and found.transitions == 6
+
+
+def test_visited_targets_follow_the_seed_and_the_dtype():
+    walk = Walk(noise_std=0.3, dtype=torch.float32)
+    starts = walk.sample_uniform(50, torch.Generator().manual_seed(0))
+
+    def run(seed):
+        gen = torch.Generator().manual_seed(seed)
+        return visited_targets(walk, _right, starts, max_steps=30, every=2, generator=gen)
+
+    a, b, c = run(3), run(3), run(4)
+    assert torch.equal(a.states, b.states) and torch.equal(a.returns, b.returns)
+    assert not torch.equal(a.returns, c.returns)
+    assert a.states.dtype == a.returns.dtype == torch.float32
+
+
+def test_a_critic_fitted_on_visited_targets_learns_the_walk_value():
+    walk = Walk()
+    g = torch.Generator().manual_seed(0)
+    found = visited_targets(walk, _right, walk.sample_uniform(500, g), max_steps=50, every=1)
+    value = fit_value(walk.scale(found.states), found.returns, landmarks=200, gamma=20.0)
+    grid = torch.linspace(-1.0, 0.99, 400, dtype=torch.float64)[:, None]
+    truth = _true_value(walk)(walk.scale(grid))
+    assert (value(walk.scale(grid)) - truth).abs().mean() < 0.02
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [({"max_steps": 0}, "max_steps"), ({"every": 0}, "every")],
+)
+def test_visited_targets_refuse_bad_settings_by_name(kw, message):
+    walk = Walk()
+    starts = torch.zeros(3, 1, dtype=torch.float64)
+    with pytest.raises(ValueError, match=message):
+        visited_targets(walk, _right, starts, **{"max_steps": 10, "every": 2, **kw})
+    with pytest.raises(ValueError, match="start"):
+        visited_targets(walk, _right, starts[:0], max_steps=10, every=2)
+
+
 # --- fit with a critic ---------------------------------------------------------------------
 
 import torchdrcpi  # noqa: E402
@@ -200,3 +269,24 @@ def test_a_float32_fit_with_the_critic_computes_in_float32():
         "mountain_car", seed=0, progress=False, dtype="float32", max_iterations=1, **TINY, **CRITIC
     )
     assert r.domain.dtype == torch.float32 and r.history[0].probe_states.dtype == torch.float32
+
+
+def test_a_fit_with_visited_targets_is_reproducible_and_batching_changes_nothing():
+    kw = dict(seed=1, progress=False, max_iterations=2, **TINY, **CRITIC)
+    kw["critic_targets"] = "visited"
+    a, b = (torchdrcpi.fit("mountain_car", batch_attempts=m, **kw) for m in (True, False))
+    c = torchdrcpi.fit("mountain_car", batch_attempts=True, **kw)
+    for x in (b, c):
+        assert [(r.iteration, r.attempt, r.accepted) for r in a.history] == [
+            (r.iteration, r.attempt, r.accepted) for r in x.history
+        ]
+        assert [r.evaluation for r in a.history] == [r.evaluation for r in x.history]
+        assert a.simulation_steps == x.simulation_steps
+    # the targets differ from the box's: another critic, other rollouts
+    box = torchdrcpi.fit("mountain_car", batch_attempts=True, **{**kw, "critic_targets": "box"})
+    assert [r.evaluation for r in box.history] != [r.evaluation for r in a.history]
+
+
+def test_an_unknown_critic_target_is_refused_before_any_work():
+    with pytest.raises(ValueError, match="critic_targets must be one of"):
+        torchdrcpi.fit("mountain_car", critic=True, critic_targets="tails", progress=False)

@@ -15,7 +15,7 @@ from torchdrcpi._streams import Streams
 from torchdrcpi.acceptance import Judge
 from torchdrcpi.boundary import BoundaryProjections, project_support_vectors, sample_directed
 from torchdrcpi.config import Config
-from torchdrcpi.critic import Truncation, fit_value
+from torchdrcpi.critic import Truncation, fit_value, visited_targets
 from torchdrcpi.domains import Domain
 from torchdrcpi.dominance import dominance_masks, preserve_policy, sets_from_masks, training_summary
 from torchdrcpi.episodes import simulate, visited_states
@@ -114,8 +114,11 @@ def boundary(ctx: RunContext, policy: Policy) -> BoundaryProjections | None:
 
 def critic(ctx: RunContext, policy: Policy, iteration: int) -> tuple[Truncation | None, int]:
     """With ``config.critic``: V̂ of π_k fitted on the returns of ``critic_starts`` episodes
-    of π_k from states uniform in the box (each ``critic_horizon`` steps at most, under the
-    domain's noise), as the truncation of this iteration's rollouts.
+    of π_k (each ``critic_horizon`` steps at most, under the domain's noise), as the
+    truncation of this iteration's rollouts. With ``critic_targets="box"`` the episodes
+    start uniform in the box and each gives its start's return; with ``"visited"`` they
+    start from D and give the states they visit every ``critic_steps`` steps
+    (:func:`~torchdrcpi.critic.visited_targets`).
 
     Parameters
     ----------
@@ -135,18 +138,26 @@ def critic(ctx: RunContext, policy: Policy, iteration: int) -> tuple[Truncation 
     if not c.critic:
         return None, 0
     gen = ctx.streams.generator("critic", iteration)
-    starts = dom.sample_uniform(c.critic_starts, gen)
     horizon = c.critic_horizon or ctx.config.evaluation_steps
-    episodes = simulate(dom, policy, starts, max_steps=horizon, generator=gen)
+    if c.critic_targets == "visited":
+        starts = dom.sample_initial(c.critic_starts, gen)
+        found = visited_targets(
+            dom, policy, starts, max_steps=horizon, every=c.critic_steps, generator=gen
+        )
+        states, returns, transitions = found.states, found.returns, found.transitions
+    else:
+        states = dom.sample_uniform(c.critic_starts, gen)
+        episodes = simulate(dom, policy, states, max_steps=horizon, generator=gen)
+        returns, transitions = episodes.returns, episodes.transitions
     value = fit_value(
-        dom.scale(starts),
-        episodes.returns,
+        dom.scale(states),
+        returns,
         landmarks=c.critic_landmarks,
         gamma=c.critic_gamma,
         ridge=c.critic_ridge,
         generator=gen,
     )
-    return Truncation(value, c.critic_steps), episodes.transitions
+    return Truncation(value, c.critic_steps), transitions
 
 
 def probes(

@@ -126,6 +126,7 @@ class CriticSettings:
 
     critic: bool
     critic_steps: int
+    critic_targets: str
     critic_starts: int
     critic_horizon: int | None
     critic_landmarks: int

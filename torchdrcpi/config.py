@@ -17,6 +17,7 @@ from torchdrcpi import _validate as v
 from torchdrcpi._choices import (
     ACCEPTANCE_RULES,
     ALGORITHMS,
+    CRITIC_TARGETS,
     DEFAULT_EPSILON,
     DEFAULT_Z,
     DOMINANCE_RULES,
@@ -353,6 +354,17 @@ class Config:
         20,
         meaning="m, in [1, ``horizon``]: the rollouts' length when ``critic`` is on.",
     )
+    critic_targets: str = _field(
+        "box",
+        meaning=(
+            'Where the critic\'s targets come from: ``"box"``, the returns of '
+            "``critic_starts`` episodes of π_k from states uniform in the box; "
+            '``"visited"``, the states ``critic_starts`` episodes of π_k from D are in '
+            "every ``critic_steps`` steps (in the first half of ``critic_horizon``), with "
+            "their returns to go (:func:`torchdrcpi.critic.visited_targets`): the states "
+            "the rollouts from visited probes end in."
+        ),
+    )
     critic_starts: int = _field(
         1000, meaning="The episodes of π_k whose returns train the critic, per iteration."
     )
@@ -480,6 +492,7 @@ RULES: dict[str, Callable[[Any, str], Any]] = {
     "best_of": v.positive_int,
     "critic": v.boolean,
     "critic_steps": v.positive_int,
+    "critic_targets": _choice(CRITIC_TARGETS),
     "critic_starts": v.positive_int,
     "critic_horizon": _optional(v.positive_int),
     "critic_landmarks": v.positive_int,

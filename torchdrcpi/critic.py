@@ -13,6 +13,12 @@ regression on the features ``φ(s) = k(s, landmarks)`` of the package's RBF kern
 landmarks drawn from the training states: the cost is linear in the number of targets
 (``n · m`` kernel values and an ``m × m`` solve), so 10⁴–10⁶ targets fit in a second, and
 everything stays on the data's device and dtype.
+
+Its targets (``critic_targets``) are either the returns of episodes from states uniform
+in the box (``"box"``), or, by :func:`visited_targets`, the states π visits along its
+episodes from D every m steps with their returns to go (``"visited"``): V̂ is asked about
+the states m-step rollouts from visited probes end in, and a fit on box states can miss
+them (on Acrobot-v1 box states reach the goal in a few steps, the visited ones do not).
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ if TYPE_CHECKING:
     from torchdrcpi.domains import Domain
     from torchdrcpi.episodes import Episodes
 
-__all__ = ["Truncation", "ValueFunction", "fit_value"]
+__all__ = ["Targets", "Truncation", "ValueFunction", "fit_value", "visited_targets"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +138,98 @@ def fit_value(
     rhs = phi.T @ (targets - bias) / n
     weights = torch.linalg.solve(gram, rhs)
     return ValueFunction(centres, weights, bias, gamma)
+
+
+@dataclass(frozen=True)
+class Targets:
+    """What :func:`visited_targets` returns.
+
+    Attributes
+    ----------
+    states : Tensor
+        ``[n, d]`` raw states.
+    returns : Tensor
+        ``[n]`` their discounted returns to the end of their episodes.
+    transitions : int
+        Transitions simulated.
+    """
+
+    states: Tensor
+    returns: Tensor
+    transitions: int
+
+
+def visited_targets(
+    domain: Domain,
+    policy: Callable[[Tensor], Tensor],
+    starts: Tensor,
+    *,
+    max_steps: int,
+    every: int,
+    generator: torch.Generator | None = None,
+) -> Targets:
+    """The states episodes of ``policy`` are in every ``every`` steps, with their returns
+    to go: the critic's targets where it is queried.
+
+    One episode from every row of ``starts`` runs at most ``max_steps`` transitions under
+    the domain's noise; the state at every step t ∈ {0, every, 2·every, ...} with
+    t ≤ ``max_steps`` // 2 that has not terminated is a target, and its return is
+    ``Σ_{u ≥ t} γ^(u−t) r_u`` to the episode's end (at least ``max_steps`` // 2 steps on, so
+    a cut episode's target misses at most γ^(max_steps/2) of its value).
+
+    Parameters
+    ----------
+    domain : Domain
+        The simulator; its ``gamma`` discounts.
+    policy : callable
+        Raw states ``[n, d]`` -> action indices ``[n]``.
+    starts : Tensor
+        ``[N, d]`` start states (e.g. from D).
+    max_steps : int
+        ≥ 1.
+    every : int
+        ≥ 1: the steps between two targets of an episode (the critic's m).
+    generator : torch.Generator, optional
+        The noise source.
+
+    Returns
+    -------
+    Targets
+    """
+    max_steps = v.positive_int(max_steps, "max_steps", high=None)
+    every = v.positive_int(every, "every", high=None)
+    domain.check_states(starts)
+    domain.check_generator(generator)
+    n = starts.shape[0]
+    if n == 0:
+        raise ValueError("visited_targets needs at least one start state")
+    s, alive = starts.clone(), torch.ones(n, dtype=torch.bool, device=starts.device)
+    rewards: list[Tensor] = []
+    seen: dict[int, tuple[Tensor, Tensor]] = {}  # step -> (states, running)
+    transitions = 0
+    with torch.no_grad():
+        for t in range(max_steps):
+            if t % every == 0 and t <= max_steps // 2:
+                seen[t] = (s, alive)
+            rows = alive.nonzero().squeeze(1)
+            if rows.numel() == 0:
+                break
+            transitions += rows.numel()
+            now = s[rows]
+            nxt, r, term = domain.step(now, policy(now).long(), generator, validate=False)
+            rewards.append(torch.zeros(n, dtype=r.dtype, device=r.device).index_copy_(0, rows, r))
+            s = s.index_copy(0, rows, nxt)
+            alive = alive.index_copy(0, rows, ~term)
+        # returns to go, backwards: G_t = r_t + γ G_{t+1}
+        to_go = torch.zeros(n, dtype=starts.dtype, device=starts.device)
+        states, returns = [], []
+        for t in range(len(rewards) - 1, -1, -1):
+            to_go = rewards[t] + domain.gamma * to_go
+            if t in seen:
+                at, running = seen[t]
+                states.append(at[running])
+                returns.append(to_go[running])
+    return Targets(torch.cat(states), torch.cat(returns), transitions)
 
 
 @dataclass(frozen=True)
