@@ -33,6 +33,14 @@ VARIANTS: dict[str, dict] = {
     "critic-m40-starts4000": {"critic": True, "critic_steps": 40, "critic_starts": 4000},
     # targets where V̂ is queried: the states π_k visits from D every m steps
     "critic-m20-visited": {"critic": True, "critic_steps": 20, "critic_targets": "visited"},
+    "critic-m20-both-L1000-w8": {
+        "critic": True,
+        "critic_steps": 20,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
     "critic-m20-visited-L1000-w8": {
         "critic": True,
         "critic_steps": 20,

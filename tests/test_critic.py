@@ -271,9 +271,10 @@ def test_a_float32_fit_with_the_critic_computes_in_float32():
     assert r.domain.dtype == torch.float32 and r.history[0].probe_states.dtype == torch.float32
 
 
-def test_a_fit_with_visited_targets_is_reproducible_and_batching_changes_nothing():
+@pytest.mark.parametrize("targets", ["visited", "both"])
+def test_a_fit_with_visited_targets_is_reproducible_and_batching_changes_nothing(targets):
     kw = dict(seed=1, progress=False, max_iterations=2, **TINY, **CRITIC)
-    kw["critic_targets"] = "visited"
+    kw["critic_targets"] = targets
     a, b = (torchdrcpi.fit("mountain_car", batch_attempts=m, **kw) for m in (True, False))
     c = torchdrcpi.fit("mountain_car", batch_attempts=True, **kw)
     for x in (b, c):

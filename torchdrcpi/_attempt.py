@@ -118,7 +118,8 @@ def critic(ctx: RunContext, policy: Policy, iteration: int) -> tuple[Truncation 
     truncation of this iteration's rollouts. With ``critic_targets="box"`` the episodes
     start uniform in the box and each gives its start's return; with ``"visited"`` they
     start from D and give the states they visit every ``critic_steps`` steps
-    (:func:`~torchdrcpi.critic.visited_targets`).
+    (:func:`~torchdrcpi.critic.visited_targets`); ``"both"`` runs both sets (twice the
+    episodes) and fits one V̂ to all their targets.
 
     Parameters
     ----------
@@ -139,19 +140,26 @@ def critic(ctx: RunContext, policy: Policy, iteration: int) -> tuple[Truncation 
         return None, 0
     gen = ctx.streams.generator("critic", iteration)
     horizon = c.critic_horizon or ctx.config.evaluation_steps
-    if c.critic_targets == "visited":
+    states: list[Tensor] = []
+    returns: list[Tensor] = []
+    transitions = 0
+    if c.critic_targets in ("box", "both"):
+        starts = dom.sample_uniform(c.critic_starts, gen)
+        episodes = simulate(dom, policy, starts, max_steps=horizon, generator=gen)
+        states.append(starts)
+        returns.append(episodes.returns)
+        transitions += episodes.transitions
+    if c.critic_targets in ("visited", "both"):
         starts = dom.sample_initial(c.critic_starts, gen)
         found = visited_targets(
             dom, policy, starts, max_steps=horizon, every=c.critic_steps, generator=gen
         )
-        states, returns, transitions = found.states, found.returns, found.transitions
-    else:
-        states = dom.sample_uniform(c.critic_starts, gen)
-        episodes = simulate(dom, policy, states, max_steps=horizon, generator=gen)
-        returns, transitions = episodes.returns, episodes.transitions
+        states.append(found.states)
+        returns.append(found.returns)
+        transitions += found.transitions
     value = fit_value(
-        dom.scale(states),
-        returns,
+        dom.scale(torch.cat(states)),
+        torch.cat(returns),
         landmarks=c.critic_landmarks,
         gamma=c.critic_gamma,
         ridge=c.critic_ridge,

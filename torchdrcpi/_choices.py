@@ -25,8 +25,8 @@ ROLLOUT_RULES = ("fixed", "adaptive")
 DOMINANCE_RULES = ("relative", "statistical")
 #: What happens to directed samples outside the state box.
 OUT_OF_BOX_RULES = ("clip", "redraw")
-#: Where the critic's targets come from: episodes from uniform box states, or the states
-#: π_k visits from D every m steps (:mod:`torchdrcpi.critic`).
-CRITIC_TARGETS = ("box", "visited")
+#: Where the critic's targets come from: episodes from uniform box states, the states π_k
+#: visits from D every m steps, or both (:mod:`torchdrcpi.critic`).
+CRITIC_TARGETS = ("box", "visited", "both")
 #: The paper's ε of the relative rule, and the statistical rule's standard errors.
 DEFAULT_EPSILON, DEFAULT_Z = 0.2, 2.0

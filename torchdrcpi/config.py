@@ -362,7 +362,8 @@ class Config:
             '``"visited"``, the states ``critic_starts`` episodes of π_k from D are in '
             "every ``critic_steps`` steps (in the first half of ``critic_horizon``), with "
             "their returns to go (:func:`torchdrcpi.critic.visited_targets`): the states "
-            "the rollouts from visited probes end in."
+            'the rollouts from visited probes end in; ``"both"``, the two sets together '
+            "(twice the episodes) in one fit."
         ),
     )
     critic_starts: int = _field(
