@@ -344,8 +344,8 @@ class Config:
         meaning=(
             "A critic for the rollouts (DPI-Critic): every iteration fits V̂ of π_k by ridge "
             "regression (:func:`torchdrcpi.critic.fit_value`) on the returns of "
-            "``critic_starts`` episodes of π_k (``critic_horizon`` steps long, from states "
-            "drawn uniformly in the box), and every rollout runs ``critic_steps`` "
+            "``critic_starts`` episodes of π_k (``critic_horizon`` steps long, from the "
+            "states ``critic_targets`` says), and every rollout runs ``critic_steps`` "
             "transitions and adds γ^m V̂(s_m) (0 at a terminal). Their transitions count in "
             "the first attempt's ``simulation_steps``. False is the paper's."
         ),
