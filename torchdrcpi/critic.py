@@ -14,11 +14,12 @@ landmarks drawn from the training states: the cost is linear in the number of ta
 (``n · m`` kernel values and an ``m × m`` solve), so 10⁴–10⁶ targets fit in a second, and
 everything stays on the data's device and dtype.
 
-Its targets (``critic_targets``) are either the returns of episodes from states uniform
-in the box (``"box"``), or, by :func:`visited_targets`, the states π visits along its
-episodes from D every m steps with their returns to go (``"visited"``): V̂ is asked about
-the states m-step rollouts from visited probes end in, and a fit on box states can miss
-them (on Acrobot-v1 box states reach the goal in a few steps, the visited ones do not).
+Its targets (``critic_targets``) are the returns of episodes from states uniform in the
+box (``"box"``); or, by :func:`visited_targets`, the states π visits along its episodes
+from D every m steps with their returns to go (``"visited"``); or both (``"both"``). V̂
+is asked about the states m-step rollouts from visited probes end in, and a fit on box
+states can miss them (on Acrobot-v1 box states reach the goal in a few steps, the
+visited ones do not).
 """
 
 from __future__ import annotations
