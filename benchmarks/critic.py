@@ -41,6 +41,14 @@ VARIANTS: dict[str, dict] = {
         "critic_gamma": 8.0,
         "critic_ridge": 1e-5,
     },
+    "critic-m30-both-L1000-w8": {
+        "critic": True,
+        "critic_steps": 30,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
     "critic-m40-both-L1000-w8": {
         "critic": True,
         "critic_steps": 40,
