@@ -28,6 +28,40 @@ VARIANTS: dict[str, dict] = {
     "critic-m40": {"critic": True, "critic_steps": 40},
     "critic-m60": {"critic": True, "critic_steps": 60},
     "critic-m40-starts4000": {"critic": True, "critic_steps": 40, "critic_starts": 4000},
+    # targets where V̂ is queried: the states π_k visits from D every m steps
+    "critic-m20-visited": {"critic": True, "critic_steps": 20, "critic_targets": "visited"},
+    "critic-m20-both-L1000-w8": {
+        "critic": True,
+        "critic_steps": 20,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
+    "critic-m30-both-L1000-w8": {
+        "critic": True,
+        "critic_steps": 30,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
+    "critic-m40-both-L1000-w8": {
+        "critic": True,
+        "critic_steps": 40,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
+    "critic-m20-visited-L1000-w8": {
+        "critic": True,
+        "critic_steps": 20,
+        "critic_targets": "visited",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
 }
 
 
@@ -73,7 +107,7 @@ def main() -> None:
                 row = run(task, variant, seed)
                 append_row(args.records, row)
                 print(
-                    f"{task} {variant:16s} seed {seed:3d}: reward {row['mean_reward']:7.1f} "
+                    f"{task} {variant:28s} seed {seed:3d}: reward {row['mean_reward']:7.1f} "
                     f"± {row['std_reward']:5.1f}, {row['transitions']:>12,} transitions, "
                     f"{row['wall_s']:6.1f} s",
                     flush=True,
