@@ -132,10 +132,11 @@ def plot_swing(
     noise: bool,
     gif: str | os.PathLike | None,
     gif_every: int,
+    simulate: Callable[..., list[Tensor]],
 ) -> Figure:
-    """The body of :func:`torchdrcpi.plotting.plot_acrobot_swing` (arguments as there)."""
-    from torchdrcpi.plotting import simulate_trajectories
-
+    """The body of :func:`torchdrcpi.plotting.plot_acrobot_swing` (arguments as there;
+    ``simulate`` is :func:`torchdrcpi.plotting.simulate_trajectories`, passed in so that
+    this module does not import the one that imports it)."""
     domain = check_acrobot(domain)
     frames = v.positive_int(frames, "frames")
     columns = v.positive_int(columns, "columns")
@@ -143,7 +144,7 @@ def plot_swing(
     gif = None if gif is None else check_gif_path(gif)
     states = None if state is None else start_state(domain, state)
     plt = start(path)
-    (trajectory,) = simulate_trajectories(
+    (trajectory,) = simulate(
         policy, domain, episodes=1, max_steps=max_steps, seed=seed, noise=noise, states=states
     )
     points = arm_points(domain, trajectory)

@@ -577,6 +577,7 @@ def plot_acrobot_swing(
         noise=noise,
         gif=gif,
         gif_every=gif_every,
+        simulate=simulate_trajectories,
     )
 
 

@@ -21,13 +21,13 @@ A user's domain class brings its own ``paper_settings`` and ``recommended_settin
 
 from __future__ import annotations
 
-import difflib
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from torchdrcpi import _validate as v
 from torchdrcpi import domains
 from torchdrcpi._choices import ALGORITHMS
+from torchdrcpi._names import did_you_mean, unknown_domain_message
 from torchdrcpi.config import RULES, Config, config_fields, field_letters
 
 if TYPE_CHECKING:
@@ -191,60 +191,6 @@ def _check_registry() -> None:
 
 
 _check_registry()
-
-
-def did_you_mean(name: object, candidates: Iterable[str]) -> str:
-    """``"; did you mean 'K'?"`` for the candidates closest to ``name``, or ``""``.
-
-    A candidate equal to ``name`` but for case comes first (``k`` → ``K``), then the
-    closest spellings (:func:`difflib.get_close_matches`, case ignored).
-
-    Parameters
-    ----------
-    name : object
-        What the user gave (anything but a string gets no suggestion).
-    candidates : iterable of str
-        The names allowed.
-
-    Returns
-    -------
-    str
-    """
-    if not isinstance(name, str):
-        return ""
-    options = list(dict.fromkeys(candidates))
-    lower = {c.lower(): c for c in reversed(options)}
-    found = [c for c in options if c.lower() == name.lower() and c != name]
-    found += [
-        lower[m] for m in difflib.get_close_matches(name.lower(), list(lower), n=3, cutoff=0.6)
-    ]
-    found = list(dict.fromkeys(found))[:3]
-    if not found:
-        return ""
-    return "; did you mean " + " or ".join(repr(f) for f in found) + "?"
-
-
-def unknown_domain_message(name: object) -> str:
-    """What an unknown domain name is told: the domains and the gymnasium ids accepted,
-    and the closest of them.
-
-    Parameters
-    ----------
-    name : object
-        The name given.
-
-    Returns
-    -------
-    str
-    """
-    from torchdrcpi.domains import gym_ids  # it imports this module
-
-    names, ids = domains.available(), gym_ids.ids()
-    hint = did_you_mean(name, names + ids)
-    return (
-        f"unknown domain {name!r}{hint or ';'} available domains: "
-        f"{', '.join(names)}; gymnasium ids: {', '.join(ids)}"
-    )
 
 
 def field_name(key: str) -> str:

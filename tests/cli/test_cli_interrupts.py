@@ -37,6 +37,6 @@ def test_ctrl_c_in_main_is_reported_without_traceback(monkeypatch, capsys):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(torchdrcpi.api, "fit", interrupted)
+    monkeypatch.setattr(torchdrcpi.api, "fit_resolved", interrupted)  # the CLI's entry
     assert main(["fit", "pendulum", "--quiet"]) == 130
     assert capsys.readouterr().err == "torchdrcpi: interrupted\n"

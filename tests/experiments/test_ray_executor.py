@@ -96,12 +96,12 @@ def test_without_ray_the_error_says_how_to_install_it(monkeypatch, tmp_path, cap
     assert not experiments.ray_available()
     jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=1)
     path = tmp_path / "runs.jsonl"
-    with pytest.raises(ImportError, match=r'pip install -e "\.\[ray\]"'):
+    with pytest.raises(ImportError, match=r'pip install .*\[ray\]"'):
         experiments.sweep(jobs, executor="ray", records_path=path, progress=False)
     assert not path.exists()  # refused before anything ran
     argv = ["table", "--domain", "pendulum", "--runs", "1", "--executor", "ray"]
     assert main([*argv, "--records", str(path)]) == 2
-    assert 'pip install -e ".[ray]"' in capsys.readouterr().err
+    assert '[ray]" (this checkout' in capsys.readouterr().err
 
 
 @needs_ray

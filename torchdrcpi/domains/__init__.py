@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from torchdrcpi._names import unknown_domain_message
 from torchdrcpi.domains.acrobot import Acrobot, AcrobotParams
 from torchdrcpi.domains.base import Domain
 from torchdrcpi.domains.cartpole import CartPole, CartPoleParams
@@ -179,6 +180,4 @@ def domain_class(name: str) -> type[Domain]:
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
-        from torchdrcpi.presets import unknown_domain_message  # it imports this package
-
-        raise ValueError(unknown_domain_message(name)) from None
+        raise ValueError(unknown_domain_message(name, _REGISTRY)) from None

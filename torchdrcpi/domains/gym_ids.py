@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from torchdrcpi import presets
+from torchdrcpi import _names, presets
 
 __all__ = ["GYM_TASKS", "GymTask", "get", "ids"]
 
@@ -175,3 +175,6 @@ if set(presets.GYM_SETTINGS) != set(GYM_TASKS):
     raise ValueError(
         f"presets.GYM_SETTINGS names {sorted(presets.GYM_SETTINGS)}, GYM_TASKS {sorted(GYM_TASKS)}"
     )
+
+# the ids an unknown domain name is told about (torchdrcpi._names, a leaf)
+_names.GYM_IDS[:] = list(GYM_TASKS)
