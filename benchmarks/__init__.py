@@ -3,6 +3,7 @@
 
 - ``acrobot_lookahead``: how far an ``Acrobot-v1`` policy is from one exact improvement step.
 - ``acrobot_recipe``: which parts of the acrobot's recipe matter (dominance × acceptance).
+- ``agent_speed``: a ``gym.agent`` call against an ``env.step``; evaluation one by one, batched.
 - ``behaviour_fingerprint``: what fits do, to check that a refactoring changes no behaviour.
 - ``continuous_control``: the Box-action ids' settings, tuning and held-out seeds.
 - ``critic``: the rollouts' critic against the library's defaults, judged in gymnasium.

@@ -16,7 +16,7 @@ FILE`` of a saved policy), then on one core (``torch.set_num_threads(1)``):
 Each per-call figure is the median over ``--repeats`` passes of ``--calls`` calls. On a
 shared machine the absolute numbers move with the load; the ratios move less.
 
-Run: ``python benchmarks/agent_speed.py [--tasks CartPole-v1 ...] [--policy FILE]``.
+Run: ``python -m benchmarks.agent_speed [--tasks CartPole-v1 ...] [--policy FILE]``.
 Needs gymnasium.
 """
 
