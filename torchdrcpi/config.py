@@ -117,7 +117,7 @@ class Config:
         DEFAULT_EPSILON,
         meaning=(
             "ε of the relative dominance rule: an action is dominated when its Q̂ is more "
-            "than ε·|Q̂*| below the best one's; a fraction, in [0, 1]."
+            "than ε·abs(Q̂*) below the best one's; a fraction, in [0, 1]."
         ),
     )
     dominance: str = _field(

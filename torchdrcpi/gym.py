@@ -586,6 +586,8 @@ class GymEvaluation(Evaluation):
     env_id : str
         The environment's id (``"CartPole-v1"``).
 
+    Notes
+    -----
     ``mean, std = evaluate(...)`` unpacks :attr:`mean_reward` and :attr:`std_reward`, as
     stable-baselines3's ``evaluate_policy`` returns them; ``repr`` is one line.
     """

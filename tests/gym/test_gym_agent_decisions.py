@@ -199,7 +199,9 @@ def test_agent_acts_as_the_policy_on_the_environments_observations(gym_id):
         state = torch.as_tensor(act.to_state(obs))[None]
         values = policy.decision_function(state)[0].sort().values
         if values[-1] - values[-2] > 1e-9:
-            assert a == int(policy(state)[0])
+            assert act.index(obs) == int(policy(state)[0])
+            # the environment's own form: the index (Discrete) or the level (Box)
+            np.testing.assert_array_equal(a, act.to_action(int(policy(state)[0])))
         obs, _, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             obs, _ = env.reset(seed=step)
