@@ -262,6 +262,8 @@ def _served(built_site):
                 browser.close()
     finally:
         server.shutdown()
+        server.server_close()  # the listening socket too (an open one warns, an error here)
+        thread.join(timeout=10)
 
 
 # The article column's width, and the right edge of the last header cell of the first
