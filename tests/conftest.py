@@ -7,6 +7,8 @@ are not mutated by the library). ``pytest -m "not slow"`` is the fast suite for 
 
 from __future__ import annotations
 
+import sys
+
 import pytest
 
 # helper modules whose asserts should explain a failure as a test's do
@@ -17,6 +19,19 @@ from tests.sizes import TINY  # noqa: E402
 
 class WorkRan(BaseException):
     """Raised by :func:`no_work` guards: not an Exception, so no handler swallows it."""
+
+
+@pytest.fixture(autouse=True)
+def no_open_figures():
+    """Each test starts and ends with no pyplot figure open, so a test that checks the
+    library closed its figures sees only its own."""
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close("all")
+    yield
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close("all")
 
 
 @pytest.fixture

@@ -21,13 +21,6 @@ def mc():
     return torchdrcpi.fit("mountain_car", seed=0, progress=False, **FAST)
 
 
-@pytest.fixture(autouse=True)
-def no_open_figures():
-    plt.close("all")
-    yield
-    plt.close("all")
-
-
 def _swing(s):  # torque along the shoulder's swing
     return torch.where(s[:, 1] > 0, 2, 0)
 
