@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.gym.box_actions import assert_agent_sends_box_actions, episode_rewards_by_hand
 from torchdrcpi import domains
 from torchdrcpi.domains import MountainCarContinuous
 from torchdrcpi.policies import RandomGridPolicy
@@ -101,24 +102,9 @@ def test_agent_returns_gymnasiums_box_action_and_evaluate_scores_the_reward():
     policy = RandomGridPolicy(domain, seed=1)
     env = gym.make("MountainCarContinuous-v0")
     act = tgym.agent(policy, env)
-    obs, _ = env.reset(seed=0)
-    for _ in range(20):
-        a = act(obs)
-        assert isinstance(a, np.ndarray) and a.dtype == np.float32 and a.shape == (1,)
-        assert env.action_space.contains(a)
-        index = int(policy(torch.tensor(obs, dtype=torch.float64)[None])[0])
-        assert float(a[0]) == np.float32([-0.5, 0.5][index])
-        obs, *_ = env.step(a)
+    assert_agent_sends_box_actions(env, act, policy, [-0.5, 0.5], np.asarray, steps=20, seed=0)
     ev = tgym.evaluate(policy, gym.make("MountainCarContinuous-v0"), episodes=2)
-    totals = []
-    for k in range(2):
-        obs, _ = env.reset(seed=k)
-        total, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(act(obs))
-            total += r
-            done = term or trunc
-        totals.append(total)
+    totals = episode_rewards_by_hand(env, act, 2)
     np.testing.assert_allclose(ev.episode_rewards, totals, rtol=1e-12)
 
 

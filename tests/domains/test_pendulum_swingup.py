@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.gym.box_actions import assert_agent_sends_box_actions, episode_rewards_by_hand
 from torchdrcpi import domains
 from torchdrcpi.domains import PendulumSwingUp
 from torchdrcpi.policies import RandomGridPolicy
@@ -107,29 +108,17 @@ def test_agent_returns_gymnasiums_box_action_and_evaluate_runs_the_episodes():
     policy = RandomGridPolicy(domain, seed=2)
     env = gym.make("Pendulum-v1")
     act = tgym.agent(policy, env)
-    obs, _ = env.reset(seed=4)
-    for _ in range(30):
+
+    def state_of(obs):  # the state the agent reads from the observation is gymnasium's
         s = tgym.observation_to_state(env, domain, obs)
         ref = env.unwrapped.state
         assert abs(s[0] - _normalize(ref[0])) < 1e-6 and abs(s[1] - ref[1]) < 1e-5
-        a = act(obs)
-        assert isinstance(a, np.ndarray) and a.dtype == np.float32 and a.shape == (1,)
-        assert env.action_space.contains(a)
-        index = int(policy(torch.tensor(s)[None])[0])
-        assert float(a[0]) == [-2.0, 0.0, 2.0][index]
-        obs, *_ = env.step(a)
+        return s
+
+    assert_agent_sends_box_actions(env, act, policy, [-2.0, 0.0, 2.0], state_of, steps=30, seed=4)
     ev = tgym.evaluate(policy, gym.make("Pendulum-v1"), episodes=3)
     assert ev.steps == 600 and ev.success_rate == 1.0
-    # the same episodes by hand: reset seeds 0, 1, 2
-    totals = []
-    for k in range(3):
-        obs, _ = env.reset(seed=k)
-        total, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(act(obs))
-            total += r
-            done = term or trunc
-        totals.append(total)
+    totals = episode_rewards_by_hand(env, act, 3)  # the same episodes: reset seeds 0, 1, 2
     np.testing.assert_allclose(ev.episode_rewards, totals, rtol=1e-12)
 
 

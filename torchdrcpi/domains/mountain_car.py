@@ -22,6 +22,50 @@ from torchdrcpi.domains.base import Domain, check_common_params, check_positive
 __all__ = ["MountainCar", "MountainCarParams"]
 
 
+def check_track(params) -> None:
+    """Check a mountain car's track: ``x_min < goal <= x_max`` and the start interval
+    ``x_min <= initial_low <= initial_high <= goal``; raise ``ValueError`` otherwise."""
+    p = params
+    if not p.x_min < p.goal <= p.x_max:
+        raise ValueError(
+            f"need x_min < goal <= x_max, got x_min={p.x_min!r}, goal={p.goal!r}, x_max={p.x_max!r}"
+        )
+    if not p.x_min <= p.initial_low <= p.initial_high <= p.goal:
+        raise ValueError(
+            "need x_min <= initial_low <= initial_high <= goal, got "
+            f"x_min={p.x_min!r}, initial_low={p.initial_low!r}, "
+            f"initial_high={p.initial_high!r}, goal={p.goal!r}"
+        )
+
+
+def car_step(x: Tensor, v: Tensor, push: Tensor, params) -> tuple[Tensor, Tensor]:
+    """One step of the car under the acceleration ``push`` (the control times its
+    coefficient): the velocity and position updates with their clips and the inelastic
+    left wall, shared by the discrete and the continuous mountain car.
+
+    Parameters
+    ----------
+    x, v : Tensor
+        Positions and velocities, shape ``(n,)``.
+    push : Tensor
+        Acceleration from the control, shape ``(n,)``.
+    params : MountainCarParams or MountainCarContinuousParams
+        Gives ``gravity``, ``v_max``, ``x_min`` and ``x_max``.
+
+    Returns
+    -------
+    (Tensor, Tensor)
+        The next positions and velocities.
+    """
+    p = params
+    # same operation order as gymnasium, so noise-free steps agree to the last bits;
+    # in-place ops on the fresh temporaries save allocations
+    v = (v + (push - torch.cos(3.0 * x) * p.gravity)).clamp_(-p.v_max, p.v_max)
+    x = (x + v).clamp_(p.x_min, p.x_max)
+    v.masked_fill_((x == p.x_min) & (v < 0.0), 0.0)  # inelastic left wall
+    return x, v
+
+
 @dataclass(frozen=True)
 class MountainCarParams:
     """Parameters of mountain car; defaults are the paper's (and gymnasium's).
@@ -59,17 +103,7 @@ class MountainCarParams:
     def __post_init__(self) -> None:
         check_common_params(self)
         check_positive(self, "force", "v_max")
-        if not self.x_min < self.goal <= self.x_max:
-            raise ValueError(
-                f"need x_min < goal <= x_max, got x_min={self.x_min!r}, goal={self.goal!r}, "
-                f"x_max={self.x_max!r}"
-            )
-        if not self.x_min <= self.initial_low <= self.initial_high <= self.goal:
-            raise ValueError(
-                "need x_min <= initial_low <= initial_high <= goal, got "
-                f"x_min={self.x_min!r}, initial_low={self.initial_low!r}, "
-                f"initial_high={self.initial_high!r}, goal={self.goal!r}"
-            )
+        check_track(self)
 
 
 class MountainCar(Domain):
@@ -94,11 +128,6 @@ class MountainCar(Domain):
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         p = self.params
-        x, v = states[:, 0], states[:, 1]
-        # same operation order as gymnasium, so noise-free steps agree to the last bits;
-        # in-place ops on the fresh temporaries save allocations
-        v = (v + (controls * p.force - torch.cos(3.0 * x) * p.gravity)).clamp_(-p.v_max, p.v_max)
-        x = (x + v).clamp_(p.x_min, p.x_max)
-        v.masked_fill_((x == p.x_min) & (v < 0.0), 0.0)  # inelastic left wall
+        x, v = car_step(states[:, 0], states[:, 1], controls * p.force, p)
         at_goal = x >= p.goal
         return torch.stack((x, v), dim=1), at_goal.to(self.dtype), at_goal

@@ -23,6 +23,7 @@ import torch
 from torch import Tensor
 
 from torchdrcpi.domains.base import Domain, check_common_params, check_positive
+from torchdrcpi.domains.mountain_car import car_step, check_track
 from torchdrcpi.domains.pendulum_swingup import check_levels, even_levels
 
 __all__ = ["MountainCarContinuous", "MountainCarContinuousParams"]
@@ -85,17 +86,7 @@ class MountainCarContinuousParams:
                 f"action_max must be in (0, max_action = {self.max_action!r}] (larger forces "
                 f"are clipped), got {self.action_max!r}"
             )
-        if not self.x_min < self.goal <= self.x_max:
-            raise ValueError(
-                f"need x_min < goal <= x_max, got x_min={self.x_min!r}, goal={self.goal!r}, "
-                f"x_max={self.x_max!r}"
-            )
-        if not self.x_min <= self.initial_low <= self.initial_high <= self.goal:
-            raise ValueError(
-                "need x_min <= initial_low <= initial_high <= goal, got "
-                f"x_min={self.x_min!r}, initial_low={self.initial_low!r}, "
-                f"initial_high={self.initial_high!r}, goal={self.goal!r}"
-            )
+        check_track(self)
 
 
 class MountainCarContinuous(Domain):
@@ -122,12 +113,8 @@ class MountainCarContinuous(Domain):
 
     def _transition(self, states: Tensor, controls: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         p = self.params
-        x, v = states[:, 0], states[:, 1]
         force = controls.clamp(-p.max_action, p.max_action)
-        # gymnasium's operation order
-        v = (v + (force * p.power - p.gravity * torch.cos(3 * x))).clamp_(-p.v_max, p.v_max)
-        x = (x + v).clamp_(p.x_min, p.x_max)
-        v.masked_fill_((x == p.x_min) & (v < 0.0), 0.0)  # inelastic left wall
+        x, v = car_step(states[:, 0], states[:, 1], force * p.power, p)
         at_goal = (x >= p.goal) & (v >= p.goal_velocity)
         rewards = 100.0 * at_goal.to(self.dtype) - 0.1 * controls.square()
         return torch.stack((x, v), dim=1), rewards, at_goal
