@@ -230,25 +230,35 @@ def run_torchdrcpi(gym_id: str, seed: int, quick: bool) -> Row:
     )
 
 
-def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
+def _run_sb3(algorithm: str, zoo: dict, gym_id: str, seed: int, quick: bool, discrete: bool) -> Row:
+    """Train stable-baselines3's ``algorithm`` ("DQN" or "SAC") with the RL Zoo settings
+    ``zoo[gym_id]`` and score its deterministic policy as ours is scored."""
     import gymnasium as gym
-    from stable_baselines3 import DQN
+    import stable_baselines3
 
-    hp = dict(ZOO[gym_id])
-    steps = QUICK_DQN_STEPS if quick else hp.pop("n_timesteps")
-    hp.pop("n_timesteps", None)
+    hp = dict(zoo[gym_id])
+    steps = hp.pop("n_timesteps")
     if quick:
-        hp["learning_starts"] = min(hp["learning_starts"], 500)
+        steps = QUICK_DQN_STEPS
+        if "learning_starts" in hp:
+            hp["learning_starts"] = min(hp["learning_starts"], 500)
     where = platform_stamp("cpu")
     t0 = time.perf_counter()
-    model = DQN("MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp)
+    model = getattr(stable_baselines3, algorithm)(
+        "MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp
+    )
     model.learn(total_timesteps=steps)
     wall = time.perf_counter() - t0
-    mean, std, success = score(lambda o: int(model.predict(o, deterministic=True)[0]), gym_id)
+
+    def act(o):
+        a = model.predict(o, deterministic=True)[0]
+        return int(a) if discrete else a
+
+    mean, std, success = score(act, gym_id)
     threshold = gym_ids.get(gym_id).reward_threshold
     return Row(
         gym_id,
-        "DQN",
+        algorithm,
         seed,
         mean,
         std,
@@ -263,34 +273,12 @@ def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
     )
 
 
-def run_sac(gym_id: str, seed: int, quick: bool) -> Row:
-    import gymnasium as gym
-    from stable_baselines3 import SAC
+def run_dqn(gym_id: str, seed: int, quick: bool) -> Row:
+    return _run_sb3("DQN", ZOO, gym_id, seed, quick, discrete=True)
 
-    hp = dict(ZOO_SAC[gym_id])
-    steps = hp.pop("n_timesteps")
-    if quick:
-        steps = QUICK_DQN_STEPS
-    where = platform_stamp("cpu")
-    t0 = time.perf_counter()
-    model = SAC("MlpPolicy", gym.make(gym_id), seed=seed, verbose=0, **hp)
-    model.learn(total_timesteps=steps)
-    wall = time.perf_counter() - t0
-    mean, std, success = score(lambda o: model.predict(o, deterministic=True)[0], gym_id)
-    threshold = gym_ids.get(gym_id).reward_threshold
-    return Row(
-        gym_id,
-        "SAC",
-        seed,
-        mean,
-        std,
-        success,
-        int(model.num_timesteps),
-        wall,
-        mean >= threshold,
-        mean >= TARGETS[gym_id],
-        where,
-    )
+
+def run_sac(gym_id: str, seed: int, quick: bool) -> Row:
+    return _run_sb3("SAC", ZOO_SAC, gym_id, seed, quick, discrete=False)
 
 
 def load_records(path: str) -> dict[tuple[str, str, int], Row]:
