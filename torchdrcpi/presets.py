@@ -118,7 +118,10 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   the balancing region is a small part of the box) did better on the tuning seeds.
 # - MountainCarContinuous-v0: two forces ±0.5 (gym_ids; the penalty 0.1 u² a step makes a
 #   weaker push that takes more steps pay less), 300-step rollouts (the goal lies up to
-#   ~250 steps away) and 10 rollouts per pair.
+#   ~250 steps away), and MountainCar-v0's recipe otherwise, success counted within
+#   gymnasium's 999 steps: with 10 rollouts per pair and no more, 6 of 10 held-out seeds
+#   never left a first policy that does not reach the goal; with the recipe 9 of 10 scored
+#   93.5 or more, for 13-21x the transitions. Measured in docs/gymnasium.md.
 #: The fit settings of each gymnasium id of :mod:`torchdrcpi.domains.gym_ids` (besides the
 #: episode limit, which sets ``evaluation_steps``).
 GYM_SETTINGS: dict[str, dict[str, Any]] = {
@@ -142,7 +145,18 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
         "keep_improving": True,
         "restarts": 16,
     },
-    "MountainCarContinuous-v0": {"n_rollouts": 10, "horizon": 300},
+    "MountainCarContinuous-v0": {
+        "horizon": 300,
+        "n_rollouts": 20,
+        "evaluation_steps": 3000,
+        "success_steps": 999,
+        "dominance": "statistical",
+        "kernel_gamma": 10.0,
+        "n_uniform": 500,
+        "keep_improving": True,
+        "restarts": 16,
+        "best_of": 2,
+    },
 }
 
 #: The paper's letters, accepted as aliases of the field names (from ``Config``'s metadata).

@@ -357,7 +357,8 @@ def test_site_in_a_headless_browser(built_site):
         assert len(pages) > 20
         for html in pages:
             rel = html.relative_to(built_site).as_posix()
-            page.goto(f"{base}/{rel}")
+            # the links are in the DOM once it is parsed: no need to wait for images
+            page.goto(f"{base}/{rel}", wait_until="domcontentloaded")
             hrefs = page.eval_on_selector_all("a[href]", "els => els.map(e => e.href)")
             for href in set(hrefs):
                 if not href.startswith(base):

@@ -200,5 +200,12 @@ def test_a_killed_ray_worker_is_recorded_failed_and_rerun_on_resume(ray_env, tmp
     assert len(lines) == 7 and len(ok) == 6  # nothing lost, nothing duplicated
     assert {_records_file.record_key(r) for r in ok} == {j.key for j in jobs}
 
-    local = experiments.sweep(jobs, params=LONGER, workers=1, progress=False)
-    assert [_strip(r) for r in second] == [_strip(r) for r in local]
+    # the re-run equals the same job run in this process (the other five are read back
+    # from the records; that Ray's records equal one process's is the test above)
+    job = next(j for j in jobs if j.key == _records_file.record_key(failed[0]))
+    local = experiments.sweep([job], params=LONGER, workers=1, progress=False)
+    rerun = next(r for r in second if _records_file.record_key(r) == job.key)
+    assert _strip(rerun) == _strip(local[0])
+    assert [_strip(r) for r in second if r is not rerun] == [
+        _strip(r) for r in first if r["status"] == "ok"
+    ]

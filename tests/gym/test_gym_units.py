@@ -155,7 +155,9 @@ def test_the_mean_from_an_evaluation_matches_the_episodes():
     rewards where both apply (the final noise-free evaluation, Acrobot's rewards)."""
     from torchdrcpi._gym_units import mean_reward
 
-    result = _fit("Acrobot-v1", evaluation_steps=500)
+    result = _fit(
+        "Acrobot-v1", evaluation_steps=500, restarts=0
+    )  # one final evaluation is all it needs
     task = gym_ids.get("Acrobot-v1")
     quiet = result.evaluation_noise_free
     assert mean_reward(task, quiet, result.config, True) == pytest.approx(result.mean_reward)
