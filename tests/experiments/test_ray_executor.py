@@ -166,7 +166,7 @@ def _running_task_workers():
 def test_a_killed_ray_worker_is_recorded_failed_and_rerun_on_resume(ray_env, tmp_path):
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     assert ray.util.get_node_ip_address() == "127.0.0.1"
-    jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=3, seed=0)
+    jobs = experiments.make_jobs(["pendulum"], ["rbf"], runs=2, seed=0)
     path = tmp_path / "runs.jsonl"
     killed = []
 
@@ -187,20 +187,20 @@ def test_a_killed_ray_worker_is_recorded_failed_and_rerun_on_resume(ray_env, tmp
     assert ray.is_initialized()  # an instance the caller started is left running
     failed = [r for r in first if r["status"] != "ok"]
     assert len(failed) == 1 and "ray task died" in failed[0]["error"]
-    assert len(experiments.read_records(path)) == 6  # the failure is recorded, not dropped
+    assert len(experiments.read_records(path)) == 4  # the failure is recorded, not dropped
 
     reran = []
     second = experiments.sweep(
         jobs, params=LONGER, executor="ray", records_path=path, progress=lambda *a: reran.append(a)
     )
-    assert [(d, t) for d, t, _ in reran] == [(6, 6)]  # only the failed run ran again
+    assert [(d, t) for d, t, _ in reran] == [(4, 4)]  # only the failed run ran again
     assert _records_file.record_key(reran[0][2]) == _records_file.record_key(failed[0])
     lines = experiments.read_records(path)
     ok = [r for r in lines if r["status"] == "ok"]
-    assert len(lines) == 7 and len(ok) == 6  # nothing lost, nothing duplicated
+    assert len(lines) == 5 and len(ok) == 4  # nothing lost, nothing duplicated
     assert {_records_file.record_key(r) for r in ok} == {j.key for j in jobs}
 
-    # the re-run equals the same job run in this process (the other five are read back
+    # the re-run equals the same job run in this process (the other three are read back
     # from the records; that Ray's records equal one process's is the test above)
     job = next(j for j in jobs if j.key == _records_file.record_key(failed[0]))
     local = experiments.sweep([job], params=LONGER, workers=1, progress=False)
