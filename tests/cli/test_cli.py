@@ -60,6 +60,29 @@ def test_unknown_domain_is_an_argparse_error(capsys):
     assert "invalid choice" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "argv, hint",
+    [
+        (["fit", "mountian_car"], "; did you mean 'mountain_car'"),
+        (["params", "Mountaincar-v0"], "; did you mean 'MountainCar-v0'"),
+        (["table", "--domain", "acrobt"], "; did you mean 'acrobot'"),
+        (["table", "--kernel", "rfb"], "; did you mean 'rbf'"),
+        (["fti"], "; did you mean 'fit'"),
+    ],
+)
+def test_a_misspelt_choice_is_refused_with_the_closest_one(argv, hint, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "invalid choice" in err and hint in err
+
+
+def test_a_choice_far_from_every_one_gets_no_suggestion(capsys):
+    with pytest.raises(SystemExit):
+        main(["fit", "hopper"])
+    assert "did you mean" not in capsys.readouterr().err
+
+
 def test_set_parses_booleans_numbers_and_strings():
     from torchdrcpi.cli import _parse_set
 

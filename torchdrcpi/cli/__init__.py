@@ -17,6 +17,7 @@ from torchdrcpi.cli import fit, params, table
 from torchdrcpi.cli._common import (
     EXPECTED_ERRORS,
     HelpFormatter,
+    Parser,
     parse_set,
     warnings_in_cli_words,
 )
@@ -31,7 +32,7 @@ _parse_set = parse_set
 def _build_parser() -> argparse.ArgumentParser:
     """The ``torchdrcpi`` parser, every command's options included."""
     names = domains.available()
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="torchdrcpi",
         description=(
             "Classification-based rollout policy iteration (RCPI) and directed exploration "

@@ -45,6 +45,23 @@ SET_EPILOG = (
 )
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser whose "invalid choice" error also names the closest choices
+    (``invalid choice: 'mountian_car' (...); did you mean 'mountain_car'?``); its
+    subcommands' parsers are of this class too."""
+
+    def _check_value(self, action, value):
+        try:
+            super()._check_value(action, value)
+        except argparse.ArgumentError as err:
+            if action.choices is None:
+                raise
+            from torchdrcpi._names import did_you_mean
+
+            hint = did_you_mean(value, [str(c) for c in action.choices])
+            raise argparse.ArgumentError(action, f"{err.message}{hint}") from None
+
+
 def add_command(sub, name: str, handler, summary: str, **kwargs) -> argparse.ArgumentParser:
     """A subcommand that runs ``handler(args)``, its help formatted as every other's."""
     parser = sub.add_parser(name, help=summary, formatter_class=HelpFormatter, **kwargs)
