@@ -10,6 +10,7 @@ from torchdrcpi import load_policy
 from torchdrcpi.cli import main
 
 
+@pytest.mark.slow  # 5-20 s
 def test_console_script_help_lists_the_domains():
     exe = shutil.which("torchdrcpi")
     cmd = [exe, "--help"] if exe else [sys.executable, "-m", "torchdrcpi.cli", "--help"]
@@ -90,6 +91,7 @@ def test_set_parses_booleans_numbers_and_strings():
     assert got == {"crn": False, "batch_attempts": True, "K": 7, "C": 0.5, "rollouts": "adaptive"}
 
 
+@pytest.mark.slow  # 5-20 s
 def test_a_closed_stdout_pipe_ends_quietly():
     """``torchdrcpi params | head -1``: no traceback, no error line, exit 141 (128 + SIGPIPE)."""
     read, write = os.pipe()

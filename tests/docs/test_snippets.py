@@ -18,6 +18,7 @@ def _python_blocks(path: Path) -> str:
     return "\n".join(re.findall(r"```python\n(.*?)```", text, re.S))
 
 
+@pytest.mark.slow  # 5-20 s
 def test_readme_and_getting_started_snippets_type_check(tmp_path):
     pytest.importorskip("mypy", reason="mypy is in the dev extra")
     config = tmp_path / "mypy.ini"

@@ -105,6 +105,7 @@ def _fit(progress):
         return torchdrcpi.fit("mountain_car", seed=3, progress=progress, max_iterations=3, **SMALL)
 
 
+@pytest.mark.slow  # 5-20 s
 def test_levels_of_a_real_fit(capsys):
     result = _fit(1)
     out, err = capsys.readouterr()

@@ -74,6 +74,7 @@ def test_acrobot_id_is_gymnasiums_acrobot():
     assert params["variant"] == "book" and gym.make("Acrobot-v1").unwrapped.book_or_nips == "book"
 
 
+@pytest.mark.slow  # 5-20 s
 def test_callers_settings_replace_the_tasks_also_by_the_papers_letters():
     r = torchdrcpi.fit("CartPole-v1", **{**TINY, "n_rollouts": 3}, domain_params={"noise_std": 0})
     assert r.config.n_rollouts == 3 and r.domain.noise_std == 0.0
@@ -155,6 +156,7 @@ def test_cli_fits_by_id(capsys, tmp_path):
     tgym.agent(policy, gym.make("Acrobot-v1"))  # the saved policy keeps its dt and variant
 
 
+@pytest.mark.slow  # 5-20 s
 def test_the_paper_s_recipe_is_refused_for_an_id_with_the_call_that_gives_it():
     with pytest.raises(ValueError, match=r"fit\('acrobot', recipe='paper', domain_params=\{'dt'"):
         torchdrcpi.fit("Acrobot-v1", recipe="paper")

@@ -104,6 +104,7 @@ def test_every_rejected_candidate_is_no_better_in_full(seed):
         ),
     ],
 )
+@pytest.mark.slow  # 5-20 s
 def test_fits_with_and_without_rejection_learn_the_same(monkeypatch, domain, seed, kw):
     a = _fit(domain, seed, **kw)
     with monkeypatch.context() as m:

@@ -320,6 +320,7 @@ def test_noise_free_trials_are_noise_free_and_leave_the_other_trials_alone(adapt
         q_of(walk, 2, 2)
 
 
+@pytest.mark.slow  # 5-20 s
 def test_candidates_stopped_after_the_accepted_one_are_fine():
     # the paper's pendulum DRCPI on seed 1 accepts a directed candidate whose batch-mates
     # after it are stopped early: only those before it must have been evaluated

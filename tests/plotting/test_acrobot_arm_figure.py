@@ -130,6 +130,7 @@ def test_the_command_line_refuses_the_arm_of_another_domain_before_the_fit(capsy
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow  # 5-20 s
 def test_the_command_line_draws_the_arm_after_an_acrobot_fit(capsys, tmp_path):
     path = tmp_path / "arm.png"
     argv = ["fit", "Acrobot-v1", "--quiet", "--plot-arm", str(path)]

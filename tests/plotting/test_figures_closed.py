@@ -77,6 +77,7 @@ def test_a_written_figure_is_closed_and_a_returned_one_stays_open(name, mc, tmp_
     assert fig.number in plt.get_fignums(), f"{name} closed a figure it did not write"
 
 
+@pytest.mark.slow  # 5-20 s
 def test_many_saved_figures_raise_no_too_many_figures_warning(mc, tmp_path):
     import warnings
 

@@ -101,6 +101,7 @@ def test_never_worse_than_the_base_policy_noise_free(dtype):
     assert planner(starts).dtype == torch.int64
 
 
+@pytest.mark.slow  # 5-20 s
 def test_in_gymnasium_episode_by_episode_no_worse():
     gym = pytest.importorskip("gymnasium")
     import torchdrcpi.gym as tgym

@@ -414,6 +414,7 @@ def test_solve_dual_refuses_a_max_iter_that_is_not_an_int64(max_iter, no_work):
         KernelSVC(max_iter=max_iter).fit(X, y)
 
 
+@pytest.mark.slow  # 5-20 s
 def test_an_ill_conditioned_problem_answers_within_the_iteration_bound():
     """Features scaled by 1e6 and 1e-6 (a poly kernel of degree 3): the gap cannot fall to
     tol in float64. SMO used to spin towards 10⁷ iterations; it now stops at a budget
