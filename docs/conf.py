@@ -5,7 +5,9 @@ Build: ``python -m sphinx -W --keep-going -b html docs docs/_build/html``.
 The tutorials (``notebooks/*.ipynb``, linked into ``docs/tutorials/``) are committed with
 their outputs and rendered as they are (``nb_execution_mode = "off"``). Set
 ``TORCHDRCPI_DOCS_EXECUTE=1`` to re-execute them during the build instead (myst-nb
-``force`` mode); ``tests/docs/test_notebooks.py`` executes them in the slow test suite.
+``force`` mode). ``tests/docs/test_notebooks.py`` executes them, with shortened fits, in
+the slow test suite; ``jupyter nbconvert --to notebook --execute --inplace
+notebooks/*.ipynb`` re-runs them whole and refreshes the committed outputs.
 No extension reaches the network: intersphinx is not loaded.
 """
 

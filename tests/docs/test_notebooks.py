@@ -2,8 +2,9 @@
 
 By default each notebook runs with its fits cut to one iteration without restarts (a cell
 put before the first one wraps ``torchdrcpi.fit`` and ``experiments.table``): every cell
-and every call of the tutorial runs, in about a fifth of the time. The committed outputs
-come from whole runs (``TORCHDRCPI_TUTORIALS=full`` runs them so here too).
+and every call of the tutorial runs, in about half the time. The committed outputs come
+from whole runs (``jupyter nbconvert --to notebook --execute --inplace notebooks/*.ipynb``;
+``TORCHDRCPI_TUTORIALS=full`` runs them whole here too).
 """
 
 import os
