@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import sys
 import time
@@ -251,6 +252,10 @@ def _tqdm_class(stream: TextIO) -> Any:
     """tqdm's bar class when a person watches ``stream``, else None (plain lines)."""
     notebook = _in_notebook()
     if not notebook and not (hasattr(stream, "isatty") and stream.isatty()):
+        return None
+    if notebook and importlib.util.find_spec("ipywidgets") is None:
+        # tqdm's notebook bar is an ipywidget: without one tqdm.auto warns ("IProgress not
+        # found") and redraws a text bar into the cell, so plain lines read better
         return None
     try:  # optional: imported only when a bar would be shown
         from tqdm.auto import tqdm

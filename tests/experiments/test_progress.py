@@ -157,6 +157,28 @@ def test_without_tqdm_a_forced_bar_falls_back_to_lines(monkeypatch):
     assert stream.getvalue() == "[1/2] run, ETA 5s\n"
 
 
+def test_in_a_notebook_without_ipywidgets_progress_is_plain_lines(monkeypatch):
+    """tqdm's notebook bar needs ipywidgets; without it tqdm.auto would warn and redraw a
+    text bar in the cell, so the lines are used."""
+    pytest.importorskip("tqdm")
+    import importlib.util
+
+    monkeypatch.setattr(_progress, "_in_notebook", lambda: True)
+    real = importlib.util.find_spec
+    for widgets, bar in ((False, False), (True, True)):
+
+        def find_spec(name, *args, widgets=widgets):
+            if name == "ipywidgets":
+                return object() if widgets else None
+            return real(name, *args)
+
+        monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+        stream = io.StringIO()  # not a terminal: only the notebook asks for a bar
+        progress = SweepProgress(total=2, stream=stream)
+        assert progress.uses_bar is bar
+        progress.close()
+
+
 def test_tqdm_is_imported_lazily():
     """No module of the library imports tqdm at import time (it is an optional extra)."""
     import ast
