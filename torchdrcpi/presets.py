@@ -121,7 +121,7 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   ~250 steps away), and MountainCar-v0's recipe otherwise, success counted within
 #   gymnasium's 999 steps: with 10 rollouts per pair and no more, 6 of 10 held-out seeds
 #   never left a first policy that does not reach the goal; with the recipe 9 of 10 scored
-#   93.5 or more, for 13-21x the transitions. Measured in docs/gymnasium.md.
+#   93.5 or more, for 7.6x the transitions. Measured in docs/gymnasium.md.
 #: The fit settings of each gymnasium id of :mod:`torchdrcpi.domains.gym_ids` (besides the
 #: episode limit, which sets ``evaluation_steps``).
 GYM_SETTINGS: dict[str, dict[str, Any]] = {
