@@ -7,9 +7,16 @@ are not mutated by the library). ``pytest -m "not slow"`` is the fast suite for 
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import pytest
+
+# A suite started in the background of a non-interactive shell (`pytest &`) inherits SIGINT
+# ignored, and Python then keeps it ignored; the Ctrl-C tests need Python's own handler,
+# here and in the processes they start (a handled signal is reset to the default on exec).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # helper modules whose asserts should explain a failure as a test's do
 pytest.register_assert_rewrite("tests.learning.batched_runs", "tests.learning.fit_checks")
