@@ -17,14 +17,14 @@ import pytest
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
 
 # wraps the two entry points the tutorials fit through; the tutorial's own settings stay,
-# these three replace theirs
+# these four replace theirs
 SHORTER_FITS = """\
 import functools as _functools
 
 import torchdrcpi as _torchdrcpi
 from torchdrcpi import experiments as _experiments
 
-_CUT = {"max_iterations": 1, "restarts": 0, "best_of": 1}
+_CUT = {"max_iterations": 1, "attempts": 1, "restarts": 0, "best_of": 1}
 _fit, _table = _torchdrcpi.fit, _experiments.table
 
 

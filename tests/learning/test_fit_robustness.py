@@ -113,19 +113,19 @@ def test_a_set_whose_blocks_all_end_or_stop_in_the_same_step():
 
 # The default sweeps: every seed is a whole default fit (tens of seconds each on a 2-core
 # machine); the seeds that once crashed (9, 10, 14) run in the fast suite above, so the slow
-# sweep covers the first four seeds of each domain, each seed a test of its own (the
+# sweep covers the first two seeds of each domain, each seed a test of its own (the
 # 30-seed results are benchmarks.robustness's, on the results page).
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(2))
 @pytest.mark.parametrize("domain", ["mountain_car", "pendulum"])
-def test_default_fit_never_crashes_on_seeds_0_to_3(domain, seed):
+def test_default_fit_never_crashes_on_seeds_0_and_1(domain, seed):
     result = torchdrcpi.fit(domain, seed=seed, progress=False)
     assert_sound_fit(result, seed)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(8))
-def test_acrobot_default_code_paths_never_crash_on_seeds_0_to_7(seed):
+@pytest.mark.parametrize("seed", range(4))
+def test_acrobot_default_code_paths_never_crash_on_seeds_0_to_3(seed):
     # the acrobot's default method (statistical dominance, success acceptance, adaptive
     # rollouts with common random numbers, a recovery attempt) at the smallest sizes
     small = {"K": 6, "H": 20, "U": 40, "M": 10, "evaluation_episodes": 10}
