@@ -26,6 +26,7 @@ import torchdrcpi.gym
 from benchmarks.gym_tasks import (
     fit_transitions,  # the same count of transitions as the SAC comparison
 )
+from torchdrcpi import presets
 from torchdrcpi._records_file import append_line, drop_torn_tail
 from torchdrcpi.domains import gym_ids
 
@@ -57,17 +58,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # during the fit, so that a first improvement shows before it reaches 999 steps
     "mcc-mc0-recipe": (
         {"action_max": 0.5},
-        {
-            "n_rollouts": 20,
-            "evaluation_steps": 3000,
-            "success_steps": 999,
-            "dominance": "statistical",
-            "kernel_gamma": 10.0,
-            "n_uniform": 500,
-            "keep_improving": True,
-            "restarts": 16,
-            "best_of": 2,
-        },
+        dict(presets.GYM_SETTINGS["MountainCar-v0"], success_steps=999),
     ),
     "pen-kg10-U500": ({}, {"kernel_gamma": 10.0, "n_uniform": 500}),
     "pen-kg30": ({}, {"kernel_gamma": 30.0}),

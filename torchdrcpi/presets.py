@@ -124,18 +124,19 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   93.5 or more, for 7.6x the transitions. Measured in docs/gymnasium.md.
 #: The fit settings of each gymnasium id of :mod:`torchdrcpi.domains.gym_ids` (besides the
 #: episode limit, which sets ``evaluation_steps``).
+_MOUNTAIN_CAR_V0: dict[str, Any] = {
+    "n_rollouts": 20,
+    "evaluation_steps": 3000,
+    "success_steps": 200,
+    "dominance": "statistical",
+    "kernel_gamma": 10.0,
+    "n_uniform": 500,
+    "keep_improving": True,
+    "restarts": 16,
+    "best_of": 2,
+}
 GYM_SETTINGS: dict[str, dict[str, Any]] = {
-    "MountainCar-v0": {
-        "n_rollouts": 20,
-        "evaluation_steps": 3000,
-        "success_steps": 200,
-        "dominance": "statistical",
-        "kernel_gamma": 10.0,
-        "n_uniform": 500,
-        "keep_improving": True,
-        "restarts": 16,
-        "best_of": 2,
-    },
+    "MountainCar-v0": _MOUNTAIN_CAR_V0,
     "Acrobot-v1": {"keep_improving": True, "restarts": 16, "visited_fraction": 1.0},
     "CartPole-v1": {"horizon": 300, "attempts": 10, "n_uniform": 500, "n_rollouts": 5},
     "Pendulum-v1": {
@@ -145,18 +146,8 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
         "keep_improving": True,
         "restarts": 16,
     },
-    "MountainCarContinuous-v0": {
-        "horizon": 300,
-        "n_rollouts": 20,
-        "evaluation_steps": 3000,
-        "success_steps": 999,
-        "dominance": "statistical",
-        "kernel_gamma": 10.0,
-        "n_uniform": 500,
-        "keep_improving": True,
-        "restarts": 16,
-        "best_of": 2,
-    },
+    # MountainCar-v0's recipe, success counted within gymnasium's 999 steps
+    "MountainCarContinuous-v0": {"horizon": 300, **_MOUNTAIN_CAR_V0, "success_steps": 999},
 }
 
 #: The paper's letters, accepted as aliases of the field names (from ``Config``'s metadata).
