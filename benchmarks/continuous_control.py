@@ -67,6 +67,12 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "pen-5levels": ({"levels": 5}, {}),
     "pen-U500": ({}, {"n_uniform": 500}),
     "pen-gamma0.995": ({"gamma": 0.995}, {}),
+    # ... and the classifier's data: an SVM trained on exact labels (value iteration on a
+    # fine grid) at 200 uniform states scores about -190 (kernel_gamma 10) or -160 (30), at
+    # 1000 about -140: the probe set, not the rollouts, limits a fit of 200 probes
+    "pen-U1000-kg30": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0}),
+    "pen-U1000-kg30-H200": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0, "horizon": 200}),
+    "pen-U1000-kg30-rcpi": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0, "algorithm": "rcpi"}),
 }
 
 
@@ -147,6 +153,101 @@ def reference(task: str, levels: list[float], episodes: int = 100) -> float:
     return float(np.mean(totals))
 
 
+def exact_labels_bound(
+    sizes: list[int], kernel_gammas: list[float], grid: tuple[int, int] = (360, 321)
+) -> list[tuple[int, float, float]]:
+    """``Pendulum-v1``: what the classifier can do with perfect labels, independent of any
+    rollout.
+
+    Value iteration (γ = 0.99, the domain's) on a ``grid`` of (θ, θ̇) with bilinear
+    interpolation, periodic in θ and clamped at ±8 in θ̇, gives Q* of the noise-free
+    domain; each SVM is then trained, as a fit trains its candidates (C = 10, the states
+    scaled to [-1, 1]²), on ``size`` uniform states labelled by the best action of Q* (one
+    positive set per action, all others negative), and judged in gymnasium's environment
+    (100 episodes, reset seeds 0-99).
+
+    Returns
+    -------
+    list of (size, kernel_gamma, mean reward)
+        The last row's size is 0 for the greedy policy of Q* itself (the bound of the action
+        set; kernel_gamma nan).
+    """
+    import math
+
+    import gymnasium as gym
+    import torch
+
+    from torchdrcpi.domains import PendulumSwingUp
+    from torchdrcpi.policies import Policy, SVMPolicy
+    from torchdrcpi.svm import OneVsRestSVC
+
+    dom = PendulumSwingUp(dtype=torch.float64)
+    nt, nv = grid
+    vmax = dom.params.max_speed
+    th = torch.linspace(-math.pi, math.pi, nt + 1, dtype=torch.float64)[:-1]
+    tv = torch.linspace(-vmax, vmax, nv, dtype=torch.float64)
+    cells = torch.cartesian_prod(th, tv)
+
+    def interp(v: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        ft = (s[:, 0] + math.pi) / (2 * math.pi) * nt
+        i0 = ft.floor().long()
+        wt, i0 = ft - i0, i0 % nt
+        i1 = (i0 + 1) % nt
+        fv = ((s[:, 1] + vmax) / (2 * vmax) * (nv - 1)).clamp(0, nv - 1 - 1e-9)
+        j0 = fv.floor().long()
+        wv = fv - j0
+        return (
+            v[i0, j0] * (1 - wt) * (1 - wv)
+            + v[i1, j0] * wt * (1 - wv)
+            + v[i0, j0 + 1] * (1 - wt) * wv
+            + v[i1, j0 + 1] * wt * wv
+        )
+
+    def successors(s: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        n = s.shape[0]
+        return [
+            dom.step(s, torch.full((n,), a, dtype=torch.long))[:2] for a in range(dom.n_actions)
+        ]
+
+    steps = successors(cells)
+    v = torch.zeros(nt, nv, dtype=torch.float64)
+    for _ in range(5000):
+        new = torch.stack([r + dom.gamma * interp(v, s2) for s2, r in steps]).amax(0)
+        change = float((new.reshape(nt, nv) - v).abs().max())
+        v = new.reshape(nt, nv)
+        if change < 1e-6:
+            break
+
+    def q_star(s: torch.Tensor) -> torch.Tensor:
+        return torch.stack([r + dom.gamma * interp(v, s2) for s2, r in successors(s)], dim=1)
+
+    class Greedy(Policy):  # Q*'s greedy policy, played through gym.evaluate like a fit's
+        domain = dom
+
+        def __call__(self, states: torch.Tensor) -> torch.Tensor:
+            return q_star(states).argmax(1)
+
+        def save(self, path: Any) -> None:
+            raise NotImplementedError("a benchmark's reference policy is not saved")
+
+    env = gym.make("Pendulum-v1")
+    rows = []
+    for size in sizes:
+        states = dom.sample_uniform(size, torch.Generator().manual_seed(0))
+        best = q_star(states).argmax(1)
+        for kg in kernel_gammas:
+            sets = [
+                (dom.scale(states), torch.where(best == a, 1.0, -1.0).to(torch.float64))
+                for a in range(dom.n_actions)
+            ]
+            clf = OneVsRestSVC(kernel="rbf", C=10.0, gamma=kg, dtype=torch.float64).fit(sets)
+            ev = torchdrcpi.gym.evaluate(SVMPolicy(dom, clf), env, episodes=100, batch=20)
+            rows.append((size, kg, ev.mean_reward))
+    greedy = torchdrcpi.gym.evaluate(Greedy(), env, episodes=100, batch=20)
+    rows.append((0, math.nan, greedy.mean_reward))
+    return rows
+
+
 def load(path: str) -> list[dict[str, Any]]:
     """The rows of a JSONL record ([] if there is none)."""
     if not os.path.exists(path):
@@ -186,7 +287,21 @@ def main(argv: list[str] | None = None) -> None:
         help="instead of fitting: the hand-written controller's mean reward with these levels",
     )
     parser.add_argument("--table", action="store_true", help="print the record's rows")
+    parser.add_argument(
+        "--exact-labels",
+        type=int,
+        nargs="+",
+        metavar="SIZE",
+        help="instead of fitting (Pendulum-v1): SVMs trained on SIZE states labelled by "
+        "value iteration, for kernel_gamma 10, 30 and 100",
+    )
     args = parser.parse_args(argv)
+    if args.exact_labels:
+        print("| states | kernel_gamma | mean reward |\n|---:|---:|---:|")
+        for size, kg, mean in exact_labels_bound(args.exact_labels, [10.0, 30.0, 100.0]):
+            name = f"{size} | {kg:g}" if size else "Q*'s greedy policy | –"
+            print(f"| {name} | {mean:.1f} |")
+        return
     if args.table:
         print(table([r for r in load(args.records) if r["task"] == args.task]), end="")
         return
