@@ -60,6 +60,9 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
         {"action_max": 0.5},
         dict(presets.GYM_SETTINGS["MountainCar-v0"], success_steps=999),
     ),
+    # MountainCarContinuous-v0 on its id's settings (MountainCar-v0's recipe): rollouts long
+    # enough to see the goal from where a policy that swings once too often needs ~440 steps
+    "mcc-recipe-H500": ({}, {"horizon": 500}),
     "pen-kg10-U500": ({}, {"kernel_gamma": 10.0, "n_uniform": 500}),
     "pen-kg30": ({}, {"kernel_gamma": 30.0}),
     # Pendulum-v1: the number of torques, the probes, the discount

@@ -114,8 +114,10 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   of them, one run did better on the tuning and the held-out seeds, for less work.
 # - Pendulum-v1 never terminates: every episode "succeeds" and the return decides. The
 #   relative rule labels almost no probe (every Q̂ is near the same large negative value):
-#   the statistical rule, improving on after success, and a narrower RBF (kernel_gamma 10;
-#   the balancing region is a small part of the box) did better on the tuning seeds.
+#   the statistical rule and improving on after success did better on the tuning seeds.
+#   The swing-up policy is a few thin bands of the (θ, θ̇) box: an SVM trained on exact
+#   labels needs about 1000 states to score -140 in gymnasium (-190 from 200), hence
+#   1000 uniform probes and a narrower RBF (kernel_gamma 30).
 # - MountainCarContinuous-v0: two forces ±0.5 (gym_ids; the penalty 0.1 u² a step makes a
 #   weaker push that takes more steps pay less), 300-step rollouts (the goal lies up to
 #   ~250 steps away), and MountainCar-v0's recipe otherwise, success counted within
@@ -142,7 +144,8 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
     "Pendulum-v1": {
         "n_rollouts": 10,
         "dominance": "statistical",
-        "kernel_gamma": 10.0,
+        "kernel_gamma": 30.0,
+        "n_uniform": 1000,
         "keep_improving": True,
         "restarts": 16,
     },
