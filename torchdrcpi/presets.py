@@ -119,11 +119,12 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   labels needs about 1000 states to score -140 in gymnasium (-190 from 200), hence
 #   1000 uniform probes and a narrower RBF (kernel_gamma 30).
 # - MountainCarContinuous-v0: two forces ±0.5 (gym_ids; the penalty 0.1 u² a step makes a
-#   weaker push that takes more steps pay less), 300-step rollouts (the goal lies up to
-#   ~250 steps away), and MountainCar-v0's recipe otherwise, success counted within
-#   gymnasium's 999 steps: with 10 rollouts per pair and no more, 6 of 10 held-out seeds
-#   never left a first policy that does not reach the goal; with the recipe 9 of 10 scored
-#   93.5 or more, for 7.6x the transitions. Measured in docs/gymnasium.md.
+#   weaker push that takes more steps pay less) and MountainCar-v0's recipe, success
+#   counted within gymnasium's 999 steps: with 10 rollouts per pair and no more, 6 of 10
+#   held-out seeds never left a first policy that does not reach the goal. 500-step
+#   rollouts: a policy that swings once more than it needs takes ~440 steps from the
+#   bottom, where every 300-step rollout ties, and a fit could stop there.
+#   Measured in docs/gymnasium.md.
 #: The fit settings of each gymnasium id of :mod:`torchdrcpi.domains.gym_ids` (besides the
 #: episode limit, which sets ``evaluation_steps``).
 _MOUNTAIN_CAR_V0: dict[str, Any] = {
@@ -150,7 +151,7 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
         "restarts": 16,
     },
     # MountainCar-v0's recipe, success counted within gymnasium's 999 steps
-    "MountainCarContinuous-v0": {"horizon": 300, **_MOUNTAIN_CAR_V0, "success_steps": 999},
+    "MountainCarContinuous-v0": {"horizon": 500, **_MOUNTAIN_CAR_V0, "success_steps": 999},
 }
 
 #: The paper's letters, accepted as aliases of the field names (from ``Config``'s metadata).
