@@ -45,7 +45,6 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "mcc-3levels": ({"levels": 3}, {}),
     # ... and what gets a fit out of a first policy that never reaches the goal
     "mcc-noise0.3": ({"noise_std": 0.3}, {}),
-    "mcc-H500": ({}, {"horizon": 500}),
     "mcc-stat": ({}, {"dominance": "statistical", "keep_improving": True, "restarts": 16}),
     "mcc-a0.5-stat": (
         {"action_max": 0.5},
@@ -74,8 +73,6 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # fine grid) at 200 uniform states scores about -190 (kernel_gamma 10) or -160 (30), at
     # 1000 about -140: the probe set, not the rollouts, limits a fit of 200 probes
     "pen-U1000-kg30": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0}),
-    "pen-U1000-kg30-H200": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0, "horizon": 200}),
-    "pen-U1000-kg30-rcpi": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0, "algorithm": "rcpi"}),
 }
 
 
@@ -181,6 +178,7 @@ def exact_labels_bound(
     import torch
 
     from torchdrcpi.domains import PendulumSwingUp
+    from torchdrcpi.dominance import sets_from_masks
     from torchdrcpi.policies import Policy, SVMPolicy
     from torchdrcpi.svm import OneVsRestSVC
 
@@ -216,8 +214,9 @@ def exact_labels_bound(
     v = torch.zeros(nt, nv, dtype=torch.float64)
     for _ in range(5000):
         new = torch.stack([r + dom.gamma * interp(v, s2) for s2, r in steps]).amax(0)
-        change = float((new.reshape(nt, nv) - v).abs().max())
-        v = new.reshape(nt, nv)
+        new = new.reshape(nt, nv)
+        change = float((new - v).abs().max())
+        v = new
         if change < 1e-6:
             break
 
@@ -237,12 +236,11 @@ def exact_labels_bound(
     rows = []
     for size in sizes:
         states = dom.sample_uniform(size, torch.Generator().manual_seed(0))
-        best = q_star(states).argmax(1)
+        positive = torch.nn.functional.one_hot(q_star(states).argmax(1), dom.n_actions).bool()
+        sets = [
+            (dom.scale(t.states), t.labels) for t in sets_from_masks(states, positive, ~positive)
+        ]
         for kg in kernel_gammas:
-            sets = [
-                (dom.scale(states), torch.where(best == a, 1.0, -1.0).to(torch.float64))
-                for a in range(dom.n_actions)
-            ]
             clf = OneVsRestSVC(kernel="rbf", C=10.0, gamma=kg, dtype=torch.float64).fit(sets)
             ev = torchdrcpi.gym.evaluate(SVMPolicy(dom, clf), env, episodes=100, batch=20)
             rows.append((size, kg, ev.mean_reward))
