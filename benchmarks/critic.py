@@ -54,6 +54,25 @@ VARIANTS: dict[str, dict] = {
         "critic_gamma": 8.0,
         "critic_ridge": 1e-5,
     },
+    # cheaper than m = 40 with both target sets (66M transitions a fit on seeds 100-103):
+    # m = 35, or m = 40 with half the restarts
+    "critic-m35-both-L1000-w8": {
+        "critic": True,
+        "critic_steps": 35,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+    },
+    "critic-m40-both-L1000-w8-r8": {
+        "critic": True,
+        "critic_steps": 40,
+        "critic_targets": "both",
+        "critic_landmarks": 1000,
+        "critic_gamma": 8.0,
+        "critic_ridge": 1e-5,
+        "restarts": 8,
+    },
     "critic-m20-visited-L1000-w8": {
         "critic": True,
         "critic_steps": 20,
