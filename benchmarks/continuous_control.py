@@ -73,8 +73,8 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     # fine grid) at 200 uniform states scores about -190 (kernel_gamma 10) or -160 (30), at
     # 1000 about -140: the probe set, not the rollouts, limits a fit of 200 probes
     "pen-U1000-kg30": ({}, {"n_uniform": 1000, "kernel_gamma": 30.0}),
-    # ... and on those settings, the better of two runs: against a fit that settles on a
-    # policy leaving some starts hanging (held-out seed 0 of the id's settings: -163.2)
+    # ... and on those settings, the better of two runs (the id's setting now): against a
+    # fit that settles on a policy leaving some starts hanging (held-out seed 0: -163.2)
     "pen-best2": ({}, {"best_of": 2}),
 }
 

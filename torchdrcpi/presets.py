@@ -117,7 +117,8 @@ RECOMMENDED: dict[str, dict[str, dict[str, Any]]] = {
 #   the statistical rule and improving on after success did better on the tuning seeds.
 #   The swing-up policy is a few thin bands of the (θ, θ̇) box: an SVM trained on exact
 #   labels needs about 1000 states to score -140 in gymnasium (-190 from 200), hence
-#   1000 uniform probes and a narrower RBF (kernel_gamma 30).
+#   1000 uniform probes and a narrower RBF (kernel_gamma 30). A run can still settle on a
+#   policy that leaves some starts hanging, so the fit keeps the better of two (best_of).
 # - MountainCarContinuous-v0: two forces ±0.5 (gym_ids; the penalty 0.1 u² a step makes a
 #   weaker push that takes more steps pay less) and MountainCar-v0's recipe, success
 #   counted within gymnasium's 999 steps: with 10 rollouts per pair and no more, 6 of 10
@@ -149,6 +150,7 @@ GYM_SETTINGS: dict[str, dict[str, Any]] = {
         "n_uniform": 1000,
         "keep_improving": True,
         "restarts": 16,
+        "best_of": 2,
     },
     # MountainCar-v0's recipe, success counted within gymnasium's 999 steps
     "MountainCarContinuous-v0": {"horizon": 500, **_MOUNTAIN_CAR_V0, "success_steps": 999},
