@@ -6,7 +6,7 @@ settings on top of the id's own (``"preset"``: none, the table's settings), judg
 gymnasium's yardstick: :func:`torchdrcpi.gym.evaluate` over 100 episodes of gymnasium's own
 environment (reset seeds 0-99), the mean undiscounted episode reward. The variants were
 compared on the tuning seeds 100-104; the table's settings are reported on the held-out
-seeds 0-9.
+seeds 0-9 and, where a held-out seed led to a change, on fresh seeds 10-19.
 
 Run: ``python -m benchmarks.continuous_control --task Pendulum-v1 --variants preset
 --seeds 0 1 2 --records benchmarks/records/continuous_control.jsonl`` (resumable: a row
