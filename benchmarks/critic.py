@@ -22,6 +22,15 @@ import torchdrcpi.gym
 from benchmarks._common import RECORDS, append_row, commit, read_rows
 from benchmarks.gym_tasks import TARGETS, fit_transitions, score  # the DQN comparison's yardstick
 
+# the critic's kernel from the tail-state diagnosis: 1000 landmarks, width 8, ridge 1e-5
+_L1000_W8 = {"critic_landmarks": 1000, "critic_gamma": 8.0, "critic_ridge": 1e-5}
+
+
+def _critic(steps: int, targets: str, **extra) -> dict:
+    """The critic with m = ``steps``, trained on ``targets``, with the L1000-w8 kernel."""
+    return {"critic": True, "critic_steps": steps, "critic_targets": targets, **_L1000_W8, **extra}
+
+
 VARIANTS: dict[str, dict] = {
     "defaults": {},
     "critic-m20": {"critic": True, "critic_steps": 20},
@@ -30,57 +39,14 @@ VARIANTS: dict[str, dict] = {
     "critic-m40-starts4000": {"critic": True, "critic_steps": 40, "critic_starts": 4000},
     # targets where V̂ is queried: the states π_k visits from D every m steps
     "critic-m20-visited": {"critic": True, "critic_steps": 20, "critic_targets": "visited"},
-    "critic-m20-both-L1000-w8": {
-        "critic": True,
-        "critic_steps": 20,
-        "critic_targets": "both",
-        "critic_landmarks": 1000,
-        "critic_gamma": 8.0,
-        "critic_ridge": 1e-5,
-    },
-    "critic-m30-both-L1000-w8": {
-        "critic": True,
-        "critic_steps": 30,
-        "critic_targets": "both",
-        "critic_landmarks": 1000,
-        "critic_gamma": 8.0,
-        "critic_ridge": 1e-5,
-    },
-    "critic-m40-both-L1000-w8": {
-        "critic": True,
-        "critic_steps": 40,
-        "critic_targets": "both",
-        "critic_landmarks": 1000,
-        "critic_gamma": 8.0,
-        "critic_ridge": 1e-5,
-    },
+    "critic-m20-both-L1000-w8": _critic(20, "both"),
+    "critic-m30-both-L1000-w8": _critic(30, "both"),
+    "critic-m40-both-L1000-w8": _critic(40, "both"),
     # cheaper than m = 40 with both target sets (66M transitions a fit on seeds 100-103):
     # m = 35, or m = 40 with half the restarts
-    "critic-m35-both-L1000-w8": {
-        "critic": True,
-        "critic_steps": 35,
-        "critic_targets": "both",
-        "critic_landmarks": 1000,
-        "critic_gamma": 8.0,
-        "critic_ridge": 1e-5,
-    },
-    "critic-m40-both-L1000-w8-r8": {
-        "critic": True,
-        "critic_steps": 40,
-        "critic_targets": "both",
-        "critic_landmarks": 1000,
-        "critic_gamma": 8.0,
-        "critic_ridge": 1e-5,
-        "restarts": 8,
-    },
-    "critic-m20-visited-L1000-w8": {
-        "critic": True,
-        "critic_steps": 20,
-        "critic_targets": "visited",
-        "critic_landmarks": 1000,
-        "critic_gamma": 8.0,
-        "critic_ridge": 1e-5,
-    },
+    "critic-m35-both-L1000-w8": _critic(35, "both"),
+    "critic-m40-both-L1000-w8-r8": _critic(40, "both", restarts=8),
+    "critic-m20-visited-L1000-w8": _critic(20, "visited"),
 }
 
 
